@@ -1,0 +1,76 @@
+"""Pictures of rover worlds: POIs with their observation radius, and rover trajectories.
+
+Uses matplotlib's Agg backend implicitly (no display needed); every function draws into a given
+``Axes`` or writes a PNG, and returns what it drew on.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import torch  # noqa: E402
+from matplotlib.axes import Axes  # noqa: E402
+from matplotlib.patches import Circle  # noqa: E402
+
+
+def draw_world(
+    ax: Axes,
+    pois: torch.Tensor,
+    values: torch.Tensor,
+    radius: torch.Tensor,
+    coupling: torch.Tensor,
+    trajectory: torch.Tensor | None = None,
+    *,
+    world: tuple[float, float] = (30.0, 30.0),
+    title: str | None = None,
+) -> Axes:
+    """Draw one world.
+
+    Args:
+        ax: the axes to draw into.
+        pois: ``[P, 2]``; values, radius, coupling: ``[P]``.
+        trajectory: ``[T+1, N, 2]`` rover positions (index 0 the start), or None.
+        world: ``(width, height)``.
+        title: optional axes title.
+
+    Returns:
+        ``ax``.
+    """
+    pois, values, radius = pois.detach().cpu(), values.detach().cpu(), radius.detach().cpu()
+    vmax = float(values.max()) if values.numel() else 1.0
+    for (x, y), v, r, c in zip(pois.tolist(), values.tolist(), radius.tolist(), coupling.tolist(), strict=True):
+        ax.add_patch(Circle((x, y), r, facecolor="tab:orange", edgecolor="tab:orange", lw=0.6, alpha=0.06 + 0.14 * v / max(vmax, 1e-9)))
+        ax.plot(x, y, marker="*", color="tab:red", markersize=8 + 6 * v / max(vmax, 1e-9))
+        ax.annotate(f"{v:g}|c{c}", (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7)
+    if trajectory is not None:
+        traj = trajectory.detach().cpu()
+        cmap = plt.get_cmap("tab10")
+        for i in range(traj.shape[1]):
+            color = cmap(i % 10)
+            ax.plot(traj[:, i, 0], traj[:, i, 1], "-", color=color, lw=1, alpha=0.8)
+            ax.plot(traj[0, i, 0], traj[0, i, 1], "o", color=color, ms=4)
+            ax.plot(traj[-1, i, 0], traj[-1, i, 1], "s", color=color, ms=4)
+    ax.set_xlim(0, world[0])
+    ax.set_ylim(0, world[1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    if title:
+        ax.set_title(title, fontsize=9)
+    return ax
+
+
+def save_world_png(path: str | Path, *args, **kwargs) -> Path:
+    """Draw one world (arguments as :func:`draw_world`) into a new figure and save it as PNG."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(5.5, 5.5), dpi=110)
+    draw_world(ax, *args, **kwargs)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
