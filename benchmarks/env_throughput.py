@@ -2,9 +2,12 @@
 
 * ``agent_steps_per_s_B{1,64,1024}``: agent-steps per second of ``RoverEnv.step`` (sensors and G
   included) with N = 10 rovers and P = 18 POIs (the paper's uniform setup, coupling 3).
-* ``dpp_over_step_B1024``: time of the all-rovers, all-n per-step D++ (``step_dpp_rewards``,
+* ``dpp_over_step_B1024_c3``: time of the all-rovers, all-n per-step D++ (``step_dpp_rewards``,
   n = 1 .. N-1, argument checks included) relative to one ``step`` at B = 1024, both timed in
-  the same run, interleaved; also at coupling 9, the worst case of the closed form.
+  the same run, interleaved. Random rovers observe few POIs, and both the step and D++ skip
+  POIs nobody can observe, so two harder cases are reported too: ``_c9`` (coupling 9, the
+  largest closed-form work per POI) and ``_dense`` (coupling 1 and radius 40: every POI is
+  observed at every step, the worst case of both).
 
 Each figure is the median over repeats. Usage: ``python benchmarks/env_throughput.py [--quick]``.
 """
@@ -24,12 +27,19 @@ from egr_gp.env import RoverEnv, RoverEnvConfig
 from egr_gp.layouts import UniformLayoutConfig
 
 N_ROVERS, N_POIS = 10, 18
+# scenario: (coupling, radius low, radius high)
+SCENARIOS = {"c3": (3, 2.0, 5.0), "c9": (9, 2.0, 5.0), "dense": (1, 40.0, 40.0)}
 
 
-def median_time(fn, repeats: int, inner: int) -> float:
+EPISODE = 50  # the paper-scale episode length; resets happen between timed episodes
+
+
+def median_time(fn, repeats: int, inner: int, setup=None) -> float:
     """Median over ``repeats`` of the mean wall time of ``inner`` calls of ``fn``."""
     times = []
     for _ in range(repeats):
+        if setup is not None:
+            setup()
         t0 = time.perf_counter()
         for _ in range(inner):
             fn()
@@ -37,31 +47,30 @@ def median_time(fn, repeats: int, inner: int) -> float:
     return statistics.median(times)
 
 
-def make_env(batch: int, coupling: int = 3) -> RoverEnv:
+def make_env(batch: int, scenario: str = "c3") -> RoverEnv:
+    coupling, r_lo, r_hi = SCENARIOS[scenario]
     cfg = RoverEnvConfig(
         n_rovers=N_ROVERS,
-        episode_length=10_000,
-        layout=UniformLayoutConfig(n_pois=N_POIS, coupling=coupling),
+        episode_length=EPISODE,
+        layout=UniformLayoutConfig(n_pois=N_POIS, coupling=coupling, radius_range=[r_lo, r_hi]),
     )
     env = RoverEnv(cfg, batch_size=batch)
     env.reset(seed=0)
     return env
 
 
-def step_time(batch: int, repeats: int, inner: int, coupling: int = 3) -> tuple[float, RoverEnv]:
-    env = make_env(batch, coupling)
+def step_time(batch: int, episodes: int, scenario: str = "c3") -> float:
+    """Median per-step time over whole episodes (``reset`` is outside the timed region)."""
+    env = make_env(batch, scenario)
     gen = torch.Generator().manual_seed(0)
-    actions = [2 * torch.rand(batch, N_ROVERS, 2, generator=gen) - 1 for _ in range(8)]
-    k = [0]
+    actions = [2 * torch.rand(batch, N_ROVERS, 2, generator=gen) - 1 for _ in range(EPISODE)]
+    k = iter(range(10**9))
 
     def one_step():
-        if env.t >= env.config.episode_length:
-            env.reset()
-        env.step(actions[k[0] % 8])
-        k[0] += 1
+        env.step(actions[next(k) % EPISODE])
 
-    median_time(one_step, 2, inner)  # warm-up
-    return median_time(one_step, repeats, inner), env
+    median_time(one_step, 2, EPISODE, setup=env.reset)  # warm-up
+    return median_time(one_step, episodes, EPISODE, setup=env.reset)
 
 
 def main() -> None:
@@ -77,30 +86,34 @@ def main() -> None:
         "n_rovers": N_ROVERS,
         "n_pois": N_POIS,
     }
-    for batch, inner in ((1, 2000), (64, 300), (1024, 40)):
-        t, _ = step_time(batch, repeats, inner // (4 if args.quick else 1))
+    episodes = 5 if args.quick else 15
+    for batch, scale in ((1, 8), (64, 2), (1024, 1)):
+        t = step_time(batch, episodes * scale)
         out[f"step_us_B{batch}"] = round(t * 1e6, 1)
         out[f"agent_steps_per_s_B{batch}"] = round(batch * N_ROVERS / t)
-    for coupling in (3, 9):
-        env = make_env(1024, coupling)
+    t = step_time(1024, episodes, "dense")
+    out["agent_steps_per_s_B1024_dense"] = round(1024 * N_ROVERS / t)
+    for scenario in SCENARIOS:
+        env = make_env(1024, scenario)
         gen = torch.Generator().manual_seed(1)
+        actions = 2 * torch.rand(1024, N_ROVERS, 2, generator=gen) - 1
         for _ in range(25):
             env.step(2 * torch.rand(1024, N_ROVERS, 2, generator=gen) - 1)
-        pos = env.positions.clone()
+        pos = env.positions.clone()  # a mid-episode joint state of random rovers
         poi_args = (env.pois, env.values, env.radius, env.coupling)
-        actions = 2 * torch.rand(1024, N_ROVERS, 2, generator=gen) - 1
         step_times, dpp_times = [], []
         for _ in range(repeats):  # interleaved, so both see the same machine load
-            if env.t + 10 > env.config.episode_length:
-                env.reset()
-            step_times.append(median_time(lambda: env.step(actions), 1, 10))
+            env.reset()
+            step_times.append(median_time(lambda e=env, a=actions: e.step(a), 1, 10))
             dpp_times.append(
-                median_time(lambda: rewards.step_dpp_rewards(pos, *poi_args, N_ROVERS - 1), 1, 10)
+                median_time(
+                    lambda p=pos, q=poi_args: rewards.step_dpp_rewards(p, *q, N_ROVERS - 1), 1, 10
+                )
             )
         ts, td = statistics.median(step_times), statistics.median(dpp_times)
-        out[f"dpp_ms_B1024_c{coupling}"] = round(td * 1e3, 3)
-        out[f"step_ms_B1024_c{coupling}"] = round(ts * 1e3, 3)
-        out[f"dpp_over_step_B1024_c{coupling}"] = round(td / ts, 2)
+        out[f"dpp_ms_B1024_{scenario}"] = round(td * 1e3, 3)
+        out[f"step_ms_B1024_{scenario}"] = round(ts * 1e3, 3)
+        out[f"dpp_over_step_B1024_{scenario}"] = round(td / ts, 2)
     print(json.dumps(out))
 
 

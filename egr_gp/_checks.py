@@ -127,4 +127,6 @@ def _to_tensor(x: Any, name: str) -> torch.Tensor:
     try:
         return torch.as_tensor(np.asarray(x))
     except (TypeError, ValueError) as e:
-        raise ValueError(f"{name} must be numeric array-like, got {type(x).__name__}: {e}") from None
+        raise ValueError(
+            f"{name} must be numeric array-like, got {type(x).__name__}: {e}"
+        ) from None

@@ -21,7 +21,9 @@ from egr_gp.plotting import save_world_png
 
 def run(seed: int, batch_size: int, episode_length: int, coupling: int, out: Path) -> dict:
     """Roll out uniformly random actions in ``batch_size`` copies of one seeded uniform world."""
-    cfg = RoverEnvConfig(episode_length=episode_length, layout=UniformLayoutConfig(coupling=coupling))
+    cfg = RoverEnvConfig(
+        episode_length=episode_length, layout=UniformLayoutConfig(coupling=coupling)
+    )
     env = RoverEnv(cfg, batch_size=batch_size)
     env.reset(seed=seed)
     gen = torch.Generator().manual_seed(seed)
@@ -57,7 +59,9 @@ def run(seed: int, batch_size: int, episode_length: int, coupling: int, out: Pat
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--batch-size", type=int, default=64, help="parallel worlds (default 64)")
     p.add_argument("--episode-length", type=int, default=50)

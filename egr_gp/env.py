@@ -18,7 +18,7 @@ import torch
 from torch import Tensor
 
 from egr_gp import _checks, layouts, rewards, sensors
-from egr_gp.layouts import Layout, UniformLayoutConfig
+from egr_gp.layouts import Layout
 
 
 @dataclass
@@ -39,8 +39,8 @@ class RoverEnvConfig:
         shared_layout: one layout for all B worlds (B rollouts of one task) or one per world.
         redraw_layout: draw a new layout at every ``reset()``; by default the layout is drawn at
             the first reset (or at a reset with a seed) and kept, as in the paper's experiments.
-        layout: a layout config from :mod:`egr_gp.layouts` (``kind`` selects uniform, concentric,
-            file).
+        layout: a layout config from :mod:`egr_gp.layouts`, or a mapping whose ``kind`` (uniform,
+            concentric, file) selects one; the default is the uniform layout's defaults.
     """
 
     n_rovers: int = 10
@@ -55,7 +55,10 @@ class RoverEnvConfig:
     sensor_frame: str = "world"
     shared_layout: bool = True
     redraw_layout: bool = False
-    layout: Any = field(default_factory=UniformLayoutConfig)
+    # A mapping rather than a dataclass default, so that an OmegaConf/Hydra merge of another
+    # layout kind replaces it instead of merging into the uniform schema; the environment turns it
+    # into the dataclass of its ``kind`` (egr_gp.layouts.layout_config), rejecting unknown keys.
+    layout: Any = field(default_factory=lambda: {"kind": "uniform"})
 
 
 class StepResult(NamedTuple):
@@ -113,7 +116,9 @@ class RoverEnv:
         self.generator = torch.Generator()
         self.layout: Layout | None = None
         self.t = 0
-        self._hi = torch.tensor([config.world_width, config.world_height], dtype=dtype, device=device)
+        self._hi = torch.tensor(
+            [config.world_width, config.world_height], dtype=dtype, device=device
+        )
         self._lo = torch.zeros(2, dtype=dtype, device=device)
 
     # -- episode --------------------------------------------------------------------------------
@@ -191,7 +196,9 @@ class RoverEnv:
         self.positions = new
         obs, scores = self._observe()
         self.best_scores = torch.maximum(self.best_scores, scores)
-        done = torch.full((self.batch_size,), self.t >= self.config.episode_length, device=self.device)
+        done = torch.full(
+            (self.batch_size,), self.t >= self.config.episode_length, device=self.device
+        )
         return StepResult(obs, scores.sum(-1), self.best_scores.sum(-1), done)
 
     # -- rewards of the current episode -----------------------------------------------------------
@@ -207,11 +214,13 @@ class RoverEnv:
     @torch.no_grad()
     def difference_rewards(self) -> Tensor:
         """``[B, N]`` episode difference rewards of the trajectory so far (needs t >= 1)."""
-        return rewards.difference_rewards(self._trajectory_so_far(), *self._poi_args(), **self._kw())
+        return rewards.difference_rewards(
+            self._trajectory_so_far(), *self._poi_args(), **self._kw()
+        )
 
     @torch.no_grad()
     def dpp_rewards(self, max_partners: int | None = None) -> Tensor:
-        """``[B, N, n]`` episode D++ rewards, ``n = 1 .. max_partners`` (default N - 1, at least 1)."""
+        """``[B, N, n]`` episode D++, ``n = 1 .. max_partners`` (default N - 1, at least 1)."""
         n = max_partners if max_partners is not None else max(self.n_rovers - 1, 1)
         return rewards.dpp_rewards(self._trajectory_so_far(), *self._poi_args(), n, **self._kw())
 
@@ -252,16 +261,28 @@ class RoverEnv:
         return obs, self._scores(d)
 
     def _scores(self, d: Tensor) -> Tensor:
-        """POI scores from ``[B, P, N]`` distances; same result as :func:`rewards.poi_scores`."""
-        s = torch.sort(d, dim=-1).values
-        kth = s.gather(-1, self._kth).squeeze(-1)
-        inside = kth < self._radius_eff
-        clamped = s.clamp(min=self.config.min_dist)
+        """POI scores from ``[B, P, N]`` distances; same result as :func:`rewards.poi_scores`.
+
+        A POI is observed iff at least ``c`` rovers are strictly inside its radius, which a count
+        decides without sorting. Rewards are sparse (most POIs unobserved at most steps), so only
+        the observed POIs' distance lists are sorted; in the worst case (every POI observed) this
+        is one full sort, as in :func:`rewards.poi_scores`.
+        """
+        min_dist = self.config.min_dist
+        observed = (d < self._radius_eff.unsqueeze(-1)).sum(-1) >= self.coupling  # [B, P]
+        scores = torch.zeros(observed.shape, dtype=d.dtype, device=d.device)
+        rows = observed.view(-1).nonzero().squeeze(-1)
+        if rows.numel() == 0:
+            return scores
+        d_obs = d.reshape(-1, d.shape[-1]).index_select(0, rows)  # [R, N]
         if self.config.score == "mean_closest":
-            value = self._numer / clamped.cumsum(-1).gather(-1, self._kth).squeeze(-1)
+            closest = torch.sort(d_obs, dim=-1).values.clamp_(min=min_dist)
+            sums = closest.cumsum(-1).gather(-1, self._kth.view(-1, 1).index_select(0, rows))
+            value = self._numer.reshape(-1).index_select(0, rows) / sums.squeeze(-1)
         else:
-            value = self.values / clamped[..., 0].square()
-        return torch.where(inside, value, 0.0)
+            nearest = d_obs.amin(-1).clamp_(min=min_dist)
+            value = self.values.reshape(-1).index_select(0, rows) / nearest.square()
+        return scores.view(-1).index_copy_(0, rows, value).view(observed.shape)
 
     def _trajectory_so_far(self) -> Tensor:
         return self.trajectory[:, : self.t + 1]
@@ -283,9 +304,13 @@ def validate_env_config(cfg: RoverEnvConfig) -> None:
     if cfg.score not in _checks.SCORES:
         raise ValueError(f"env.score must be one of {_checks.SCORES}, got {cfg.score!r}")
     if cfg.sensor_density not in sensors.DENSITIES:
-        raise ValueError(f"env.sensor_density must be one of {sensors.DENSITIES}, got {cfg.sensor_density!r}")
+        raise ValueError(
+            f"env.sensor_density must be one of {sensors.DENSITIES}, got {cfg.sensor_density!r}"
+        )
     if cfg.sensor_frame not in sensors.FRAMES:
-        raise ValueError(f"env.sensor_frame must be one of {sensors.FRAMES}, got {cfg.sensor_frame!r}")
+        raise ValueError(
+            f"env.sensor_frame must be one of {sensors.FRAMES}, got {cfg.sensor_frame!r}"
+        )
     layouts.validate_layout_config(
         layouts.layout_config(cfg.layout),
         n_rovers=cfg.n_rovers,

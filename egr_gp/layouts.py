@@ -144,7 +144,9 @@ def draw_layout(
         lay = _from_file(cfg, draws, n_rovers, world, generator)
     return Layout(
         *(
-            t.expand(batch_size, *t.shape[1:]).to(device=device, dtype=t.dtype if t.dtype == torch.long else dtype)
+            t.expand(batch_size, *t.shape[1:]).to(
+                device=device, dtype=t.dtype if t.dtype == torch.long else dtype
+            )
             for t in (lay.pois, lay.values, lay.radius, lay.coupling, lay.rover_start)
         )
     )
@@ -153,6 +155,12 @@ def draw_layout(
 def layout_config(cfg: Any) -> UniformLayoutConfig | ConcentricLayoutConfig | FileLayoutConfig:
     """Turn a mapping (or OmegaConf node) with a ``kind`` key into its config dataclass."""
     if isinstance(cfg, (UniformLayoutConfig, ConcentricLayoutConfig, FileLayoutConfig)):
+        expected = type(cfg)().kind
+        if cfg.kind != expected:
+            raise ValueError(
+                f"layout.kind is {cfg.kind!r} but the layout config is a {type(cfg).__name__} "
+                f"(kind {expected!r}); give the {cfg.kind} layout's own config or a mapping"
+            )
         return cfg
     if type(cfg).__name__ == "DictConfig":  # an OmegaConf node, e.g. from Hydra
         from omegaconf import OmegaConf
@@ -191,20 +199,36 @@ def validate_layout_config(cfg: Any, *, n_rovers: int, world: tuple[float, float
     elif cfg.kind == "concentric":
         _require(cfg.n_inner >= 0, "layout.n_inner", ">= 0", cfg.n_inner)
         _require(cfg.n_outer >= 0, "layout.n_outer", ">= 0", cfg.n_outer)
-        _require(cfg.n_inner + cfg.n_outer >= 1, "layout.n_inner + layout.n_outer", ">= 1",
-                 cfg.n_inner + cfg.n_outer)
+        _require(
+            cfg.n_inner + cfg.n_outer >= 1,
+            "layout.n_inner + layout.n_outer",
+            ">= 1",
+            cfg.n_inner + cfg.n_outer,
+        )
         half = min(width, height) / 2
-        _require(0 < cfg.inner_ring_radius <= half, "layout.inner_ring_radius", f"in (0, {half:g}]",
-                 cfg.inner_ring_radius)
-        _require(cfg.inner_ring_radius < cfg.outer_ring_radius <= half, "layout.outer_ring_radius",
-                 f"in (inner_ring_radius={cfg.inner_ring_radius:g}, {half:g}]", cfg.outer_ring_radius)
+        _require(
+            0 < cfg.inner_ring_radius <= half,
+            "layout.inner_ring_radius",
+            f"in (0, {half:g}]",
+            cfg.inner_ring_radius,
+        )
+        _require(
+            cfg.inner_ring_radius < cfg.outer_ring_radius <= half,
+            "layout.outer_ring_radius",
+            f"in (inner_ring_radius={cfg.inner_ring_radius:g}, {half:g}]",
+            cfg.outer_ring_radius,
+        )
         _require(cfg.inner_value >= 0, "layout.inner_value", ">= 0", cfg.inner_value)
         _require(cfg.outer_value >= 0, "layout.outer_value", ">= 0", cfg.outer_value)
         _require(cfg.inner_coupling >= 1, "layout.inner_coupling", ">= 1", cfg.inner_coupling)
         _require(cfg.outer_coupling >= 1, "layout.outer_coupling", ">= 1", cfg.outer_coupling)
         _require(cfg.obs_radius > 0, "layout.obs_radius", "> 0", cfg.obs_radius)
-        _require(0 <= cfg.start_spread < cfg.inner_ring_radius, "layout.start_spread",
-                 f"in [0, inner_ring_radius={cfg.inner_ring_radius:g})", cfg.start_spread)
+        _require(
+            0 <= cfg.start_spread < cfg.inner_ring_radius,
+            "layout.start_spread",
+            f"in [0, inner_ring_radius={cfg.inner_ring_radius:g})",
+            cfg.start_spread,
+        )
     elif cfg.kind == "file":
         _require(bool(cfg.path), "layout.path", "a path to a YAML or JSON layout file", cfg.path)
         _require(cfg.default_value >= 0, "layout.default_value", ">= 0", cfg.default_value)
@@ -223,7 +247,9 @@ def load_layout_file(path: str | Path) -> dict[str, Any]:
     try:
         data = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
     except (json.JSONDecodeError, yaml.YAMLError) as e:
-        raise ValueError(f"layout.path: {path} is not valid {path.suffix[1:].upper()}: {e}") from None
+        raise ValueError(
+            f"layout.path: {path} is not valid {path.suffix[1:].upper()}: {e}"
+        ) from None
     if not isinstance(data, dict) or "pois" not in data:
         raise ValueError(f"layout.path: {path} must be a mapping with a 'pois' list")
     return data
@@ -253,15 +279,29 @@ def _concentric(cfg: ConcentricLayoutConfig, draws: int, n_rovers: int, world) -
         return centre + radius * torch.stack([torch.cos(angle), torch.sin(angle)], dim=-1)
 
     outer_phase = math.pi / max(cfg.n_outer, 1) if cfg.n_outer else 0.0
-    pois = torch.cat([ring(cfg.n_inner, cfg.inner_ring_radius, 0.0),
-                      ring(cfg.n_outer, cfg.outer_ring_radius, outer_phase)])
-    values = torch.cat([torch.full((cfg.n_inner,), cfg.inner_value, dtype=torch.float64),
-                        torch.full((cfg.n_outer,), cfg.outer_value, dtype=torch.float64)])
-    coupling = torch.cat([torch.full((cfg.n_inner,), cfg.inner_coupling, dtype=torch.long),
-                          torch.full((cfg.n_outer,), cfg.outer_coupling, dtype=torch.long)])
+    pois = torch.cat(
+        [
+            ring(cfg.n_inner, cfg.inner_ring_radius, 0.0),
+            ring(cfg.n_outer, cfg.outer_ring_radius, outer_phase),
+        ]
+    )
+    values = torch.cat(
+        [
+            torch.full((cfg.n_inner,), cfg.inner_value, dtype=torch.float64),
+            torch.full((cfg.n_outer,), cfg.outer_value, dtype=torch.float64),
+        ]
+    )
+    coupling = torch.cat(
+        [
+            torch.full((cfg.n_inner,), cfg.inner_coupling, dtype=torch.long),
+            torch.full((cfg.n_outer,), cfg.outer_coupling, dtype=torch.long),
+        ]
+    )
     radius = torch.full((pois.shape[0],), cfg.obs_radius, dtype=torch.float64)
     start = ring(n_rovers, cfg.start_spread, 0.0)
-    return Layout(*(t.unsqueeze(0).expand(draws, *t.shape) for t in (pois, values, radius, coupling, start)))
+    return Layout(
+        *(t.unsqueeze(0).expand(draws, *t.shape) for t in (pois, values, radius, coupling, start))
+    )
 
 
 def _from_file(cfg: FileLayoutConfig, draws: int, n_rovers: int, world, gen) -> Layout:
@@ -269,7 +309,10 @@ def _from_file(cfg: FileLayoutConfig, draws: int, n_rovers: int, world, gen) -> 
     width, height = world
     if "world" in data:
         w = data["world"]
-        if not (isinstance(w, (list, tuple)) and len(w) == 2) or [float(w[0]), float(w[1])] != [width, height]:
+        if not (isinstance(w, (list, tuple)) and len(w) == 2) or [float(w[0]), float(w[1])] != [
+            width,
+            height,
+        ]:
             raise ValueError(
                 f"layout file {cfg.path}: world {w} does not match the environment's world "
                 f"[{width:g}, {height:g}]"
@@ -283,8 +326,12 @@ def _from_file(cfg: FileLayoutConfig, draws: int, n_rovers: int, world, gen) -> 
         if not isinstance(row, dict) or "x" not in row or "y" not in row:
             raise ValueError(f"{where} must be a mapping with at least x and y")
         x, y = float(row["x"]), float(row["y"])
-        _require(0 <= x <= width and 0 <= y <= height, f"{where}.x/y",
-                 f"inside the world [0, {width:g}] x [0, {height:g}]", (x, y))
+        _require(
+            0 <= x <= width and 0 <= y <= height,
+            f"{where}.x/y",
+            f"inside the world [0, {width:g}] x [0, {height:g}]",
+            (x, y),
+        )
         v = float(row.get("value", cfg.default_value))
         r = float(row.get("radius", cfg.default_radius))
         c = row.get("coupling", cfg.default_coupling)
@@ -302,8 +349,9 @@ def _from_file(cfg: FileLayoutConfig, draws: int, n_rovers: int, world, gen) -> 
         rovers = data["rovers"]
         if not isinstance(rovers, list) or len(rovers) != n_rovers:
             raise ValueError(
-                f"layout file {cfg.path}: 'rovers' lists {len(rovers) if isinstance(rovers, list) else rovers!r} "
-                f"start positions but the environment has n_rovers={n_rovers}"
+                f"layout file {cfg.path}: 'rovers' must list one start position per rover "
+                f"(n_rovers={n_rovers}), got "
+                f"{len(rovers) if isinstance(rovers, list) else repr(rovers)}"
             )
         start = torch.tensor([[float(p[0]), float(p[1])] for p in rovers], dtype=torch.float64)
         if bool(((start < 0) | (start > torch.tensor([width, height], dtype=torch.float64))).any()):

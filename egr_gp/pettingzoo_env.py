@@ -37,7 +37,9 @@ class RoverParallelEnv(ParallelEnv):
 
     metadata = {"name": "egr_gp_rovers_v0", "render_modes": []}
 
-    def __init__(self, config: RoverEnvConfig | None = None, *, reward: str = "global", **overrides: Any):
+    def __init__(
+        self, config: RoverEnvConfig | None = None, *, reward: str = "global", **overrides: Any
+    ):
         if reward not in REWARD_KINDS:
             raise ValueError(f"reward must be one of {REWARD_KINDS}, got {reward!r}")
         self.env = RoverEnv(config, batch_size=1, **overrides)
@@ -47,11 +49,11 @@ class RoverParallelEnv(ParallelEnv):
         self.render_mode = None
         self._objective = 0.0
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019 - one space object per agent, as the API asks
+    @functools.cache  # noqa: B019 - one space object per agent, as the API asks
     def observation_space(self, agent: str) -> spaces.Box:
         return spaces.Box(low=0.0, high=np.inf, shape=(8,), dtype=np.float32)
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019
+    @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> spaces.Box:
         return spaces.Box(low=-1.0, high=1.0, shape=(2,), dtype=np.float32)
 

@@ -42,8 +42,19 @@ def draw_world(
     """
     pois, values, radius = pois.detach().cpu(), values.detach().cpu(), radius.detach().cpu()
     vmax = float(values.max()) if values.numel() else 1.0
-    for (x, y), v, r, c in zip(pois.tolist(), values.tolist(), radius.tolist(), coupling.tolist(), strict=True):
-        ax.add_patch(Circle((x, y), r, facecolor="tab:orange", edgecolor="tab:orange", lw=0.6, alpha=0.06 + 0.14 * v / max(vmax, 1e-9)))
+    for (x, y), v, r, c in zip(
+        pois.tolist(), values.tolist(), radius.tolist(), coupling.tolist(), strict=True
+    ):
+        ax.add_patch(
+            Circle(
+                (x, y),
+                r,
+                facecolor="tab:orange",
+                edgecolor="tab:orange",
+                lw=0.6,
+                alpha=0.06 + 0.14 * v / max(vmax, 1e-9),
+            )
+        )
         ax.plot(x, y, marker="*", color="tab:red", markersize=8 + 6 * v / max(vmax, 1e-9))
         ax.annotate(f"{v:g}|c{c}", (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7)
     if trajectory is not None:

@@ -92,7 +92,9 @@ def poi_scores(
     return _counterfactual_scores(*args, min_dist, score).base
 
 
-def system_reward(positions: Any, pois: Any, values: Any, radius: Any, coupling: Any, **kw) -> Tensor:
+def system_reward(
+    positions: Any, pois: Any, values: Any, radius: Any, coupling: Any, **kw
+) -> Tensor:
     """System reward ``G(z) = sum_k s_k(z)`` of one joint state.
 
     Args:
@@ -298,7 +300,10 @@ def rover_poi_distances(positions: Tensor, pois: Tensor) -> Tensor:
     Returns:
         ``[..., P, N]``: entry ``[..., k, j]`` is the distance of rover ``j`` to POI ``k``.
     """
-    return torch.linalg.vector_norm(positions.unsqueeze(-3) - pois.unsqueeze(-2), dim=-1)
+    # x and y planes separately: two [..., P, N] differences instead of one [..., P, N, 2].
+    dx = positions[..., 0].unsqueeze(-2) - pois[..., 0].unsqueeze(-1)
+    dy = positions[..., 1].unsqueeze(-2) - pois[..., 1].unsqueeze(-1)
+    return torch.addcmul(dx * dx, dy, dy).sqrt_()
 
 
 def scores_from_distances(
@@ -337,11 +342,65 @@ class _Added(NamedTuple):
 
     def full(self) -> Tensor:
         """The dense tensor ``[..., max_partners]`` (n last)."""
-        rest = self.tail.unsqueeze(0).expand(self.max_partners - self.head.shape[0], *self.tail.shape)
+        rest = self.tail.unsqueeze(0).expand(
+            self.max_partners - self.head.shape[0], *self.tail.shape
+        )
         return torch.cat([self.head, rest], dim=0).movedim(0, -1)
 
 
 def _counterfactual_scores(
+    d: Tensor,
+    values: Tensor,
+    radius: Tensor,
+    coupling: Tensor,
+    min_dist: float,
+    score: str,
+    *,
+    removed: bool = False,
+    max_partners: int = 0,
+) -> CounterfactualScores:
+    """Base, removal and addition scores, POI-major (see :func:`_counterfactual_dense`).
+
+    A POI with no rover strictly inside its radius scores 0 in every counterfactual (removing a
+    rover or copying one adds nobody inside). Rewards are sparse, so when most POIs are inactive
+    only the active ones are computed and the rest filled with zeros; the result is the same.
+    """
+    n_rovers = d.shape[-1]
+    lead = d.shape[:-1]  # [..., P]
+    rows_d = d.reshape(-1, n_rovers)
+    rows_radius = radius.reshape(-1)
+    active = (rows_d < rows_radius.unsqueeze(-1)).any(-1).nonzero().squeeze(-1)
+    if active.numel() > rows_d.shape[0] // 2:
+        return _counterfactual_dense(
+            d, values, radius, coupling, min_dist, score, removed=removed, max_partners=max_partners
+        )
+    sub = _counterfactual_dense(
+        rows_d.index_select(0, active),
+        values.reshape(-1).index_select(0, active),
+        rows_radius.index_select(0, active),
+        coupling.reshape(-1).index_select(0, active),
+        min_dist,
+        score,
+        removed=removed,
+        max_partners=max_partners,
+    )
+
+    def fill(x: Tensor, dim: int) -> Tensor:  # rows of ``x`` along ``dim`` back among all rows
+        shape = list(x.shape)
+        shape[dim] = rows_d.shape[0]
+        return x.new_zeros(shape).index_copy_(dim, active, x)
+
+    base = fill(sub.base, 0).view(lead)
+    out_removed = None if sub.removed is None else fill(sub.removed, 0).view(*lead, n_rovers)
+    out_added = None
+    if sub.added is not None:
+        head = fill(sub.added.head, 1).view(-1, *lead, n_rovers)
+        tail = fill(sub.added.tail, 0).view(*lead, n_rovers)
+        out_added = _Added(head, tail, max_partners)
+    return CounterfactualScores(base, out_removed, out_added)
+
+
+def _counterfactual_dense(
     d: Tensor,
     values: Tensor,
     radius: Tensor,
@@ -418,7 +477,9 @@ def _counterfactual_scores(
             inside_c = (kth_c < radius).unsqueeze(-1)  # [h, ..., P, 1]
             n = n.unsqueeze(-1)  # [h, 1.., 1, 1]
             if mean:
-                sum_c = _take(prefix.expand(n_head, *prefix.shape), (c - n.squeeze(-1)).clamp(0, n_rovers))
+                sum_c = _take(
+                    prefix.expand(n_head, *prefix.shape), (c - n.squeeze(-1)).clamp(0, n_rovers)
+                )
                 val_c = numer.unsqueeze(-1) / (sum_c.unsqueeze(-1) + n * dc)
                 val_c = torch.where(inside_c, val_c, 0.0)
             else:
@@ -484,7 +545,12 @@ def _prepare(
     rad = _checks.as_per_poi(radius, "radius", n_pois, pos.dtype, minimum=0.0, strict=True)
     coup = _checks.as_coupling(coupling, n_pois)
     if time_axis:
-        p, vals, rad, coup = p.unsqueeze(-3), vals.unsqueeze(-2), rad.unsqueeze(-2), coup.unsqueeze(-2)
+        p, vals, rad, coup = (
+            p.unsqueeze(-3),
+            vals.unsqueeze(-2),
+            rad.unsqueeze(-2),
+            coup.unsqueeze(-2),
+        )
     batch = _checks.broadcast_batch(
         {
             name: pos.shape[:-2],

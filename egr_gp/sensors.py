@@ -1,6 +1,6 @@
 """Rover sensors (paper eqs. 5, 6): POI and rover densities in four quadrants around each rover.
 
-Each rover reads 8 values, ``[poi_q0, poi_q1, poi_q2, poi_q3, rover_q0, rover_q1, rover_q2, rover_q3]``:
+Each rover reads 8 values, ``[poi_q0 .. poi_q3, rover_q0 .. rover_q3]``:
 for the POIs in quadrant ``q``, ``sum_k V_k / d(i, k)``; for the other rovers in quadrant ``q``,
 ``sum_j 1 / d(i, j)``. Distances are clamped below at ``min_dist``. ``density="inverse_sq"`` uses
 ``1/d^2`` as the lab's codebases do. An empty quadrant reads 0.
@@ -112,11 +112,13 @@ def target_weights(values: Tensor, n_rovers: int) -> Tensor:
 # (0, -1) due south -> 3, code 4 = the rover's own position -> 0. Entries 9..17 repeat it + 4 for
 # rover targets, so one lookup gives the sensor channel.
 _QUADRANT_OF_CODE = [2, 2, 1, 3, 0, 1, 3, 0, 0]
-QUADRANT_LUT = torch.tensor(_QUADRANT_OF_CODE + [q + 4 for q in _QUADRANT_OF_CODE], dtype=torch.long)
+QUADRANT_LUT = torch.tensor(
+    _QUADRANT_OF_CODE + [q + 4 for q in _QUADRANT_OF_CODE], dtype=torch.long
+)
 
 
 def channel_offsets(n_pois: int, n_rovers: int, device: torch.device | str) -> Tensor:
-    """``[P + N]`` float code offsets: 4 for POI targets, 13 for rover targets (see QUADRANT_LUT)."""
+    """``[P + N]`` float code offsets: 4 for POIs, 13 for rovers (see QUADRANT_LUT)."""
     return torch.cat([torch.full((n_pois,), 4.0), torch.full((n_rovers,), 13.0)]).to(device)
 
 
@@ -158,15 +160,16 @@ def sense(
         ``(obs [..., N, 8], dist [..., N, K])``; the raw distances are returned so that callers
         (the environment's G) need not recompute them.
     """
-    delta = targets.unsqueeze(-3) - positions.unsqueeze(-2)  # [..., N, K, 2]
-    dx, dy = delta[..., 0], delta[..., 1]
-    dist = torch.hypot(dx, dy)
+    # x and y planes separately: contiguous [..., N, K] results, cheaper than one [..., N, K, 2].
+    dx = targets[..., 0].unsqueeze(-2) - positions[..., 0].unsqueeze(-1)
+    dy = targets[..., 1].unsqueeze(-2) - positions[..., 1].unsqueeze(-1)
+    dist = torch.addcmul(dx * dx, dy, dy).sqrt_()
     if heading is not None:
         cos, sin = torch.cos(heading).unsqueeze(-1), torch.sin(heading).unsqueeze(-1)
         dx, dy = dx * cos + dy * sin, dy * cos - dx * sin
     clamped = dist.clamp(min=min_dist)
     dens = weights / (clamped if density == "inverse" else clamped.square())
     code = torch.add(torch.sign(dy) + offsets, torch.sign(dx), alpha=3)
-    channel = (QUADRANT_LUT if lut is None else lut)[code.long()]
+    channel = torch.take(QUADRANT_LUT if lut is None else lut, code.long())
     obs = torch.zeros(*dens.shape[:-1], N_SENSORS, dtype=dens.dtype, device=dens.device)
     return obs.scatter_add_(-1, channel, dens), dist

@@ -1,4 +1,4 @@
-"""The pure reward functions: worked numbers of the spec, a loop reference, invariants, bad input."""
+"""The pure reward functions: the spec's worked numbers, a loop reference, invariants, bad input."""
 
 from __future__ import annotations
 
@@ -8,8 +8,9 @@ import torch
 from hypothesis import given
 from hypothesis import strategies as st
 
-import reference as ref
 from egr_gp import rewards as R
+
+import reference as ref
 
 # ---------------------------------------------------------------------------------------------
 # The worked numbers of shared/spec/rover-domain.md
@@ -52,10 +53,14 @@ def test_worked_numbers_coupling_3():
     g = R.episode_reward(traj, _t(POIS), _t(VALUES), 3.0, 3)
     assert g.item() == pytest.approx(8.5714, abs=1e-4)
     d = R.difference_rewards(traj, _t(POIS), _t(VALUES), 3.0, 3)
-    torch.testing.assert_close(d, torch.tensor([0, 0, 1, 1, 1, 0.0], dtype=torch.float64) * g, atol=1e-6, rtol=0)
+    torch.testing.assert_close(
+        d, torch.tensor([0, 0, 1, 1, 1, 0.0], dtype=torch.float64) * g, atol=1e-6, rtol=0
+    )
     dpp = R.dpp_rewards(traj, _t(POIS), _t(VALUES), 3.0, 3, max_partners=5)
     assert dpp.shape == (6, 5)
-    torch.testing.assert_close(dpp[:, 0], _t([4.3934, 3.9181, 1.4286, 1.4286, 0, 0]), atol=1e-4, rtol=0)
+    torch.testing.assert_close(
+        dpp[:, 0], _t([4.3934, 3.9181, 1.4286, 1.4286, 0, 0]), atol=1e-4, rtol=0
+    )
     assert dpp[5, 1].item() == pytest.approx(2.8284, abs=1e-4)
     # ...and to 1e-6 against the loop reference on the same trajectory.
     for i in range(6):
@@ -89,7 +94,9 @@ def worlds(draw, max_steps=3):
     traj = [draw(st.lists(point, min_size=n, max_size=n)) for _ in range(steps + 1)]
     pois = draw(st.lists(point, min_size=p, max_size=p))
     values = draw(st.lists(st.sampled_from([0.0, 1.0, 2.5, 7.0]), min_size=p, max_size=p))
-    radii = draw(st.lists(st.sampled_from([0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 5.0]), min_size=p, max_size=p))
+    radii = draw(
+        st.lists(st.sampled_from([0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 5.0]), min_size=p, max_size=p)
+    )
     couplings = draw(st.lists(st.integers(1, n + 1), min_size=p, max_size=p))
     kw = {
         "min_dist": draw(st.sampled_from([0.5, 1.0, 2.0])),
@@ -107,7 +114,9 @@ def test_poi_scores_match_reference(world):
     traj, pois, values, radii, couplings, kw = world
     state = traj[-1]
     got = R.poi_scores(_t(state), *_args(pois, values, radii, couplings), **kw)
-    expect = [ref.poi_score(state, *a, **kw) for a in zip(pois, values, radii, couplings, strict=True)]
+    expect = [
+        ref.poi_score(state, *a, **kw) for a in zip(pois, values, radii, couplings, strict=True)
+    ]
     torch.testing.assert_close(got, _t(expect), atol=1e-9, rtol=1e-9)
 
 
@@ -121,7 +130,9 @@ def test_episode_d_dpp_match_reference(world, include_start):
     max_n = n_rovers + 1
     dpp = R.dpp_rewards(_t(traj), *args, max_n, include_start=include_start, **kw)
     ref_args = (pois, values, radii, couplings)
-    assert g.item() == pytest.approx(ref.episode_reward(traj, *ref_args, include_start=include_start, **kw), abs=1e-9)
+    assert g.item() == pytest.approx(
+        ref.episode_reward(traj, *ref_args, include_start=include_start, **kw), abs=1e-9
+    )
     for i in range(n_rovers):
         assert d[i].item() == pytest.approx(
             ref.difference_reward(traj, i, *ref_args, include_start=include_start, **kw), abs=1e-9
@@ -144,7 +155,9 @@ def test_step_forms_match_reference(world):
     g = ref.system_reward(state, *ref_args, **kw)
     for i in range(n_rovers):
         without = [p for j, p in enumerate(state) if j != i]
-        assert d[i].item() == pytest.approx(g - ref.system_reward(without, *ref_args, **kw), abs=1e-9)
+        assert d[i].item() == pytest.approx(
+            g - ref.system_reward(without, *ref_args, **kw), abs=1e-9
+        )
         for n in range(1, n_rovers + 1):
             plus = ref.system_reward(state + [state[i]] * n, *ref_args, **kw)
             assert dpp[i, n - 1].item() == pytest.approx((plus - g) / n, abs=1e-9)
@@ -155,15 +168,21 @@ def test_counterfactual_scores_are_per_poi_reference(world):
     traj, pois, values, radii, couplings, kw = world
     state = traj[-1]
     n_rovers = len(state)
-    cf = R.counterfactual_poi_scores(_t(state), *_args(pois, values, radii, couplings), max_partners=2, **kw)
+    cf = R.counterfactual_poi_scores(
+        _t(state), *_args(pois, values, radii, couplings), max_partners=2, **kw
+    )
     assert cf.removed.shape == (n_rovers, len(pois)) and cf.added.shape == (n_rovers, 2, len(pois))
     for k, a in enumerate(zip(pois, values, radii, couplings, strict=True)):
         for i in range(n_rovers):
             without = [p for j, p in enumerate(state) if j != i]
-            assert cf.removed[i, k].item() == pytest.approx(ref.poi_score(without, *a, **kw), abs=1e-9)
+            assert cf.removed[i, k].item() == pytest.approx(
+                ref.poi_score(without, *a, **kw), abs=1e-9
+            )
             for n in (1, 2):
                 plus = state + [state[i]] * n
-                assert cf.added[i, n - 1, k].item() == pytest.approx(ref.poi_score(plus, *a, **kw), abs=1e-9)
+                assert cf.added[i, n - 1, k].item() == pytest.approx(
+                    ref.poi_score(plus, *a, **kw), abs=1e-9
+                )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -201,7 +220,9 @@ def test_permuting_rovers_permutes_d_and_dpp():
     torch.testing.assert_close(d_perm, d[..., perm])
     dpp = R.dpp_rewards(traj, *args, 4)
     torch.testing.assert_close(R.dpp_rewards(traj[..., perm, :], *args, 4), dpp[..., perm, :])
-    torch.testing.assert_close(R.episode_reward(traj[..., perm, :], *args), R.episode_reward(traj, *args))
+    torch.testing.assert_close(
+        R.episode_reward(traj[..., perm, :], *args), R.episode_reward(traj, *args)
+    )
 
 
 def test_adding_a_rover_never_lowers_g():
@@ -250,14 +271,22 @@ def test_radius_is_strict_and_min_dist_clamps():
     assert R.system_reward(_t([[2.999, 0.0]]), poi, 1.0, 3.0, 1).item() == pytest.approx(1 / 2.999)
     on_top = _t([[0.0, 0.0]])
     assert R.system_reward(on_top, poi, 2.0, 3.0, 1, min_dist=0.5).item() == pytest.approx(4.0)
-    assert R.system_reward(on_top, poi, 2.0, 3.0, 1, score="closest_sq", min_dist=0.5).item() == pytest.approx(8.0)
+    assert R.system_reward(
+        on_top, poi, 2.0, 3.0, 1, score="closest_sq", min_dist=0.5
+    ).item() == pytest.approx(8.0)
 
 
 # ---------------------------------------------------------------------------------------------
 # Bad input
 # ---------------------------------------------------------------------------------------------
 
-GOOD = dict(positions=_t([[1.0, 1.0], [2.0, 2.0]]), pois=_t([[1.0, 2.0]]), values=1.0, radius=3.0, coupling=1)
+GOOD = dict(
+    positions=_t([[1.0, 1.0], [2.0, 2.0]]),
+    pois=_t([[1.0, 2.0]]),
+    values=1.0,
+    radius=3.0,
+    coupling=1,
+)
 
 
 def _call(**change):
@@ -280,12 +309,20 @@ def _call(**change):
         ({"radius": 0.0}, "radius must be > 0"),
         ({"radius": -1.0}, "radius must be > 0"),
         ({"values": -1.0}, "values must be >= 0"),
-        ({"values": _t([1.0, 2.0, 3.0])}, "values must be a scalar or have a last dimension of P = 1"),
+        (
+            {"values": _t([1.0, 2.0, 3.0])},
+            "values must be a scalar or have a last dimension of P = 1",
+        ),
         ({"min_dist": 0.0}, "min_dist must be a finite number > 0"),
         ({"min_dist": -1.0}, "min_dist must be a finite number > 0"),
         ({"score": "mean"}, "score must be one of"),
-        ({"pois": torch.zeros(3, 1, 2, dtype=torch.float64), "positions": torch.zeros(2, 2, 2, dtype=torch.float64)},
-         "batch dimensions do not broadcast"),
+        (
+            {
+                "pois": torch.zeros(3, 1, 2, dtype=torch.float64),
+                "positions": torch.zeros(2, 2, 2, dtype=torch.float64),
+            },
+            "batch dimensions do not broadcast",
+        ),
     ],
 )
 def test_bad_input_names_the_argument(change, match):
@@ -304,3 +341,21 @@ def test_bad_trajectory_and_partners():
     for bad in (0, -1, 1.5, True):
         with pytest.raises(ValueError, match="max_partners must be an integer >= 1"):
             R.dpp_rewards(traj, *args, bad)
+
+
+@pytest.mark.parametrize("score", ["mean_closest", "closest_sq"])
+@pytest.mark.parametrize("spread", [4.0, 40.0])  # most POIs active / most POIs inactive
+def test_sparse_and_dense_kernels_agree(score, spread):
+    gen = torch.Generator().manual_seed(6)
+    traj, pois, values, radius, coupling = _random_world(gen, batch=(16,), n=7, p=9)
+    traj = traj * spread / 12
+    pois = pois * spread / 12
+    d = R.rover_poi_distances(traj[:, -1], pois)
+    args = (d, values, radius, coupling, 1.0, score)
+    active = (d < radius.unsqueeze(-1)).any(-1).float().mean().item()
+    assert (active > 0.5) == (spread == 4.0)  # each path is really taken
+    fast = R._counterfactual_scores(*args, removed=True, max_partners=6)
+    dense = R._counterfactual_dense(*args, removed=True, max_partners=6)
+    torch.testing.assert_close(fast.base, dense.base)
+    torch.testing.assert_close(fast.removed, dense.removed)
+    torch.testing.assert_close(fast.added.full(), dense.added.full())
