@@ -1,0 +1,76 @@
+"""The reward-model interface shared by every model, and its input checks.
+
+Shapes: A agents, n observations, m queries, D feature dimensions.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import torch
+from torch import Tensor
+
+
+class RewardModel(ABC):
+    """A batch of A independent models of the system reward, one per agent.
+
+    Attributes:
+        n_agents: A.
+        dim: D, the feature dimension.
+        has_uncertainty: whether ``predict``'s std is meaningful (GPs) or identically 0.
+        n_seen: observations ingested per agent so far.
+    """
+
+    has_uncertainty: bool = True
+
+    def __init__(self, n_agents: int, dim: int) -> None:
+        if isinstance(n_agents, bool) or not isinstance(n_agents, int) or n_agents < 1:
+            raise ValueError(f"n_agents must be an integer >= 1, got {n_agents!r}")
+        if isinstance(dim, bool) or not isinstance(dim, int) or dim < 1:
+            raise ValueError(f"dim must be an integer >= 1, got {dim!r}")
+        self.n_agents, self.dim = n_agents, dim
+        self.n_seen = 0
+
+    @abstractmethod
+    def observe(self, x: Tensor, y: Tensor) -> None:
+        """Ingest observations. x: ``[A, n, D]`` features; y: ``[A, n]`` broadcast rewards."""
+
+    @abstractmethod
+    def fit(self) -> None:
+        """(Re)learn hyperparameters from the data held."""
+
+    @abstractmethod
+    def predict(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """Posterior mean and std of the reward. x: ``[A, m, D]`` -> ``([A, m], [A, m])``."""
+
+    def stats(self) -> dict[str, float]:
+        """Scalars worth logging (observations held, mean lengthscale, noise, ...)."""
+        return {"n_seen": float(self.n_seen)}
+
+    # -- checks -------------------------------------------------------------------------------
+
+    def _check_x(self, x: Tensor, name: str = "x") -> Tensor:
+        if not isinstance(x, Tensor):
+            x = torch.as_tensor(x)
+        if x.ndim != 3 or x.shape[0] != self.n_agents or x.shape[2] != self.dim:
+            raise ValueError(
+                f"{name} must have shape [A, n, D] = [{self.n_agents}, n, {self.dim}], "
+                f"got {tuple(x.shape)}"
+            )
+        if not bool(torch.isfinite(x).all()):
+            raise ValueError(f"{name} must be finite (no NaN or inf)")
+        return x
+
+    def _check_xy(self, x: Tensor, y: Tensor) -> tuple[Tensor, Tensor]:
+        x = self._check_x(x)
+        if not isinstance(y, Tensor):
+            y = torch.as_tensor(y)
+        if y.shape != x.shape[:2]:
+            raise ValueError(
+                f"y must have shape [A, n] = {tuple(x.shape[:2])}, got {tuple(y.shape)}"
+            )
+        if not bool(torch.isfinite(y).all()):
+            raise ValueError(
+                "y must be finite (no NaN or inf): the reward model refuses non-finite targets"
+            )
+        return x, y

@@ -1,0 +1,239 @@
+"""Exact GP reward model: a batched GPyTorch ``ExactGP`` over a bounded memory, with a cached
+Cholesky factor.
+
+Why not the straightforward GPyTorch path: for 10 agents with 2000 points each, the library's
+first posterior costs ~3 s, ``get_fantasy_model`` ~3.4 s for one new point, and above 800 points its
+default solver (CG) inflates small variances (``shared/notes/gp-reward-models.md``). Here:
+
+* **Bounded memory** (``capacity`` points per agent) with a configurable policy: ``window`` keeps
+  the latest points (tracks a reward that drifts as policies learn), ``reservoir`` keeps a uniform
+  sample of everything seen (Vitter's algorithm R, vectorised per agent).
+* **One factorisation per batch of observations**, not per observation: ``observe`` only writes
+  into the memory; the first ``predict`` afterwards factorises ``K + sigma^2 I`` once (float64,
+  jitter escalation) and caches ``L`` and ``alpha``; every later prediction is
+  ``O(m capacity^2)``.
+* **Hyperparameters refit on a schedule** (``fit()``, or every ``refit_every`` observe calls) by
+  Adam on the exact marginal likelihood with a dense Cholesky, on at most ``fit_points`` of the
+  held points.
+
+The posterior is the textbook one for the held data and is tested against both a closed form and
+the GPyTorch model's own (slow) posterior.
+
+Shapes: A agents, n observations, m queries, D features, W = capacity.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gpytorch
+import torch
+from torch import Tensor
+
+from egr_gp.models import gp as gpu
+from egr_gp.models.base import RewardModel
+
+POLICIES = ("window", "reservoir")
+
+
+@dataclass
+class ExactGPConfig:
+    """Configuration of :class:`ExactGPRewardModel` (also the Hydra ``model=exact`` schema).
+
+    Attributes:
+        kernel: ``rbf`` (the paper's squared exponential), ``matern52`` or ``rq``.
+        capacity: points held per agent (W).
+        policy: ``window`` (latest W) or ``reservoir`` (uniform sample of all seen).
+        reward_scale: divide targets by this; None estimates it (RMS of the held rewards) at
+            every ``fit()``; before the first fit with non-zero data it is 1.
+        lengthscale_init, outputscale_init, noise_init: initial hyperparameters in unit reward
+            scale (features are in [0, 1]); ``outputscale_init = 1`` puts the prior std at the
+            reward scale.
+        noise_floor: lower bound of the noise variance (unit scale), against NotPSD.
+        fit_steps, fit_lr: Adam iterations and learning rate of ``fit()``.
+        fit_points: at most this many held points (a random subset) enter the likelihood.
+        refit_every: refit automatically every this many ``observe`` calls (0: only on ``fit()``).
+        query_chunk: queries per block in ``predict`` (bounds memory to A x W x chunk).
+        seed: seeds the reservoir and fit-subset draws.
+    """
+
+    kernel: str = "rbf"
+    capacity: int = 1000
+    policy: str = "window"
+    reward_scale: float | None = None
+    lengthscale_init: float = 0.2
+    outputscale_init: float = 1.0
+    noise_init: float = 0.01
+    noise_floor: float = 1e-4
+    fit_steps: int = 50
+    fit_lr: float = 0.05
+    fit_points: int = 500
+    refit_every: int = 0
+    query_chunk: int = 4096
+    seed: int = 0
+
+
+def validate_exact_config(cfg: ExactGPConfig) -> None:
+    if cfg.kernel not in gpu.KERNELS:
+        raise ValueError(f"model.kernel must be one of {gpu.KERNELS}, got {cfg.kernel!r}")
+    if cfg.policy not in POLICIES:
+        raise ValueError(f"model.policy must be one of {POLICIES}, got {cfg.policy!r}")
+    for name in ("capacity", "fit_points", "query_chunk"):
+        if getattr(cfg, name) < 1:
+            raise ValueError(f"model.{name} must be >= 1, got {getattr(cfg, name)!r}")
+    for name in ("fit_steps", "refit_every"):
+        if getattr(cfg, name) < 0:
+            raise ValueError(f"model.{name} must be >= 0, got {getattr(cfg, name)!r}")
+    for name in ("lengthscale_init", "outputscale_init", "noise_init", "noise_floor", "fit_lr"):
+        if not getattr(cfg, name) > 0:
+            raise ValueError(f"model.{name} must be > 0, got {getattr(cfg, name)!r}")
+    if cfg.reward_scale is not None and not cfg.reward_scale > 0:
+        raise ValueError(f"model.reward_scale must be > 0 or null, got {cfg.reward_scale!r}")
+
+
+class ExactGPRewardModel(RewardModel):
+    """A batch of A exact GPs over bounded memories (see the module docstring).
+
+    Args:
+        n_agents: A.
+        dim: D, the feature dimension (features in [0, 1]).
+        config: :class:`ExactGPConfig`.
+    """
+
+    def __init__(self, n_agents: int, dim: int, config: ExactGPConfig | None = None) -> None:
+        super().__init__(n_agents, dim)
+        self.config = cfg = config or ExactGPConfig()
+        validate_exact_config(cfg)
+        self.gp = gpu.make_gp(
+            cfg.kernel,
+            n_agents,
+            dim,
+            noise_floor=cfg.noise_floor,
+            noise_init=cfg.noise_init,
+            outputscale_init=cfg.outputscale_init,
+            lengthscale_init=cfg.lengthscale_init,
+        )
+        self.x = torch.zeros(n_agents, 0, dim, dtype=torch.float64)
+        self.y = torch.zeros(n_agents, 0, dtype=torch.float64)
+        self.y_scale = float(cfg.reward_scale or 1.0)
+        self.generator = torch.Generator().manual_seed(cfg.seed)
+        self._cache: tuple[Tensor, Tensor] | None = None
+        self._observe_calls = 0
+
+    @property
+    def n_held(self) -> int:
+        return self.x.shape[1]
+
+    # -- data ---------------------------------------------------------------------------------
+
+    def observe(self, x: Tensor, y: Tensor) -> None:
+        x, y = self._check_xy(x, y)
+        x, y = x.to(torch.float64), y.to(torch.float64)
+        cap = self.config.capacity
+        if self.config.policy == "window":
+            self.x = torch.cat([self.x, x], dim=1)[:, -cap:]
+            self.y = torch.cat([self.y, y], dim=1)[:, -cap:]
+        else:
+            self._reservoir_insert(x, y)
+        self.n_seen += x.shape[1]
+        self._cache = None
+        self._observe_calls += 1
+        if self.config.refit_every and self._observe_calls % self.config.refit_every == 0:
+            self.fit()
+
+    def _reservoir_insert(self, x: Tensor, y: Tensor) -> None:
+        """Vitter's algorithm R for a batch: point t (0-based over all seen) replaces a uniform
+        slot with probability W / (t + 1); when two points of one batch pick the same slot the
+        later one wins, as in the sequential algorithm."""
+        cap, held, n = self.config.capacity, self.n_held, x.shape[1]
+        free = min(cap - held, n)
+        if free > 0:
+            self.x = torch.cat([self.x, x[:, :free]], dim=1)
+            self.y = torch.cat([self.y, y[:, :free]], dim=1)
+            x, y, n = x[:, free:], y[:, free:], n - free
+        if n == 0:
+            return
+        t = self.n_seen + free + torch.arange(n, dtype=torch.float64)  # global index of each point
+        u = torch.rand(self.n_agents, n, generator=self.generator, dtype=torch.float64)
+        slot = (u * (t + 1)).long()  # uniform in [0, t]
+        accepted = slot < cap
+        point = torch.arange(n).expand(self.n_agents, n)
+        winner = torch.full((self.n_agents, cap), -1, dtype=torch.long)
+        winner.scatter_reduce_(1, slot.clamp(max=cap - 1), torch.where(accepted, point, -1), "amax")
+        replace = winner >= 0
+        src = winner.clamp(min=0)
+        self.x = torch.where(
+            replace.unsqueeze(-1), x.gather(1, src.unsqueeze(-1).expand(-1, -1, self.dim)), self.x
+        )
+        self.y = torch.where(replace, y.gather(1, src), self.y)
+
+    # -- hyperparameters ------------------------------------------------------------------------
+
+    def fit(self) -> None:
+        if self.n_held == 0:
+            return
+        cfg = self.config
+        if cfg.reward_scale is None:
+            rms = float(self.y.square().mean().sqrt())
+            if rms > 0:
+                self.y_scale = rms
+        x, y = self.x, self.y / self.y_scale
+        if self.n_held > cfg.fit_points:
+            idx = torch.randperm(self.n_held, generator=self.generator)[: cfg.fit_points]
+            x, y = x[:, idx], y[:, idx]
+        if cfg.fit_steps:
+            gpu.fit_exact_mll(self.gp, x, y, steps=cfg.fit_steps, lr=cfg.fit_lr)
+        self._cache = None
+
+    # -- posterior ----------------------------------------------------------------------------
+
+    @torch.no_grad()
+    def _factor(self) -> tuple[Tensor, Tensor]:
+        if self._cache is None:
+            k = gpu.kernel_matrix(self.gp, self.x, self.x)
+            k.diagonal(dim1=-2, dim2=-1).add_(gpu.noise(self.gp)[:, None])
+            lower = gpu.robust_cholesky(k)
+            alpha = torch.cholesky_solve((self.y / self.y_scale).unsqueeze(-1), lower).squeeze(-1)
+            self._cache = (lower, alpha)
+        return self._cache
+
+    @torch.no_grad()
+    def predict(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        x = self._check_x(x).to(torch.float64)
+        prior_var = gpu.outputscale(self.gp)[:, None]  # [A, 1]
+        if self.n_held == 0:
+            mean = torch.zeros(x.shape[:2], dtype=torch.float64)
+            return mean, (prior_var.sqrt() * self.y_scale).expand_as(mean).clone()
+        lower, alpha = self._factor()
+        means, stds = [], []
+        for chunk in x.split(self.config.query_chunk, dim=1):
+            k_star = gpu.kernel_matrix(self.gp, chunk, self.x)  # [A, c, W]
+            means.append(k_star @ alpha.unsqueeze(-1))
+            v = torch.linalg.solve_triangular(lower, k_star.transpose(-1, -2), upper=False)
+            var = (prior_var - v.square().sum(-2)).clamp_min(0.0)
+            stds.append(var.sqrt())
+        mean = torch.cat(means, dim=1).squeeze(-1) * self.y_scale
+        return mean, torch.cat(stds, dim=1) * self.y_scale
+
+    def gpytorch_posterior(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """The same posterior through GPyTorch's own ``ExactGP`` prediction (slow; a reference).
+
+        Uses Cholesky (not CG) whatever the size, so it is the exact posterior.
+        """
+        x = self._check_x(x).to(torch.float64)
+        self.gp.set_train_data(self.x, self.y / self.y_scale, strict=False)
+        self.gp.eval()
+        with torch.no_grad(), gpytorch.settings.max_cholesky_size(10**9):
+            f = self.gp(x)
+            return f.mean * self.y_scale, f.variance.clamp_min(0).sqrt() * self.y_scale
+
+    def stats(self) -> dict[str, float]:
+        ls = self.gp.covar_module.base_kernel.lengthscale
+        return {
+            "n_seen": float(self.n_seen),
+            "n_held": float(self.n_held),
+            "lengthscale_mean": float(ls.mean()),
+            "noise_mean": float(gpu.noise(self.gp).mean()) * self.y_scale**2,
+            "outputscale_mean": float(gpu.outputscale(self.gp).mean()) * self.y_scale**2,
+            "reward_scale": self.y_scale,
+        }

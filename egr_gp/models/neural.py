@@ -1,0 +1,99 @@
+"""The paper's neural-network baseline: an MLP per agent trained online towards the broadcast G.
+
+Each ``observe`` takes ``steps_per_observe`` Adam steps on the squared error of minibatches of the
+new observations, which is eq. 3's ``G_hat <- (1 - alpha) G_hat + alpha G`` in gradient form (the
+learning rate plays alpha). The A agents' networks are one stacked ensemble (weights
+``[A, in, out]``, one batched matmul per layer). Mean only: ``predict`` returns std = 0.
+
+Shapes: A agents, n observations, m queries, D features, H hidden units.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor, nn
+
+from egr_gp.models.base import RewardModel
+
+
+@dataclass
+class NeuralConfig:
+    """Configuration of :class:`NeuralRewardModel` (also the Hydra ``model=nn`` schema)."""
+
+    hidden: int = 32
+    layers: int = 2
+    lr: float = 1e-3
+    steps_per_observe: int = 4
+    batch_size: int = 256
+    seed: int = 0
+
+
+class StackedMLP(nn.Module):
+    """A independent MLPs ``D -> H -> ... -> 1`` with tanh, evaluated with one bmm per layer.
+
+    Args:
+        n_agents: A; sizes: layer widths ``[D, H, ..., 1]``.
+    """
+
+    def __init__(self, n_agents: int, sizes: list[int], generator: torch.Generator) -> None:
+        super().__init__()
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True):
+            bound = 1 / math.sqrt(fan_in)
+            w = (torch.rand(n_agents, fan_in, fan_out, generator=generator) * 2 - 1) * bound
+            self.weights.append(nn.Parameter(w))
+            self.biases.append(nn.Parameter(torch.zeros(n_agents, 1, fan_out)))
+
+    def forward(self, x: Tensor) -> Tensor:
+        """x: ``[A, n, D]`` -> ``[A, n]``."""
+        h = x
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            h = torch.baddbmm(b, h, w)
+            if i < last:
+                h = torch.tanh(h)
+        return h.squeeze(-1)
+
+
+class NeuralRewardModel(RewardModel):
+    """The neural approximation baseline (mean only; see the module docstring)."""
+
+    has_uncertainty = False
+
+    def __init__(self, n_agents: int, dim: int, config: NeuralConfig | None = None) -> None:
+        super().__init__(n_agents, dim)
+        self.config = cfg = config or NeuralConfig()
+        if cfg.hidden < 1 or cfg.layers < 1 or cfg.batch_size < 1 or cfg.steps_per_observe < 0:
+            raise ValueError(
+                "model.hidden, model.layers, model.batch_size must be >= 1, steps >= 0"
+            )
+        if not cfg.lr > 0:
+            raise ValueError(f"model.lr must be > 0, got {cfg.lr!r}")
+        self.generator = torch.Generator().manual_seed(cfg.seed)
+        self.net = StackedMLP(n_agents, [dim] + [cfg.hidden] * cfg.layers + [1], self.generator)
+        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=cfg.lr)
+
+    def observe(self, x: Tensor, y: Tensor) -> None:
+        x, y = self._check_xy(x, y)
+        x, y = x.float(), y.float()
+        n = x.shape[1]
+        for _ in range(self.config.steps_per_observe):
+            idx = torch.randint(0, n, (min(self.config.batch_size, n),), generator=self.generator)
+            loss = (self.net(x[:, idx]) - y[:, idx]).square().mean(-1).sum()
+            self.optimizer.zero_grad()
+            loss.backward()
+            self.optimizer.step()
+        self.n_seen += n
+
+    def fit(self) -> None:
+        """Nothing to refit: the network learns online in ``observe``."""
+
+    @torch.no_grad()
+    def predict(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        x = self._check_x(x).float()
+        mean = self.net(x)
+        return mean, torch.zeros_like(mean)

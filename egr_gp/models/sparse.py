@@ -1,0 +1,183 @@
+"""Sparse GP reward model: fixed inducing points and running sufficient statistics.
+
+For inducing inputs ``Z`` (M points, a scrambled Sobol set in the feature cube [0, 1]^D, the same
+for every agent and frozen) the DTC/VFE posterior needs only ``S = sum_x c(x) c(x)^T`` and
+``r = sum_x c(x) y`` over all observations, with ``c(x) = k(Z, x) / outputscale``. So ``observe``
+costs ``O(M^2)`` per point and the memory is ``O(M^2)`` whatever was seen; each prediction costs
+two ``M x M`` Cholesky factors (cached between observations) and ``O(M^2)`` per query. With the
+inducing points at the data, the posterior is the exact GP's (tested).
+
+Hyperparameters are refit (``fit()``, or every ``refit_every`` observe calls) on a bounded
+reservoir sample of the observations (``fit_capacity`` points per agent, exact marginal
+likelihood); since the statistics depend on the lengthscales, they are then rebuilt from that
+reservoir, each point weighted by ``n_seen / n_held`` so that the posterior keeps the confidence
+of everything seen. Between refits the statistics are exact for all data. (gpytorch's own SGPR has
+no online update, issue #784, and adds a diagonal correction to the predictive variance.)
+
+Shapes: A agents, n observations, m queries, D features, M inducing points.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from egr_gp.models import gp as gpu
+from egr_gp.models.base import RewardModel
+from egr_gp.models.exact import ExactGPConfig, ExactGPRewardModel
+
+
+@dataclass
+class SparseGPConfig:
+    """Configuration of :class:`SparseGPRewardModel` (also the Hydra ``model=sparse`` schema).
+
+    Attributes:
+        n_inducing: M, inducing points per agent (64 suits D <= 4, 128-256 D = 6-8).
+        fit_capacity: reservoir points per agent kept for hyperparameter refits.
+        other fields: as in :class:`~egr_gp.models.exact.ExactGPConfig`.
+    """
+
+    kernel: str = "rbf"
+    n_inducing: int = 128
+    fit_capacity: int = 1000
+    reward_scale: float | None = None
+    lengthscale_init: float = 0.2
+    outputscale_init: float = 1.0
+    noise_init: float = 0.01
+    noise_floor: float = 1e-4
+    fit_steps: int = 50
+    fit_lr: float = 0.05
+    fit_points: int = 500
+    refit_every: int = 0
+    query_chunk: int = 16384
+    seed: int = 0
+
+
+class SparseGPRewardModel(RewardModel):
+    """A batch of A sparse GPs with streaming sufficient statistics (see the module docstring).
+
+    Args:
+        n_agents: A; dim: D; config: :class:`SparseGPConfig`.
+        inducing: optional ``[M, D]`` or ``[A, M, D]`` inducing inputs replacing the Sobol set.
+    """
+
+    def __init__(
+        self,
+        n_agents: int,
+        dim: int,
+        config: SparseGPConfig | None = None,
+        *,
+        inducing: Tensor | None = None,
+    ) -> None:
+        super().__init__(n_agents, dim)
+        self.config = cfg = config or SparseGPConfig()
+        if cfg.n_inducing < 1:
+            raise ValueError(f"model.n_inducing must be >= 1, got {cfg.n_inducing!r}")
+        if cfg.fit_capacity < 1:
+            raise ValueError(f"model.fit_capacity must be >= 1, got {cfg.fit_capacity!r}")
+        # The reservoir and the hyperparameters live in an exact model over the reservoir.
+        self.memory = ExactGPRewardModel(
+            n_agents,
+            dim,
+            ExactGPConfig(
+                kernel=cfg.kernel,
+                capacity=cfg.fit_capacity,
+                policy="reservoir",
+                reward_scale=cfg.reward_scale,
+                lengthscale_init=cfg.lengthscale_init,
+                outputscale_init=cfg.outputscale_init,
+                noise_init=cfg.noise_init,
+                noise_floor=cfg.noise_floor,
+                fit_steps=cfg.fit_steps,
+                fit_lr=cfg.fit_lr,
+                fit_points=cfg.fit_points,
+                seed=cfg.seed,
+            ),
+        )
+        self.gp = self.memory.gp
+        if inducing is None:
+            sobol = torch.quasirandom.SobolEngine(dim, scramble=True, seed=cfg.seed)
+            inducing = sobol.draw(cfg.n_inducing, dtype=torch.float64)
+        inducing = torch.as_tensor(inducing, dtype=torch.float64)
+        if inducing.ndim == 2:
+            inducing = inducing.expand(n_agents, *inducing.shape)
+        if inducing.shape[0] != n_agents or inducing.shape[2] != dim:
+            raise ValueError(
+                f"inducing must have shape [M, D] or [A, M, D], got {tuple(inducing.shape)}"
+            )
+        self.inducing = inducing.contiguous()
+        m = self.inducing.shape[1]
+        self.S = torch.zeros(n_agents, m, m, dtype=torch.float64)
+        self.r = torch.zeros(n_agents, m, dtype=torch.float64)
+        self._cache: tuple[Tensor, Tensor, Tensor] | None = None
+        self._observe_calls = 0
+
+    @property
+    def y_scale(self) -> float:
+        return self.memory.y_scale
+
+    def _corr(self, x: Tensor) -> Tensor:
+        """``[A, M, n]`` unit-outputscale kernel between inducing points and x."""
+        return self.gp.covar_module.base_kernel(self.inducing, x).to_dense()
+
+    @torch.no_grad()
+    def observe(self, x: Tensor, y: Tensor) -> None:
+        x, y = self._check_xy(x, y)
+        x, y = x.to(torch.float64), y.to(torch.float64)
+        c = self._corr(x)
+        self.S.baddbmm_(c, c.transpose(-1, -2))
+        self.r.add_((c @ y.unsqueeze(-1)).squeeze(-1))
+        self.memory.observe(x, y)
+        self.n_seen += x.shape[1]
+        self._cache = None
+        self._observe_calls += 1
+        if self.config.refit_every and self._observe_calls % self.config.refit_every == 0:
+            self.fit()
+
+    def fit(self) -> None:
+        if self.memory.n_held == 0:
+            return
+        self.memory.fit()
+        with torch.no_grad():
+            weight = self.n_seen / self.memory.n_held
+            c = self._corr(self.memory.x)
+            self.S = weight * (c @ c.transpose(-1, -2))
+            self.r = weight * (c @ self.memory.y.unsqueeze(-1)).squeeze(-1)
+        self._cache = None
+
+    @torch.no_grad()
+    def _factors(self) -> tuple[Tensor, Tensor, Tensor]:
+        if self._cache is None:
+            ys2 = self.y_scale**2
+            s2 = gpu.outputscale(self.gp) * ys2  # [A]
+            sigma2 = gpu.noise(self.gp) * ys2
+            cmm = self._corr(self.inducing)
+            l_mm = gpu.robust_cholesky(cmm)
+            q = cmm + (s2 / sigma2)[:, None, None] * self.S
+            l_q = gpu.robust_cholesky(q)
+            # mean(x) = (s2 / sigma2) c(x)^T Q^-1 r, precomputed as a weight vector
+            w = torch.cholesky_solve(self.r.unsqueeze(-1), l_q).squeeze(-1) * (s2 / sigma2)[:, None]
+            self._cache = (l_mm, l_q, w)
+        return self._cache
+
+    @torch.no_grad()
+    def predict(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        x = self._check_x(x).to(torch.float64)
+        s2 = (gpu.outputscale(self.gp) * self.y_scale**2)[:, None]
+        l_mm, l_q, w = self._factors()
+        means, stds = [], []
+        for chunk in x.split(self.config.query_chunk, dim=1):
+            c = self._corr(chunk)  # [A, M, c]
+            means.append((w.unsqueeze(-2) @ c).squeeze(-2))
+            v1 = torch.linalg.solve_triangular(l_mm, c, upper=False)
+            v2 = torch.linalg.solve_triangular(l_q, c, upper=False)
+            ratio = (1 - v1.square().sum(-2) + v2.square().sum(-2)).clamp_min(0.0)
+            stds.append((s2 * ratio).sqrt())
+        return torch.cat(means, dim=1), torch.cat(stds, dim=1)
+
+    def stats(self) -> dict[str, float]:
+        out = self.memory.stats()
+        out.update(n_seen=float(self.n_seen), n_inducing=float(self.inducing.shape[1]))
+        return out
