@@ -3,7 +3,8 @@
 One iteration (the paper's uniform scale: A = 10 agents, B = 32 episodes, T = 50 steps): ingest
 B x T = 1600 new points per agent, then posterior mean and std at the B x T x (N_A + 1) = 17,600
 counterfactual inputs per agent (z_{-i} and z_{+n}, n = 1 .. 9, for every step of every episode).
-Timed after 10^3, 10^4, 10^5 and 10^6 observations seen per agent, for feature dimension 3
+Timed (median of 3 iterations for the sparse and neural models, whose iterations take tens of
+milliseconds) after 10^3, 10^4, 10^5 and 10^6 observations seen per agent, for feature dimension 3
 (``position_count``) and 8 (``sensors``), for the exact GP (window of 1000), the sparse GP (128
 inducing points) and the neural baseline.
 
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import time
 
 import torch
@@ -98,12 +100,15 @@ def main() -> None:
                     chunk = min(100_000, size - NEW - seen)
                     model.observe(*batch(gen, chunk, dim))
                     seen += chunk
+                # median of 3 iterations for the cheap models (tens of ms: noise-prone)
+                reps = 1 if name == "exact" else 3
+                times = [iteration(model, gen, dim) for _ in range(reps)]
+                out[f"{name}_D{dim}_s_at_{size:.0e}"] = round(statistics.median(times), 4)
+                seen += NEW * reps
                 if size == sizes[0]:  # hyperparameters as after a scheduled refit (timed apart)
                     t0 = time.perf_counter()
                     model.fit()
                     out[f"{name}_D{dim}_fit_s"] = round(time.perf_counter() - t0, 3)
-                out[f"{name}_D{dim}_s_at_{size:.0e}"] = round(iteration(model, gen, dim), 4)
-                seen += NEW
             first_big = out[f"{name}_D{dim}_s_at_1e+04"]
             last = out[f"{name}_D{dim}_s_at_{sizes[-1]:.0e}"]
             out[f"{name}_D{dim}_ratio_last_over_1e4"] = round(last / first_big, 3)
