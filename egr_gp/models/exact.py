@@ -37,13 +37,11 @@ POLICIES = ("window", "reservoir")
 
 
 @dataclass
-class ExactGPConfig:
-    """Configuration of :class:`ExactGPRewardModel` (also the Hydra ``model=exact`` schema).
+class GPHyperConfig:
+    """Kernel, likelihood and fitting settings shared by the exact and the sparse GP.
 
     Attributes:
         kernel: ``rbf`` (the paper's squared exponential), ``matern52`` or ``rq``.
-        capacity: points held per agent (W).
-        policy: ``window`` (latest W) or ``reservoir`` (uniform sample of all seen).
         reward_scale: divide targets by this; None estimates it (RMS of the held rewards) at
             every ``fit()``; before the first fit with non-zero data it is 1.
         lengthscale_init, outputscale_init, noise_init: initial hyperparameters in unit reward
@@ -53,13 +51,10 @@ class ExactGPConfig:
         fit_steps, fit_lr: Adam iterations and learning rate of ``fit()``.
         fit_points: at most this many held points (a random subset) enter the likelihood.
         refit_every: refit automatically every this many ``observe`` calls (0: only on ``fit()``).
-        query_chunk: queries per block in ``predict`` (bounds memory to A x W x chunk).
         seed: seeds the reservoir and fit-subset draws.
     """
 
     kernel: str = "rbf"
-    capacity: int = 1000
-    policy: str = "window"
     reward_scale: float | None = None
     lengthscale_init: float = 0.2
     outputscale_init: float = 1.0
@@ -69,8 +64,23 @@ class ExactGPConfig:
     fit_lr: float = 0.05
     fit_points: int = 500
     refit_every: int = 0
-    query_chunk: int = 4096
     seed: int = 0
+
+
+@dataclass
+class ExactGPConfig(GPHyperConfig):
+    """Configuration of :class:`ExactGPRewardModel` (also the Hydra ``model=exact`` schema).
+
+    Attributes:
+        capacity: points held per agent (W).
+        policy: ``window`` (latest W) or ``reservoir`` (uniform sample of all seen).
+        query_chunk: queries per block in ``predict`` (bounds memory to A x W x chunk).
+        the rest: see :class:`GPHyperConfig`.
+    """
+
+    capacity: int = 1000
+    policy: str = "window"
+    query_chunk: int = 4096
 
 
 def validate_exact_config(cfg: ExactGPConfig) -> None:

@@ -19,40 +19,30 @@ Shapes: A agents, n observations, m queries, D features, M inducing points.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import torch
 from torch import Tensor
 
 from egr_gp.models import gp as gpu
 from egr_gp.models.base import RewardModel
-from egr_gp.models.exact import ExactGPConfig, ExactGPRewardModel
+from egr_gp.models.exact import ExactGPConfig, ExactGPRewardModel, GPHyperConfig
 
 
 @dataclass
-class SparseGPConfig:
+class SparseGPConfig(GPHyperConfig):
     """Configuration of :class:`SparseGPRewardModel` (also the Hydra ``model=sparse`` schema).
 
     Attributes:
         n_inducing: M, inducing points per agent (64 suits D <= 4, 128-256 D = 6-8).
         fit_capacity: reservoir points per agent kept for hyperparameter refits.
-        other fields: as in :class:`~egr_gp.models.exact.ExactGPConfig`.
+        query_chunk: queries per block in ``predict``.
+        the rest: see :class:`~egr_gp.models.exact.GPHyperConfig`.
     """
 
-    kernel: str = "rbf"
     n_inducing: int = 128
     fit_capacity: int = 1000
-    reward_scale: float | None = None
-    lengthscale_init: float = 0.2
-    outputscale_init: float = 1.0
-    noise_init: float = 0.01
-    noise_floor: float = 1e-4
-    fit_steps: int = 50
-    fit_lr: float = 0.05
-    fit_points: int = 500
-    refit_every: int = 0
     query_chunk: int = 16384
-    seed: int = 0
 
 
 class SparseGPRewardModel(RewardModel):
@@ -82,18 +72,12 @@ class SparseGPRewardModel(RewardModel):
             n_agents,
             dim,
             ExactGPConfig(
-                kernel=cfg.kernel,
+                **{
+                    **{f.name: getattr(cfg, f.name) for f in fields(GPHyperConfig)},
+                    "refit_every": 0,  # the sparse model schedules its own refits
+                },
                 capacity=cfg.fit_capacity,
                 policy="reservoir",
-                reward_scale=cfg.reward_scale,
-                lengthscale_init=cfg.lengthscale_init,
-                outputscale_init=cfg.outputscale_init,
-                noise_init=cfg.noise_init,
-                noise_floor=cfg.noise_floor,
-                fit_steps=cfg.fit_steps,
-                fit_lr=cfg.fit_lr,
-                fit_points=cfg.fit_points,
-                seed=cfg.seed,
             ),
         )
         self.gp = self.memory.gp
