@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 # torch is pinned to the local CPU wheel; letting pip choose torch pulls a multi-GB CUDA build.
 PIP    := $(BIN)/python -m pip install --quiet --disable-pip-version-check -c constraints.txt
 
-.PHONY: install test demo lint bench clean
+.PHONY: install test demo rollout lint bench clean
 
 install: $(STAMP)
 
@@ -20,7 +20,13 @@ $(STAMP): pyproject.toml constraints.txt
 test: install
 	$(BIN)/python -m pytest
 
+# EGR (sparse GP) on a small uniform world (conf/experiment/demo.yaml), about a minute or two;
+# writes metrics.csv, learning_curve.png and trajectory.png into outputs/demo.
 demo: install
+	$(BIN)/egr-train experiment=demo hydra.run.dir=outputs/demo
+	@echo "demo outputs: outputs/demo (metrics.csv, learning_curve.png, trajectory.png)"
+
+rollout: install  # the random-rover rollout of the domain alone
 	$(BIN)/egr-demo
 
 lint: install
@@ -28,6 +34,7 @@ lint: install
 
 bench: install
 	$(BIN)/python benchmarks/env_throughput.py
+	$(BIN)/python benchmarks/train_throughput.py
 
 clean:
 	rm -rf $(VENV) demo_out outputs multirun .pytest_cache .ruff_cache .hypothesis

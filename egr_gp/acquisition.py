@@ -77,6 +77,8 @@ class OptimisticUCB(AnalyticAcquisitionFunction):
         alpha: optimism (>= 0; 0 is the plain posterior mean).
         std_transform: ``clip`` or ``normalize``; std_range: ``(lo, hi)``.
         prior_std: ``[A, 1]`` prior std, for ``normalize``.
+        std_unit: the std is transformed in these units (``transform(std / u) * u``); 1 keeps the
+            paper's absolute clip range.
     """
 
     def __init__(
@@ -86,6 +88,7 @@ class OptimisticUCB(AnalyticAcquisitionFunction):
         std_transform: str = "clip",
         std_range: tuple[float, float] = (0.4, 1.2),
         prior_std: Tensor | None = None,
+        std_unit: float = 1.0,
     ) -> None:
         super().__init__(model=model)
         if not alpha >= 0:
@@ -96,6 +99,7 @@ class OptimisticUCB(AnalyticAcquisitionFunction):
             tuple(std_range),
         )
         self.prior_std = prior_std
+        self.std_unit = float(std_unit)
         transform_std(torch.zeros(1), std_transform, *self.std_range, 1.0)  # validates the kind
 
     def mean_and_std(self, X: Tensor) -> tuple[Tensor, Tensor]:
@@ -104,8 +108,10 @@ class OptimisticUCB(AnalyticAcquisitionFunction):
         return mean.squeeze(-1), sigma.squeeze(-1)
 
     def optimistic(self, mean: Tensor, std: Tensor) -> Tensor:
-        return mean + self.alpha * transform_std(
-            std, self.std_transform, *self.std_range, self.prior_std
+        u = self.std_unit
+        prior = None if self.prior_std is None else self.prior_std / u
+        return mean + self.alpha * u * transform_std(
+            std / u, self.std_transform, *self.std_range, prior
         )
 
     @t_batch_mode_transform(expected_q=1)

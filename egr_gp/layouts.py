@@ -241,6 +241,12 @@ def validate_layout_config(cfg: Any, *, n_rovers: int, world: tuple[float, float
 def load_layout_file(path: str | Path) -> dict[str, Any]:
     """Read a layout file (``.yaml``/``.yml`` or ``.json``) into a dict, with clear errors."""
     path = Path(path)
+    if not path.is_file() and not path.is_absolute():
+        # the shipped layouts (conf/layout_files, packaged as egr_gp.conf) work from any directory
+        import importlib.resources
+
+        shipped = Path(str(importlib.resources.files("egr_gp.conf").joinpath(str(path))))
+        path = shipped if shipped.is_file() else path
     if not path.is_file():
         raise ValueError(f"layout.path: no such file: {path}")
     text = path.read_text()

@@ -85,3 +85,29 @@ def save_world_png(path: str | Path, *args, **kwargs) -> Path:
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def save_learning_curve(path: str | Path, rows: list[dict], *, title: str | None = None) -> Path:
+    """Mean episode objective (with a +-1 std band over the batch) per iteration, as PNG.
+
+    Args:
+        rows: the trainer's metric rows (``iteration``, ``objective_mean``, ``objective_std``).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(6, 3.8), dpi=110)
+    if rows:
+        it = [r["iteration"] for r in rows]
+        mean = torch.tensor([r["objective_mean"] for r in rows])
+        std = torch.tensor([r["objective_std"] for r in rows])
+        ax.plot(it, mean, color="tab:blue", lw=1.5, label="mean over the batch")
+        ax.fill_between(it, mean - std, mean + std, color="tab:blue", alpha=0.2, label="+-1 std")
+        ax.legend(fontsize=8)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("episode objective G")
+    if title:
+        ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path

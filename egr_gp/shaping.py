@@ -41,6 +41,10 @@ class ShapingConfig:
         threshold: Algorithm 1's break when ``sigma(n) < threshold`` (raw std, reward units);
             the paper gives no value, 0 never breaks.
         max_partners: the largest n; None means N_A - 1 as in the paper.
+        std_units: ``absolute`` (the paper: the clip range is in reward units) or
+            ``reward_scale`` (the range is in units of the model's reward scale, the RMS of the
+            rewards it holds, so that the floor ``alpha * lo`` stays proportionate when rewards
+            are small).
     """
 
     alpha: float = 1.0
@@ -48,6 +52,7 @@ class ShapingConfig:
     std_range: list[float] = field(default_factory=lambda: [0.4, 1.2])
     threshold: float = 0.0
     max_partners: int | None = None
+    std_units: str = "absolute"
 
 
 def validate_shaping_config(cfg: ShapingConfig) -> None:
@@ -62,10 +67,15 @@ def validate_shaping_config(cfg: ShapingConfig) -> None:
         raise ValueError(
             f"reward.std_range must be [lo, hi] with 0 <= lo <= hi, got {list(cfg.std_range)}"
         )
+    if cfg.std_units not in STD_UNITS:
+        raise ValueError(f"reward.std_units must be one of {STD_UNITS}, got {cfg.std_units!r}")
     if not cfg.threshold >= 0:
         raise ValueError(f"reward.threshold must be >= 0, got {cfg.threshold!r}")
     if cfg.max_partners is not None and cfg.max_partners < 1:
         raise ValueError(f"reward.max_partners must be >= 1 or null, got {cfg.max_partners!r}")
+
+
+STD_UNITS = ("absolute", "reward_scale")
 
 
 class Shaped(NamedTuple):
@@ -156,6 +166,9 @@ def model_estimates(
         shaping.std_transform,
         tuple(shaping.std_range),
         prior_std,
+        std_unit=model.y_scale
+        if shaping.std_units == "reward_scale" and hasattr(model, "y_scale")
+        else 1.0,
     )
     mean, std = acq.mean_and_std(queries.to(torch.float64))
     mean = mean.reshape(a, b, k + 1).transpose(0, 1)

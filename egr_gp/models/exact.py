@@ -237,13 +237,33 @@ class ExactGPRewardModel(RewardModel):
             f = self.gp(x)
             return f.mean * self.y_scale, f.variance.clamp_min(0).sqrt() * self.y_scale
 
+    def state_dict(self) -> dict:
+        """Everything needed to continue exactly (tensors and numbers: loads with weights_only)."""
+        return {
+            "gp": self.gp.state_dict(),
+            "x": self.x,
+            "y": self.y,
+            "y_scale": self.y_scale,
+            "n_seen": self.n_seen,
+            "observe_calls": self._observe_calls,
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.gp.load_state_dict(state["gp"])
+        self.x, self.y = state["x"], state["y"]
+        self.y_scale, self.n_seen = float(state["y_scale"]), int(state["n_seen"])
+        self._observe_calls = int(state["observe_calls"])
+        self.generator.set_state(state["generator"])
+        self._cache = None
+
     def stats(self) -> dict[str, float]:
-        ls = self.gp.covar_module.base_kernel.lengthscale
+        ls = self.gp.covar_module.base_kernel.lengthscale.detach()
         return {
             "n_seen": float(self.n_seen),
             "n_held": float(self.n_held),
             "lengthscale_mean": float(ls.mean()),
-            "noise_mean": float(gpu.noise(self.gp).mean()) * self.y_scale**2,
-            "outputscale_mean": float(gpu.outputscale(self.gp).mean()) * self.y_scale**2,
+            "noise_mean": float(gpu.noise(self.gp).detach().mean()) * self.y_scale**2,
+            "outputscale_mean": float(gpu.outputscale(self.gp).detach().mean()) * self.y_scale**2,
             "reward_scale": self.y_scale,
         }

@@ -92,6 +92,20 @@ class NeuralRewardModel(RewardModel):
     def fit(self) -> None:
         """Nothing to refit: the network learns online in ``observe``."""
 
+    def state_dict(self) -> dict:
+        return {
+            "net": self.net.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "generator": self.generator.get_state(),
+            "n_seen": self.n_seen,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.net.load_state_dict(state["net"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.generator.set_state(state["generator"])
+        self.n_seen = int(state["n_seen"])
+
     @torch.no_grad()
     def predict(self, x: Tensor) -> tuple[Tensor, Tensor]:
         x = self._check_x(x).float()

@@ -95,7 +95,7 @@ class SparseGPRewardModel(RewardModel):
         m = self.inducing.shape[1]
         self.S = torch.zeros(n_agents, m, m, dtype=torch.float64)
         self.r = torch.zeros(n_agents, m, dtype=torch.float64)
-        self._cache: tuple[Tensor, Tensor, Tensor] | None = None
+        self._cache: tuple[Tensor, Tensor] | None = None
         self._observe_calls = 0
 
     @property
@@ -132,7 +132,7 @@ class SparseGPRewardModel(RewardModel):
         self._cache = None
 
     @torch.no_grad()
-    def _factors(self) -> tuple[Tensor, Tensor, Tensor]:
+    def _factors(self) -> tuple[Tensor, Tensor]:
         if self._cache is None:
             ys2 = self.y_scale**2
             s2 = gpu.outputscale(self.gp) * ys2  # [A]
@@ -143,23 +143,40 @@ class SparseGPRewardModel(RewardModel):
             l_q = gpu.robust_cholesky(q)
             # mean(x) = (s2 / sigma2) c(x)^T Q^-1 r, precomputed as a weight vector
             w = torch.cholesky_solve(self.r.unsqueeze(-1), l_q).squeeze(-1) * (s2 / sigma2)[:, None]
-            self._cache = (l_mm, l_q, w)
+            # var(x) / s2 = 1 - c^T (Cmm^-1 - Q^-1) c: one matmul per query block instead of two
+            # triangular solves (float64 keeps the difference of the two inverses accurate)
+            delta = torch.cholesky_inverse(l_mm) - torch.cholesky_inverse(l_q)
+            self._cache = (delta, w)
         return self._cache
 
     @torch.no_grad()
     def predict(self, x: Tensor) -> tuple[Tensor, Tensor]:
         x = self._check_x(x).to(torch.float64)
         s2 = (gpu.outputscale(self.gp) * self.y_scale**2)[:, None]
-        l_mm, l_q, w = self._factors()
+        delta, w = self._factors()
         means, stds = [], []
         for chunk in x.split(self.config.query_chunk, dim=1):
             c = self._corr(chunk)  # [A, M, c]
             means.append((w.unsqueeze(-2) @ c).squeeze(-2))
-            v1 = torch.linalg.solve_triangular(l_mm, c, upper=False)
-            v2 = torch.linalg.solve_triangular(l_q, c, upper=False)
-            ratio = (1 - v1.square().sum(-2) + v2.square().sum(-2)).clamp_min(0.0)
+            ratio = (1 - (c * (delta @ c)).sum(-2)).clamp_min(0.0)
             stds.append((s2 * ratio).sqrt())
         return torch.cat(means, dim=1), torch.cat(stds, dim=1)
+
+    def state_dict(self) -> dict:
+        return {
+            "memory": self.memory.state_dict(),
+            "S": self.S,
+            "r": self.r,
+            "inducing": self.inducing,
+            "n_seen": self.n_seen,
+            "observe_calls": self._observe_calls,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.memory.load_state_dict(state["memory"])
+        self.S, self.r, self.inducing = state["S"], state["r"], state["inducing"]
+        self.n_seen, self._observe_calls = int(state["n_seen"]), int(state["observe_calls"])
+        self._cache = None
 
     def stats(self) -> dict[str, float]:
         out = self.memory.stats()

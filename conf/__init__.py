@@ -1,0 +1,1 @@
+"""Hydra configuration of egr-gp, shipped with the package (the top-level conf/ folder)."""

@@ -1,0 +1,18 @@
+# egr-train: the schema (egr_gp.config.Config, every field with a default) composed with groups.
+defaults:
+  - schema
+  - env: uniform
+  - reward: egr
+  - model: sparse
+  - trainer: default
+  - _self_
+  - optional experiment: null
+
+hydra:
+  job:
+    chdir: false
+  run:
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${reward.kind}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}_${reward.kind}_seed${trainer.seed}

@@ -1,0 +1,22 @@
+# @package _global_
+# `make demo`: EGR (sparse GP, the default reward and model groups) on a small uniform world, a
+# couple of minutes on 2 cores. Sets fields only, so `reward=dpp experiment=demo` etc. compose.
+env:
+  n_rovers: 6
+  episode_length: 30
+  layout:
+    kind: uniform
+    n_pois: 6
+    coupling: 2
+    radius_range: [3.0, 5.0]
+reward:
+  # rewards here are small (G ~ 0.1-1.5), so the clip range [0.4, 1.2] is taken in units of the
+  # reward scale; in absolute units the floor alpha * 0.4 swamps the signal (the run climbs, then
+  # drifts back once the optimistic bonus dominates).
+  std_units: reward_scale
+model:
+  n_inducing: 64
+trainer:
+  iterations: 150
+  batch_size: 32
+  checkpoint_every: 25

@@ -1,0 +1,2 @@
+# Every rover learns from the system reward G.
+kind: g

@@ -1,0 +1,2 @@
+# The neural-network approximation baseline through Algorithm 1 (mean only: no optimism).
+kind: nn

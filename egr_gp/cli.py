@@ -1,0 +1,64 @@
+"""``egr-train``: the Hydra entry point of the trainer.
+
+    egr-train                                   # EGR (sparse GP) on the paper's uniform world
+    egr-train reward=dpp env=concentric         # D++ with the functional form, concentric rings
+    egr-train -m reward=g,d,dpp,nn,egr trainer.seed=0,1 hydra/launcher=local   # joblib sweep
+    egr-train resume=outputs/2026-12-14/10-00-00                              # continue a run
+
+The configuration ships inside the package (``egr_gp.conf``, the repository's ``conf/``), so the
+installed command finds it from any directory. A bad value stops before training with one line
+naming the field and exit status 2.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import hydra
+from hydra.core.config_store import ConfigStore
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from egr_gp.config import Config, validate_config
+
+ConfigStore.instance().store(name="schema", node=Config)
+
+
+def run(cfg: DictConfig, out_dir: str | Path) -> list[dict]:
+    """Validate ``cfg`` and train in ``out_dir`` (resuming if asked); returns the metric rows."""
+    from egr_gp.trainer import Trainer
+
+    config: Config = OmegaConf.to_object(cfg)
+    validate_config(config)
+    out_dir = Path(out_dir)
+    if isinstance(config.resume, str) and config.resume.lower() not in ("true", "false"):
+        out_dir = Path(config.resume)
+    resume = (
+        config.resume is True or isinstance(config.resume, str) and config.resume.lower() != "false"
+    )
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    trainer = Trainer(config, out_dir)
+    if resume:
+        trainer.load_checkpoint(out_dir / "checkpoints" / "last.pt")
+    return trainer.run()
+
+
+@hydra.main(config_path="pkg://egr_gp.conf", config_name="config", version_base="1.3")
+def _main(cfg: DictConfig) -> None:
+    from egr_gp.trainer import CheckpointError
+
+    try:
+        run(cfg, HydraConfig.get().runtime.output_dir)
+    except (ValueError, CheckpointError) as e:
+        print(f"egr-train: error: {e}", file=sys.stderr)
+        sys.exit(2)
+
+
+def main() -> None:
+    _main()
+
+
+if __name__ == "__main__":
+    main()
