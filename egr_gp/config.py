@@ -27,7 +27,7 @@ MODEL_KINDS = ("exact", "sparse")
 
 
 @dataclass
-class RewardConfig:
+class RewardConfig(ShapingConfig):
     """Which reward each rover learns from, and the Algorithm-1 settings.
 
     Attributes:
@@ -37,31 +37,21 @@ class RewardConfig:
             ``increment`` (the increase of the running episode objective, which sums to the episode
             objective; for g, d and dpp, whose counterfactuals are exact; learned models model the
             instantaneous G).
-        alpha, std_transform, std_range, threshold, max_partners, std_units: see
-            :class:`~egr_gp.shaping.ShapingConfig`.
         features: the learned models' input (:class:`~egr_gp.features.FeatureConfig`).
         neural: the neural baseline's settings (``kind=nn``).
+        alpha, std_transform, std_range, threshold, max_partners, std_units: inherited from
+            :class:`~egr_gp.shaping.ShapingConfig`.
     """
 
     kind: str = "egr"
     timing: str = "instantaneous"
-    alpha: float = 1.0
-    std_transform: str = "clip"
-    std_range: list[float] = field(default_factory=lambda: [0.4, 1.2])
-    threshold: float = 0.0
-    max_partners: int | None = None
-    std_units: str = "absolute"
     features: FeatureConfig = field(default_factory=FeatureConfig)
     neural: NeuralConfig = field(default_factory=NeuralConfig)
 
     def shaping(self) -> ShapingConfig:
+        """The Algorithm-1 part alone."""
         return ShapingConfig(
-            alpha=self.alpha,
-            std_transform=self.std_transform,
-            std_range=list(self.std_range),
-            threshold=self.threshold,
-            max_partners=self.max_partners,
-            std_units=self.std_units,
+            **{f.name: getattr(self, f.name) for f in dataclasses.fields(ShapingConfig)}
         )
 
 
