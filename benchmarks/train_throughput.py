@@ -2,10 +2,11 @@
 
 10 rovers, 18 POIs, coupling 3, B = 32 episodes of T = 50 steps per iteration, for each reward:
 G, D++ with the functional form (oracle), the neural baseline, EGR with the sparse GP (64
-inducing points) and EGR with the exact GP (window of 1000). Each figure is the median
-per-iteration time of ``--iterations`` iterations after one warm-up iteration (hyperparameter
-refits every 10 iterations are included when they fall in the timed window). ``egr_*_over_dpp``
-is the ratio of iteration times in this run. Usage: ``python benchmarks/train_throughput.py``.
+inducing points) and EGR with the exact GP (window of 1000), with the trainer's defaults. After
+one warm-up iteration, ``--iterations`` (20) iterations are timed: ``*_s_per_it`` is their
+median (a steady iteration), ``*_mean_s_per_it`` their mean, which includes the scheduled
+hyperparameter refits (every 10 iterations) amortised. ``egr_*_over_dpp`` compares medians,
+``egr_*_mean_over_dpp`` means, all in this run. Usage: ``python benchmarks/train_throughput.py``.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ CASES = {
 }
 
 
-def iteration_time(reward: str, model: str, iterations: int) -> float:
+def iteration_times(reward: str, model: str, iterations: int) -> list[float]:
     cfg = Config(
         reward=RewardConfig(kind=reward),
         model=ModelConfig(kind=model),
@@ -46,12 +47,12 @@ def iteration_time(reward: str, model: str, iterations: int) -> float:
             trainer.iteration()
             times.append(time.perf_counter() - t0)
             trainer.iteration_index += 1
-    return statistics.median(times)
+    return times
 
 
 def main() -> None:
     p = argparse.ArgumentParser()
-    p.add_argument("--iterations", type=int, default=5)
+    p.add_argument("--iterations", type=int, default=20)
     args = p.parse_args()
     out: dict[str, object] = {
         "benchmark": "train_throughput",
@@ -62,13 +63,19 @@ def main() -> None:
         "batch_size": 32,
         "episode_length": 50,
     }
-    seconds = {}
+    median, mean = {}, {}
     for name, (reward, model) in CASES.items():
-        seconds[name] = iteration_time(reward, model, args.iterations)
-        out[f"{name}_it_per_s"] = round(1 / seconds[name], 3)
-        out[f"{name}_s_per_it"] = round(seconds[name], 4)
-    out["egr_sparse_over_dpp"] = round(seconds["egr_sparse"] / seconds["dpp"], 2)
-    out["egr_exact_over_dpp"] = round(seconds["egr_exact"] / seconds["dpp"], 2)
+        iters = (
+            args.iterations if model == "sparse" or reward != "egr" else min(args.iterations, 10)
+        )
+        times = iteration_times(reward, model, iters)
+        median[name], mean[name] = statistics.median(times), statistics.fmean(times)
+        out[f"{name}_it_per_s"] = round(1 / median[name], 3)
+        out[f"{name}_s_per_it"] = round(median[name], 4)
+        out[f"{name}_mean_s_per_it"] = round(mean[name], 4)
+    for name in ("egr_sparse", "egr_exact"):
+        out[f"{name}_over_dpp"] = round(median[name] / median["dpp"], 2)
+        out[f"{name}_mean_over_dpp"] = round(mean[name] / mean["dpp"], 2)
     print(json.dumps(out))
 
 

@@ -64,23 +64,31 @@ class ModelConfig(GPHyperConfig):
         capacity, policy: the exact model's memory (:class:`~egr_gp.models.ExactGPConfig`).
         n_inducing, fit_capacity: the sparse model's (:class:`~egr_gp.models.SparseGPConfig`).
         fit_every: refit hyperparameters every this many training iterations (0: never).
+        fit_points, fit_steps: lighter than the models' defaults (256 points, 30 Adam steps).
         the rest: kernel, likelihood and fitting settings (:class:`GPHyperConfig`).
     """
 
     kind: str = "sparse"
+    # training-time refits are lighter than the models' own defaults (500 points, 50 steps: ~8 s
+    # for 10 agents here) so that a refit every 10 iterations costs ~0.08 s per iteration
+    fit_points: int = 256
+    fit_steps: int = 30
     capacity: int = 1000
     policy: str = "window"
     n_inducing: int = 64  # suits D <= 4 (the default position_count features); 128-256 for sensors
     fit_capacity: int = 1000
     fit_every: int = 10
-    query_chunk: int = 4096
+    query_chunk: int | None = None  # null: the model's default (exact 256, sparse 1024)
 
     def hyper(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(GPHyperConfig)}
 
+    def _chunk(self) -> dict[str, int]:
+        return {} if self.query_chunk is None else {"query_chunk": self.query_chunk}
+
     def exact(self) -> ExactGPConfig:
         return ExactGPConfig(
-            **self.hyper(), capacity=self.capacity, policy=self.policy, query_chunk=self.query_chunk
+            **self.hyper(), capacity=self.capacity, policy=self.policy, **self._chunk()
         )
 
     def sparse(self) -> SparseGPConfig:
@@ -88,7 +96,7 @@ class ModelConfig(GPHyperConfig):
             **self.hyper(),
             n_inducing=self.n_inducing,
             fit_capacity=self.fit_capacity,
-            query_chunk=self.query_chunk,
+            **self._chunk(),
         )
 
 
