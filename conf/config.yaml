@@ -6,6 +6,7 @@ defaults:
   - model: sparse
   - trainer: default
   - _self_
+  - optional method: null
   - optional experiment: null
 
 hydra:

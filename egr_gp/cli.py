@@ -4,6 +4,7 @@
     egr-train reward=dpp env=concentric         # D++ with the functional form, concentric rings
     egr-train -m reward=g,d,dpp,nn,egr trainer.seed=0,1 hydra/launcher=local   # joblib sweep
     egr-train resume=outputs/2026-12-14/10-00-00                              # continue a run
+    egr-train -m ... hydra.sweep.dir=multirun/x resume=auto   # rerun a sweep: finish what is left
 
 The configuration ships inside the package (``egr_gp.conf``, the repository's ``conf/``), so the
 installed command finds it from any directory. A bad value stops before training with one line
@@ -32,16 +33,17 @@ def run(cfg: DictConfig, out_dir: str | Path) -> list[dict]:
     config: Config = OmegaConf.to_object(cfg)
     validate_config(config)
     out_dir = Path(out_dir)
-    if isinstance(config.resume, str) and config.resume.lower() not in ("true", "false"):
+    flag = config.resume.lower() if isinstance(config.resume, str) else config.resume
+    if isinstance(flag, str) and flag not in ("true", "false", "auto"):
         out_dir = Path(config.resume)
-    resume = (
-        config.resume is True or isinstance(config.resume, str) and config.resume.lower() != "false"
-    )
+    checkpoint = out_dir / "checkpoints" / "last.pt"
+    # auto: continue where a checkpoint exists (an interrupted sweep), else start afresh
+    resume = flag not in (False, "false", "auto") or (flag == "auto" and checkpoint.exists())
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
     trainer = Trainer(config, out_dir)
     if resume:
-        trainer.load_checkpoint(out_dir / "checkpoints" / "last.pt")
+        trainer.load_checkpoint(checkpoint)
     return trainer.run()
 
 

@@ -13,6 +13,8 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+from omegaconf import OmegaConf
+
 from egr_gp.env import RoverEnvConfig, validate_env_config
 from egr_gp.features import FEATURE_MAPS, FeatureConfig
 from egr_gp.models.exact import POLICIES, ExactGPConfig, GPHyperConfig, validate_exact_config
@@ -20,6 +22,10 @@ from egr_gp.models.gp import KERNELS
 from egr_gp.models.neural import NeuralConfig
 from egr_gp.models.sparse import SparseGPConfig
 from egr_gp.shaping import ShapingConfig, validate_shaping_config
+
+# `${egr_ceil_div:18,${env.layout.coupling}}`: experiment/coupling_sweep scales the POI count.
+if not OmegaConf.has_resolver("egr_ceil_div"):
+    OmegaConf.register_new_resolver("egr_ceil_div", lambda a, b: -(-int(a) // int(b)))
 
 REWARD_KINDS = ("g", "d", "dpp", "nn", "egr")
 TIMINGS = ("instantaneous", "increment")
@@ -63,7 +69,10 @@ class ModelConfig(GPHyperConfig):
         kind: ``exact`` (bounded memory, cached Cholesky) or ``sparse`` (inducing points).
         capacity, policy: the exact model's memory (:class:`~egr_gp.models.ExactGPConfig`).
         n_inducing, fit_capacity: the sparse model's (:class:`~egr_gp.models.SparseGPConfig`).
-        fit_every: refit hyperparameters every this many training iterations (0: never).
+        fit_every: refit hyperparameters after this many training iterations (0: never).
+        fit_growth: each interval between refits is this times the previous one (1: every
+            ``fit_every`` iterations; 2: after 5, 15, 35, 75, ... for ``fit_every=5``), so that
+            hyperparameters follow the data early and refits stop dominating long runs.
         fit_points, fit_steps: lighter than the models' defaults (256 points, 30 Adam steps).
         the rest: kernel, likelihood and fitting settings (:class:`GPHyperConfig`).
     """
@@ -78,7 +87,20 @@ class ModelConfig(GPHyperConfig):
     n_inducing: int = 64  # suits D <= 4 (the default position_count features); 128-256 for sensors
     fit_capacity: int = 1000
     fit_every: int = 10
+    fit_growth: float = 1.0
     query_chunk: int | None = None  # null: the model's default (exact 256, sparse 1024)
+
+    def refit_iterations(self, iterations: int) -> set[int]:
+        """The 1-based training iterations after which hyperparameters are refit."""
+        out: set[int] = set()
+        if not self.fit_every:
+            return out
+        step, at = float(self.fit_every), float(self.fit_every)
+        while round(at) <= iterations:
+            out.add(round(at))
+            step *= self.fit_growth
+            at += step
+        return out
 
     def hyper(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(GPHyperConfig)}
@@ -118,6 +140,10 @@ class TrainerConfig:
         seed: seeds the world, the policies, the sampling and the models.
         threads: ``torch.set_num_threads`` (null: torch's default; joblib workers get one).
         progress: show a tqdm progress bar.
+        posterior_maps: for GP rewards (egr), save each rover's posterior mean and std over a
+            grid of the world, alone with 0 .. coupling-1 imagined partners, at these fractions
+            of training (0: after the first update) into ``posterior_maps.pt``; [] for none.
+        map_resolution: grid points per axis of those maps.
     """
 
     iterations: int = 200
@@ -133,12 +159,19 @@ class TrainerConfig:
     seed: int = 0
     threads: int | None = None
     progress: bool = True
+    posterior_maps: list[float] = field(default_factory=lambda: [0.0, 0.1, 0.5, 1.0])
+    map_resolution: int = 31
+
+    def map_iterations(self) -> list[int]:
+        """The 1-based iterations after which posterior maps are saved."""
+        return sorted({max(1, round(f * self.iterations)) for f in self.posterior_maps})
 
 
 @dataclass
 class Config:
     """The whole run. ``resume``: false, true (continue the checkpoint in this run's directory,
-    e.g. with ``hydra.run.dir=<old run>``), or the path of a run directory to continue."""
+    e.g. with ``hydra.run.dir=<old run>``), ``auto`` (continue if that checkpoint exists, else
+    start; what ``egr-reproduce`` passes), or the path of a run directory to continue."""
 
     env: RoverEnvConfig = field(default_factory=RoverEnvConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
@@ -182,10 +215,18 @@ def validate_config(cfg: Config) -> None:
             raise ValueError(f"model.{name} must be >= 1, got {getattr(m, name)!r}")
     if m.fit_every < 0:
         raise ValueError(f"model.fit_every must be >= 0, got {m.fit_every!r}")
+    if not m.fit_growth >= 1:
+        raise ValueError(f"model.fit_growth must be >= 1, got {m.fit_growth!r}")
     t = cfg.trainer
     for name in ("iterations", "batch_size", "hidden", "layers", "checkpoint_every"):
         if getattr(t, name) < 1:
             raise ValueError(f"trainer.{name} must be >= 1, got {getattr(t, name)!r}")
+    if any(not 0 <= f <= 1 for f in t.posterior_maps):
+        raise ValueError(
+            f"trainer.posterior_maps must be fractions in [0, 1], got {list(t.posterior_maps)}"
+        )
+    if t.map_resolution < 2:
+        raise ValueError(f"trainer.map_resolution must be >= 2, got {t.map_resolution!r}")
     if not t.lr > 0:
         raise ValueError(f"trainer.lr must be > 0, got {t.lr!r}")
     if not 0 <= t.gamma <= 1:

@@ -5,7 +5,8 @@ One iteration, read top to bottom in :meth:`Trainer.iteration`:
 1. **Roll out** B episodes of T steps in B parallel copies of the world (one batched env).
 2. **Update the reward model** (nn, egr) with every step's features and the broadcast ``G(z_t)``:
    once per batch of rollouts, the batched form of Algorithm 1's "update the posterior first";
-   hyperparameters refit every ``model.fit_every`` iterations.
+   hyperparameters refit after ``model.fit_every`` iterations, then at intervals growing by
+   ``model.fit_growth``.
 3. **Shape**: each rover's per-step reward from Algorithm 1 (the oracle's true counterfactuals, the
    model's estimates), or G / D directly.
 4. **Policy gradient**: discounted per-rover returns, minus the per-step per-rover mean return over
@@ -14,7 +15,8 @@ One iteration, read top to bottom in :meth:`Trainer.iteration`:
 Outputs in the run directory: ``metrics.csv``, TensorBoard events (``tb/``), the resolved config
 (``config.yaml``), ``checkpoints/last.pt`` every ``checkpoint_every`` iterations (policies,
 optimiser, reward model, RNG states, metrics so far; written atomically), and at the end
-``eval_trajectory.pt`` with ``trajectory.png`` and ``learning_curve.png``.
+``eval_trajectory.pt`` with ``trajectory.png`` and ``learning_curve.png``; for GP rewards,
+``posterior_maps.pt`` (:func:`egr_gp.analysis.posterior_maps` at ``trainer.posterior_maps``).
 
 Shapes: B worlds, T steps, N = A rovers, P POIs, K partners, D features.
 """
@@ -83,6 +85,9 @@ class Trainer:
         self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=t.lr)
         self.sampler = torch.Generator().manual_seed(t.seed + 2)
         self.model = self._make_model()
+        self._refits = cfg.model.refit_iterations(t.iterations)
+        has_std = cfg.reward.kind == "egr"
+        self._map_at = set(t.map_iterations()) if has_std else set()
         self.oracle = OracleRewardModel(min_dist=cfg.env.min_dist, score=cfg.env.score)
         self.iteration_index = 0
         self.rows: list[dict[str, float]] = []
@@ -123,6 +128,8 @@ class Trainer:
                 self.rows.append(row)
                 self.iteration_index = it + 1
                 self._append_csv(row)
+                if self.iteration_index in self._map_at:
+                    self.save_posterior_maps()
                 for key, value in row.items():
                     if key != "iteration":
                         writer.add_scalar(f"charts/{key}", value, it)
@@ -151,13 +158,27 @@ class Trainer:
             "g_mean": float(batch["g"].mean()),
             "loss": float(loss),
             "policy_std": float(self.policy.log_std.detach().exp().mean()),
+            **self._poi_stats(batch["poi_best"]),
             **shaping_stats,
             **model_stats,
         }
 
+    def _poi_stats(self, poi_best: Tensor) -> dict[str, float]:
+        """POIs observed per episode and, where POI values differ (the concentric rings), the
+        objective earned from the POIs of each value: ``objective_value5`` etc."""
+        stats = {"pois_observed": float((poi_best > 0).sum(-1).float().mean())}
+        values = self.env.values
+        distinct = torch.unique(values)
+        if distinct.numel() > 1:
+            for v in distinct.tolist():
+                share = (poi_best * (values == v)).sum(-1).mean()
+                stats[f"objective_value{v:g}"] = float(share)
+        return stats
+
     def rollout(self) -> dict[str, Tensor]:
         """B episodes. Returns positions ``[B, T+1, N, 2]``, obs after each step
-        ``[B, T, N, 8]``, ``g`` ``[B, T]`` (G(z_t)), ``objective`` ``[B]``, ``log_prob``
+        ``[B, T, N, 8]``, ``g`` ``[B, T]`` (G(z_t)), ``objective`` ``[B]``, ``poi_best``
+        ``[B, P]`` (each POI's best score of the episode), ``log_prob``
         ``[B, T, N]`` and ``entropy`` ``[N]``."""
         obs = self.env.reset()
         obs_after, g, log_probs = [], [], []
@@ -173,6 +194,7 @@ class Trainer:
             "obs": torch.stack(obs_after, dim=1),
             "g": torch.stack(g, dim=1),
             "objective": out.objective.clone(),
+            "poi_best": self.env.best_scores.clone(),
             "log_prob": torch.stack(log_probs, dim=1),
             "entropy": entropy,
         }
@@ -194,8 +216,7 @@ class Trainer:
         )
         y = batch["g"].reshape(1, b * steps).expand(self.n, -1)
         self.model.observe(x.transpose(0, 1).double(), y.double())
-        every = self.cfg.model.fit_every
-        if self.model.has_uncertainty and every and (self.iteration_index + 1) % every == 0:
+        if self.model.has_uncertainty and self.iteration_index + 1 in self._refits:
             self.model.fit()
         return {f"model_{k}": v for k, v in self.model.stats().items()}
 
@@ -336,6 +357,38 @@ class Trainer:
         save_learning_curve(
             self.out / "learning_curve.png", self.rows, title=f"reward = {self.cfg.reward.kind}"
         )
+        return path
+
+    def save_posterior_maps(self) -> Path:
+        """Append this iteration's posterior maps to ``posterior_maps.pt`` (atomically)."""
+        from egr_gp.analysis import posterior_maps
+
+        n_max = min(int(self.env.coupling.max()) - 1, self.k)
+        maps = posterior_maps(
+            self.model,
+            self.env,
+            self.cfg.reward.features,
+            self.k,
+            n_max,
+            self.cfg.trainer.map_resolution,
+        )
+        path = self.out / "posterior_maps.pt"
+        saved = torch.load(path, weights_only=True) if path.exists() else {"snapshots": []}
+        snaps = [s for s in saved["snapshots"] if s["iteration"] != self.iteration_index]
+        snaps.append(
+            {"iteration": self.iteration_index, "mean": maps.mean.half(), "std": maps.std.half()}
+        )
+        saved.update(
+            xs=maps.xs,
+            ys=maps.ys,
+            pois=self.env.pois[0],
+            values=self.env.values[0],
+            radius=self.env.radius[0],
+            snapshots=sorted(snaps, key=lambda s: s["iteration"]),
+        )
+        tmp = path.with_suffix(".tmp")
+        torch.save(saved, tmp)
+        os.replace(tmp, path)
         return path
 
     def _append_csv(self, row: dict[str, float]) -> None:
