@@ -168,7 +168,9 @@ def _read_profile(name_or_path: str) -> dict[str, Any]:
     )
     if name_or_path not in available:
         raise ValueError(f"profile must be one of {available} or a YAML path, got {name_or_path!r}")
-    return yaml.safe_load(resources.files("egr_gp.profiles").joinpath(f"{name_or_path}.yaml").read_text())
+    return yaml.safe_load(
+        resources.files("egr_gp.profiles").joinpath(f"{name_or_path}.yaml").read_text()
+    )
 
 
 if __name__ == "__main__":
