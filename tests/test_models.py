@@ -226,4 +226,3 @@ def test_kernels_fit_and_predict(kernel):
     mean, std = model.predict(xq)
     torch.testing.assert_close(mean, g_mean, atol=1e-6, rtol=0)
     torch.testing.assert_close(std, g_std, atol=1e-6, rtol=0)
-
