@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 # torch is pinned to the local CPU wheel; letting pip choose torch pulls a multi-GB CUDA build.
 PIP    := $(BIN)/python -m pip install --quiet --disable-pip-version-check -c constraints.txt
 
-.PHONY: install test demo rollout lint bench clean
+.PHONY: install test demo reproduce report rollout lint bench clean
 
 install: $(STAMP)
 
@@ -26,6 +26,17 @@ demo: install
 	$(BIN)/egr-train experiment=demo hydra.run.dir=outputs/demo
 	@echo "demo outputs: outputs/demo (metrics.csv, learning_curve.png, trajectory.png)"
 
+# The paper's experiments through Hydra multiruns (joblib, 2 workers): PROFILE=quick (CI, a few
+# minutes, toy sizes) or PROFILE=paper (10 seeds, about an hour and a half here; REPRODUCTION.md).
+# Sweeps go to multirun/reproduce/$(PROFILE), figures and tables to results/$(PROFILE).
+# Rerunning continues interrupted runs from their checkpoints.
+PROFILE ?= quick
+reproduce: install
+	$(BIN)/egr-reproduce --profile $(PROFILE)
+
+report: install  # redraw results/$(PROFILE) from existing sweeps
+	$(BIN)/egr-report multirun/reproduce/$(PROFILE) --out results/$(PROFILE)
+
 rollout: install  # the random-rover rollout of the domain alone
 	$(BIN)/egr-demo
 
@@ -37,4 +48,4 @@ bench: install
 	$(BIN)/python benchmarks/train_throughput.py
 
 clean:
-	rm -rf $(VENV) demo_out outputs multirun .pytest_cache .ruff_cache .hypothesis
+	rm -rf $(VENV) demo_out outputs multirun results/quick .pytest_cache .ruff_cache .hypothesis

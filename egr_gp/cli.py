@@ -17,13 +17,10 @@ import sys
 from pathlib import Path
 
 import hydra
-from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from egr_gp.config import Config, validate_config
-
-ConfigStore.instance().store(name="schema", node=Config)
+from egr_gp.config import Config, validate_config  # importing it registers the schema
 
 
 def run(cfg: DictConfig, out_dir: str | Path) -> list[dict]:

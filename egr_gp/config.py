@@ -13,6 +13,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+from hydra.core.config_store import ConfigStore
 from omegaconf import OmegaConf
 
 from egr_gp.env import RoverEnvConfig, validate_env_config
@@ -237,3 +238,8 @@ def validate_config(cfg: Config) -> None:
         raise ValueError(f"trainer.threads must be >= 1 or null, got {t.threads!r}")
     if not (isinstance(cfg.resume, bool) or isinstance(cfg.resume, str)):
         raise ValueError(f"resume must be true, false or a run directory, got {cfg.resume!r}")
+
+
+# `schema` in conf/config.yaml's defaults: importing this module is enough to compose the configs
+# (egr-train, tests, notebooks using hydra.compose).
+ConfigStore.instance().store(name="schema", node=Config)
