@@ -77,6 +77,9 @@ ABLATION_DEFAULTS = {
     "reward.threshold": "0",
 }
 FINAL_FRACTION = 0.1
+# "explores the outer ring" needs the ring to bring at least this share of the objective at the
+# peak (added after the first paper run: a significant but 2 % share is not what Fig. 6 shows)
+EXPLORE_SHARE = 0.05
 BOOTSTRAP = 2000
 
 
@@ -399,7 +402,8 @@ def plot_curves(
     facets = list(grouped)
     cols = min(4, len(facets))
     rows = math.ceil(len(facets) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.2 * rows), dpi=110, squeeze=False)
+    size = (7.0, 4.5) if len(facets) == 1 else (4.2 * cols, 3.2 * rows)
+    fig, axes = plt.subplots(rows, cols, figsize=size, dpi=110, squeeze=False)
     for ax, facet in zip(axes.flat, facets, strict=False):
         for i, (group, runs) in enumerate(grouped[facet].items()):
             if column not in runs[0].metrics:
@@ -561,13 +565,15 @@ def _egr(groups: dict[tuple, list[Run]]) -> tuple[str, np.ndarray | None]:
 def claims(by_sweep: dict[str, dict[tuple, dict[tuple, list[Run]]]]) -> list[dict[str, Any]]:
     """The paper's claims with the statistic that tests each, our number and a verdict.
 
-    Criteria (fixed before looking at the paper profile's results, stated in each row):
-    "beats" = higher mean with Welch p < 0.05 (higher but p >= 0.05: partly); "comparable to the
-    upper bound" = ratio of means EGR / D++ >= 0.9 (>= 0.7: partly); "settles on / leaves the inner
-    ring" = the outer ring's share of the final objective < 0.5 / > 0.5; "explores and comes back"
-    = EGR's peak outer share over training above D++'s (Welch p < 0.05) and its final share below
-    half that peak; "fails" = ratio to D++ <= 0.5; "stays close" = ratio to D++ >= 0.8. A ratio
-    whose D++ mean is 0 is undefined (nan) and counts against the claim.
+    Criteria (written before the paper profile was run, except the 5 % magnitude floor of
+    "explores", added after its first run showed a significant but 2 % share): "beats" = higher
+    mean with Welch p < 0.05 (higher but p >= 0.05: partly); "comparable to the upper bound" =
+    ratio of means EGR / D++ >= 0.9 (>= 0.7: partly); "settles on / leaves the inner ring" = the
+    outer ring's share of the final objective < 0.5 / > 0.5; "explores and comes back" = EGR's
+    peak outer share over training above D++'s (Welch p < 0.05), at least 5 % of the objective
+    (else "partly (small)"), and its final share below half that peak; "fails" = ratio to D++
+    <= 0.5; "stays close" = ratio to D++ >= 0.8. A ratio whose D++ mean is 0 is undefined (nan)
+    and counts against the claim.
     """
     out: list[dict[str, Any]] = []
 
@@ -659,15 +665,18 @@ def claims(by_sweep: dict[str, dict[tuple, dict[tuple, list[Run]]]]) -> list[dic
                 pe, pd_, fe = peak_e.mean(), peak_d.mean(), fin_e.mean()
                 explored = pe > pd_ and p < 0.05
                 came_back = fe < 0.5 * pe
+                verdict = "not"
+                if explored and came_back:
+                    verdict = "reproduced" if pe >= EXPLORE_SHARE else "partly (small)"
+                elif explored or (pe > pd_ and came_back):
+                    verdict = "partly"
                 add(
                     f"concentric reversed: {name} explores the (low-value) outer ring and comes "
                     "back",
-                    "peak over training of the outer ring's share of the objective (EGR vs D++, "
-                    "Welch p), and EGR's final share",
-                    f"peak {pe:.2f} vs D++ {pd_:.2f} (p = {p:.2g}); EGR final {fe:.2f}",
-                    "reproduced"
-                    if explored and came_back
-                    else ("partly" if explored or (pe > pd_ and came_back) else "not"),
+                    "peak over training (10-iteration average) of the outer ring's share of the "
+                    "objective, EGR vs D++ (Welch p), and EGR's final share",
+                    f"peak {pe:.3f} vs D++ {pd_:.3f} (p = {p:.2g}); EGR final {fe:.3f}",
+                    verdict,
                     sweep,
                 )
     if "coupling_sweep" in by_sweep:
