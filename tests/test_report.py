@@ -197,3 +197,33 @@ def test_egr_report_on_a_small_real_sweep(tmp_path):
 def test_egr_report_without_runs_is_an_error(tmp_path, capsys):
     assert report.main([str(tmp_path), "--out", str(tmp_path / "r")]) == 2
     assert "no runs" in capsys.readouterr().err
+
+
+def test_reversed_claim_needs_a_real_excursion(tmp_path):
+    """EGR visits the 5-valued outer ring early (30 % of its objective) and returns; D++ never
+    goes. The same excursion at 1 % is only 'partly (small)'."""
+
+    def sweep(root, share):
+        for m in ("egr_sparse", "dpp"):
+            for s in range(6):
+                total = np.full(40, 20.0 + s)
+                outer = np.zeros(40)
+                if m == "egr_sparse":
+                    outer[8:20] = share * total[8:20]
+                cols = {"objective_value5": outer, "objective_value15": total - outer}
+                _fake_run(
+                    root,
+                    "concentric_reversed",
+                    f"{m}{s}",
+                    {"method": m, "trainer.seed": s},
+                    total,
+                    cols,
+                )
+
+    sweep(tmp_path / "big", 0.3)
+    claim = (
+        "concentric reversed: EGR (sparse GP) explores the (low-value) outer ring and comes back"
+    )
+    assert _verdicts(tmp_path / "big")[claim] == "reproduced"
+    sweep(tmp_path / "small", 0.01)
+    assert _verdicts(tmp_path / "small")[claim] == "partly (small)"
