@@ -572,8 +572,9 @@ def claims(by_sweep: dict[str, dict[tuple, dict[tuple, list[Run]]]]) -> list[dic
     outer ring's share of the final objective < 0.5 / > 0.5; "explores and comes back" = EGR's
     peak outer share over training above D++'s (Welch p < 0.05), at least 5 % of the objective
     (else "partly (small)"), and its final share below half that peak; "fails" = ratio to D++
-    <= 0.5; "stays close" = ratio to D++ >= 0.8. A ratio whose D++ mean is 0 is undefined (nan)
-    and counts against the claim.
+    <= 0.5; "stays close" = ratio to D++ >= 0.8; "comparable at coupling 2" = both ratios >= 0.9
+    (this row, from the text of sec. 6.3, was added after the first look at the sweep). A ratio
+    whose D++ mean is 0 is undefined (nan) and counts against the claim.
     """
     out: list[dict[str, Any]] = []
 
@@ -715,6 +716,21 @@ def claims(by_sweep: dict[str, dict[tuple, dict[tuple, list[Run]]]]) -> list[dic
                 else (f"partly ({sum(close)} of {len(close)} couplings)" if any(close) else "not"),
                 "coupling_sweep",
             )
+            at2 = [(nn_r, egr_r) for c, nn_r, egr_r, _ in rows if c == 2]
+            if at2:
+                nn_r, egr_r = at2[0]
+                both = nn_r[0] >= 0.9 and egr_r[0] >= 0.9
+                add(
+                    f"coupling sweep: at coupling 2 {rows[0][3]} and the NN baseline are "
+                    "comparable to D++",
+                    "EGR / D++ and NN / D++ at coupling 2 [bootstrap 95 % CI]; comparable = >= 0.9",
+                    f"EGR {egr_r[0]:.2f} [{egr_r[1]:.2f}, {egr_r[2]:.2f}], "
+                    f"NN {nn_r[0]:.2f} [{nn_r[1]:.2f}, {nn_r[2]:.2f}]",
+                    "reproduced"
+                    if both
+                    else ("partly" if min(nn_r[0], egr_r[0]) >= 0.7 else "not"),
+                    "coupling_sweep",
+                )
     return out
 
 
