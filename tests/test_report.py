@@ -145,6 +145,8 @@ def test_claims_on_synthetic_concentric_and_coupling_sweeps(tmp_path):
     assert v["concentric: EGR (sparse GP) leaves the inner ring for the outer ring"] == "reproduced"
     assert v["concentric: EGR (sparse GP) ends ahead of D++"] == "reproduced"
     assert v["coupling sweep: the NN baseline fails beyond coupling 2"] == "reproduced"
+    at2 = "coupling sweep: at coupling 2 EGR (sparse GP) and the NN baseline are comparable to D++"
+    assert v[at2] == "reproduced"
     assert v["coupling sweep: EGR (sparse GP) stays close to the upper bound up to coupling 9"] == (
         "reproduced"
     )
