@@ -54,3 +54,7 @@ sweeps:
     seeds: 5
     overrides: [experiment=uniform, method=egr_sparse, trainer.iterations=100,
                 "reward.threshold=0,0.05,0.2"]
+  # Is optimism what moves EGR to the outer ring? The concentric world with alpha 0 (Algorithm 1
+  # on the GP mean alone) against 1, 10 seeds, full length (the NN baseline also moves outward).
+  ablation_alpha_concentric:
+    overrides: [experiment=concentric, method=egr_sparse, "reward.alpha=0,1"]
