@@ -333,9 +333,20 @@ def final_table(sweep: str, grouped: dict[tuple, dict[tuple, list[Run]]]) -> lis
                     "reference": label(ref) if ref is not None and group != ref else "",
                     "p_welch": p_t,
                     "p_mannwhitney": p_u,
+                    **_value_shares(runs),
                 }
             )
     return rows
+
+
+def _value_shares(runs: list[Run]) -> dict[str, float]:
+    """Where POI values differ (the rings): the mean share of the final objective from each
+    value, ``share_value15`` etc. (mean over seeds of each seed's share)."""
+    cols = sorted(c for c in runs[0].metrics if c.startswith("objective_value"))
+    return {
+        f"share_{c[10:]}": float(np.mean([r.final(c) / max(r.final(), 1e-9) for r in runs]))
+        for c in cols
+    }
 
 
 def _eval_objective(run: Run) -> float | None:
@@ -361,8 +372,12 @@ def _fmt(v: Any) -> Any:
 
 
 def markdown_table(rows: list[dict[str, Any]]) -> str:
+    shares = sorted({k for row in rows for k in row if k.startswith("share_")})
     head = "| facet | group | seeds | final score (95 % CI) | eval | vs | p (Welch) | p (MWU) |"
-    lines = [head, "|" + "---|" * 8]
+    head += "".join(
+        f" {k.replace('_', ' of G from POIs worth ', 1).replace('value', '')} |" for k in shares
+    )
+    lines = [head, "|" + "---|" * (8 + len(shares))]
     for r in rows:
         ci = (
             f"{r['final_mean']:.3f} [{r['final_ci_lo']:.3f}, {r['final_ci_hi']:.3f}]"
@@ -373,6 +388,7 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
             f"| {r['facet'] or '-'} | {r['group']} | {r['seeds']} | {ci} | "
             f"{_fmt(r['eval_mean'])} | {r['reference'] or '-'} | {_pfmt(r['p_welch'])} | "
             f"{_pfmt(r['p_mannwhitney'])} |"
+            + "".join(f" {r.get(k, math.nan):.2f} |" for k in shares)
         )
     return "\n".join(lines)
 
@@ -774,7 +790,8 @@ def report(roots: list[str | Path], out: str | Path) -> dict[str, Any]:
         d = out / sweep
         rows = final_table(sweep, grouped)
         tables.append((sweep, rows))
-        write_csv(d / "final_scores.csv", rows, TABLE_FIELDS)
+        shares = sorted({k for row in rows for k in row if k.startswith("share_")})
+        write_csv(d / "final_scores.csv", rows, TABLE_FIELDS + shares)
         written.append(plot_curves(d / "curves.png", grouped, sweep))
         first = next(iter(next(iter(grouped.values())).values()))[0]
         value_cols = sorted(c for c in first.metrics if c.startswith("objective_value"))
