@@ -281,12 +281,10 @@ def smooth(y: np.ndarray, window: int) -> np.ndarray:
     """Trailing moving average (the first values average what exists)."""
     if window <= 1:
         return y
-    c = np.cumsum(np.insert(y, 0, 0.0))
-    out = np.empty_like(y, dtype=float)
-    for i in range(len(y)):
-        lo = max(0, i + 1 - window)
-        out[i] = (c[i + 1] - c[lo]) / (i + 1 - lo)
-    return out
+    c = np.cumsum(np.insert(np.asarray(y, dtype=float), 0, 0.0))
+    end = np.arange(1, len(y) + 1)
+    start = np.maximum(0, end - window)
+    return (c[end] - c[start]) / (end - start)
 
 
 # -- tables -----------------------------------------------------------------------------------

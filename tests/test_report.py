@@ -229,3 +229,9 @@ def test_reversed_claim_needs_a_real_excursion(tmp_path):
     assert _verdicts(tmp_path / "big")[claim] == "reproduced"
     sweep(tmp_path / "small", 0.01)
     assert _verdicts(tmp_path / "small")[claim] == "partly (small)"
+
+
+def test_trailing_moving_average():
+    y = np.array([1.0, 2, 3, 4, 5])
+    np.testing.assert_allclose(report.smooth(y, 2), [1, 1.5, 2.5, 3.5, 4.5])
+    np.testing.assert_allclose(report.smooth(y, 10), np.cumsum(y) / np.arange(1, 6))
