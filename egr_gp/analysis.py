@@ -18,6 +18,7 @@ from torch import Tensor
 
 from egr_gp.env import RoverEnv
 from egr_gp.features import FeatureConfig, counterfactual_features
+from egr_gp.sensors import rover_sensors
 
 # where absent rovers stand: far enough that 1/d sensor densities vanish and no count sees them
 _FAR = -1.0e4
@@ -74,7 +75,10 @@ def posterior_maps(
     agents = torch.arange(n)
     positions[agents, :, agents] = grid
     positions = positions.reshape(n * g, n, 2)
-    obs = _sensors(env, positions)
+    # heading-frame sensors are read with heading 0
+    obs = rover_sensors(
+        positions, env.pois[:1], env.values[:1], min_dist=cfg.min_dist, density=cfg.sensor_density
+    )
     x, _, x_plus = counterfactual_features(
         features,
         positions,
@@ -91,24 +95,3 @@ def posterior_maps(
     mean = mean.reshape(shape).permute(0, 3, 1, 2).float()
     std = std.reshape(shape).permute(0, 3, 1, 2).float()
     return PosteriorMaps(xs, ys, mean, std)
-
-
-def _sensors(env: RoverEnv, positions: Tensor) -> Tensor:
-    """Sensor readings ``[W, N, 8]`` of rovers at ``positions`` ``[W, N, 2]`` in the world of
-    env's first batch entry (heading-frame sensors are read with heading 0)."""
-    from egr_gp import sensors
-
-    w = positions.shape[0]
-    targets = torch.cat([env.pois[:1].expand(w, -1, -1), positions], dim=-2)
-    weights = env._weights[:1].expand(w, -1, -1)
-    obs, _ = sensors.sense(
-        positions,
-        targets,
-        weights,
-        env._offsets,
-        env.config.min_dist,
-        env.config.sensor_density,
-        None,
-        lut=env._lut,
-    )
-    return obs
