@@ -22,9 +22,9 @@ import time
 
 import torch
 
-from egr_gp import rewards
-from egr_gp.env import RoverEnv, RoverEnvConfig
-from egr_gp.layouts import UniformLayoutConfig
+from egr_gp.domain import rewards
+from egr_gp.domain.env import RoverEnv, RoverEnvConfig
+from egr_gp.domain.layouts import UniformLayoutConfig
 
 N_ROVERS, N_POIS = 10, 18
 # scenario: (coupling, radius low, radius high)

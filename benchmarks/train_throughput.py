@@ -19,8 +19,9 @@ import time
 
 import torch
 
-from egr_gp.config import Config, ModelConfig, RewardConfig, TrainerConfig
-from egr_gp.trainer import Trainer
+from egr_gp.models import GP_MODELS
+from egr_gp.training.config import Config, RewardConfig, TrainerConfig
+from egr_gp.training.trainer import Trainer
 
 CASES = {
     "g": ("g", "sparse"),
@@ -34,7 +35,7 @@ CASES = {
 def iteration_times(reward: str, model: str, iterations: int) -> list[float]:
     cfg = Config(
         reward=RewardConfig(kind=reward),
-        model=ModelConfig(kind=model),
+        model=GP_MODELS[model].config(),
         trainer=TrainerConfig(iterations=iterations + 1, batch_size=32, progress=False),
     )
     with tempfile.TemporaryDirectory() as out:

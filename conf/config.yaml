@@ -1,4 +1,6 @@
-# egr-train: the schema (egr_gp.config.Config, every field with a default) composed with groups.
+# egr-train: the schema (egr_gp.training.config.Config, every field with a default) composed with
+# groups. Each group option brings its own typed schema (registered in Hydra's ConfigStore by
+# egr_gp.training.config) and sets only what differs from it.
 defaults:
   - schema
   - env: uniform

@@ -1,25 +1,16 @@
 # @package _global_
 # The paper's second experiment (sec. 6.2, Figs. 2b, 5, 7): an inner ring of 6 POIs worth 5 and an
-# outer ring of 6 worth 15, coupling 3, observation radius 3, rovers starting at the centre.
-# Episode length 12: rovers reach the inner ring in about 3 moves and the outer in about 10, so a
-# plan can observe at most 6 of the 12 POIs (50 %; the paper's "about 40 %"): scripted teams that
-# sweep the inner ring score G = 30 (6 POIs), teams that go straight out score G = 45 (3 POIs)
-# (tests/test_experiments.py measures both). D++ should settle on the inner ring, EGR leave it.
+# outer ring of 6 worth 15, coupling 3, observation radius 3, rovers starting at the centre (the
+# defaults of the concentric layout). Episode length 12: rovers reach the inner ring in about 3
+# moves and the outer in about 10, so a plan can observe at most 6 of the 12 POIs (50 %; the
+# paper's "about 40 %"): scripted teams that sweep the inner ring score G = 30 (6 POIs), teams
+# that go straight out score G = 45 (3 POIs) (tests/training/test_experiments.py measures both).
+# D++ should settle on the inner ring, EGR leave it.
 defaults:
   - override /env: concentric
 env:
   n_rovers: 10
   episode_length: 12
-  layout:
-    n_inner: 6
-    n_outer: 6
-    inner_ring_radius: 6.0
-    outer_ring_radius: 13.0
-    inner_value: 5.0
-    outer_value: 15.0
-    inner_coupling: 3
-    outer_coupling: 3
-    obs_radius: 3.0
 reward:
   std_units: reward_scale  # as in experiment/uniform
 model:
@@ -29,6 +20,5 @@ model:
   fit_growth: 2.0
 trainer:
   iterations: 300
-  batch_size: 32
   checkpoint_every: 50
   progress: false

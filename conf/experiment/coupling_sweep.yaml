@@ -7,7 +7,6 @@ defaults:
   - uniform
 env:
   layout:
-    coupling: 3
     n_pois: ${egr_ceil_div:18,${env.layout.coupling}}
 trainer:
   iterations: 150

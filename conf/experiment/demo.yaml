@@ -5,7 +5,6 @@ env:
   n_rovers: 6
   episode_length: 30
   layout:
-    kind: uniform
     n_pois: 6
     coupling: 2
     radius_range: [3.0, 5.0]
@@ -14,9 +13,6 @@ reward:
   # reward scale; in absolute units the floor alpha * 0.4 swamps the signal (the run climbs, then
   # drifts back once the optimistic bonus dominates).
   std_units: reward_scale
-model:
-  n_inducing: 64
 trainer:
   iterations: 150
-  batch_size: 32
   checkpoint_every: 25

@@ -1,18 +1,14 @@
 # @package _global_
 # The paper's first experiment (sec. 6.1, Figs. 2a, 3, 4): a 30 x 30 world, 18 POIs and 10 rovers
-# placed at random, observation radius drawn in [2, 5], coupling 3 everywhere. (Fig. 4's caption
-# says "18 rovers and 10 POIs"; the text's numbers, used here, are 10 rovers and 18 POIs.)
-# Choose the method with method=... (g, d, dpp, nn, egr_sparse, egr_exact); fields only.
+# placed at random, observation radius drawn in [2, 5], coupling 3 everywhere (the defaults of
+# env=uniform). Fig. 4's caption says "18 rovers and 10 POIs"; the text's numbers, used here, are
+# 10 rovers and 18 POIs. Choose the method with method=... (g, d, dpp, nn, egr_sparse,
+# egr_exact); fields only.
 defaults:
   - override /env: uniform
 env:
-  n_rovers: 10
   # 30 moves of at most 1 unit: a rover can cross the world once, so teams must choose POIs
   episode_length: 30
-  layout:
-    n_pois: 18
-    coupling: 3
-    radius_range: [2.0, 5.0]
 reward:
   # G here is ~0.1-3 per step: the clip range [0.4, 1.2] is taken in units of the GP's reward
   # scale (the absolute floor alpha * 0.4 would swamp the signal; ablated in the reproduction)
@@ -24,6 +20,5 @@ model:
   fit_growth: 2.0
 trainer:
   iterations: 300
-  batch_size: 32
   checkpoint_every: 50
   progress: false

@@ -1,5 +1,5 @@
 # @package _global_
-# Method "EGR, exact GP" (the paper's model) over a bounded window of the latest points per agent.
+# Method "EGR, exact GP" (the paper's model) over a bounded reservoir of points per agent.
 defaults:
   - override /reward: egr
   - override /model: exact
@@ -8,4 +8,4 @@ defaults:
 # arrived, which is what optimism needs; 200 points keep an iteration near 0.3 s on one core.
 model:
   capacity: 200
-  policy: reservoir
+  memory_policy: reservoir

@@ -1,3 +1,2 @@
-# REINFORCE defaults (egr_gp.config.TrainerConfig): 200 iterations of 32 parallel episodes.
-iterations: 200
-batch_size: 32
+# REINFORCE with the defaults of egr_gp.training.config.TrainerConfig (200 iterations of 32
+# parallel episodes); override fields as trainer.iterations=...

@@ -1,11 +1,16 @@
-"""The reward-model interface shared by every model, and its input checks.
+"""The reward-model interface every caller relies on, and its input checks.
 
-Shapes: A agents, n observations, m queries, D feature dimensions.
+A :class:`RewardModel` is a batch of A independent models of the broadcast system reward, one per
+agent. Callers (the model counterfactual source, the trainer's checkpoints, the posterior maps,
+the BoTorch adapter) use only what is declared here.
+
+Shapes: A agents, S observations, Q queries, D feature dimensions.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -33,7 +38,11 @@ class RewardModel(ABC):
 
     @abstractmethod
     def observe(self, x: Tensor, y: Tensor) -> None:
-        """Ingest observations. x: ``[A, n, D]`` features; y: ``[A, n]`` broadcast rewards."""
+        """Ingest observations (and refit on the model's schedule, if it has one).
+
+        Args:
+            x: ``[A, S, D]`` features; y: ``[A, S]`` broadcast rewards.
+        """
 
     @abstractmethod
     def fit(self) -> None:
@@ -41,7 +50,32 @@ class RewardModel(ABC):
 
     @abstractmethod
     def predict(self, x: Tensor) -> tuple[Tensor, Tensor]:
-        """Posterior mean and std of the reward. x: ``[A, m, D]`` -> ``([A, m], [A, m])``."""
+        """Posterior mean and std of the reward.
+
+        Args:
+            x: ``[A, Q, D]``.
+
+        Returns:
+            ``(mean [A, Q], std [A, Q])``, in reward units.
+        """
+
+    @abstractmethod
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue exactly (tensors, numbers, containers of them: the
+        checkpoint loads it with ``weights_only=True``)."""
+
+    @abstractmethod
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`state_dict` returned."""
+
+    def prior_std(self) -> Tensor:
+        """``[A]`` prior std of the reward (reward units): the std far from any data."""
+        return torch.zeros(self.n_agents, dtype=torch.float64)
+
+    @property
+    def reward_scale(self) -> float:
+        """The unit the model measures rewards in (a GP's targets are divided by it)."""
+        return 1.0
 
     def stats(self) -> dict[str, float]:
         """Scalars worth logging (observations held, mean lengthscale, noise, ...)."""
@@ -54,7 +88,7 @@ class RewardModel(ABC):
             x = torch.as_tensor(x)
         if x.ndim != 3 or x.shape[0] != self.n_agents or x.shape[2] != self.dim:
             raise ValueError(
-                f"{name} must have shape [A, n, D] = [{self.n_agents}, n, {self.dim}], "
+                f"{name} must have shape [A, S, D] = [{self.n_agents}, S, {self.dim}], "
                 f"got {tuple(x.shape)}"
             )
         if not bool(torch.isfinite(x).all()):
@@ -67,7 +101,7 @@ class RewardModel(ABC):
             y = torch.as_tensor(y)
         if y.shape != x.shape[:2]:
             raise ValueError(
-                f"y must have shape [A, n] = {tuple(x.shape[:2])}, got {tuple(y.shape)}"
+                f"y must have shape [A, S] = {tuple(x.shape[:2])}, got {tuple(y.shape)}"
             )
         if not bool(torch.isfinite(y).all()):
             raise ValueError(

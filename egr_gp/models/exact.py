@@ -9,17 +9,17 @@ default solver (CG) inflates small variances (``shared/notes/gp-reward-models.md
   the latest points (tracks a reward that drifts as policies learn), ``reservoir`` keeps a uniform
   sample of everything seen (Vitter's algorithm R, vectorised per agent).
 * **One factorisation per batch of observations**, not per observation: ``observe`` only writes
-  into the memory; the first ``predict`` afterwards factorises ``K + sigma^2 I`` once (float64,
-  jitter escalation) and caches ``L`` and ``alpha``; every later prediction is
-  ``O(m capacity^2)``.
-* **Hyperparameters refit on a schedule** (``fit()``, or every ``refit_every`` observe calls) by
-  Adam on the exact marginal likelihood with a dense Cholesky, on at most ``fit_points`` of the
-  held points.
+  into the memory; the first ``predict`` afterwards factorises ``k(X, X) + sigma^2 I`` once
+  (float64, jitter escalation) and caches ``L`` and ``alpha``; every later prediction is
+  ``O(Q W^2)`` for Q queries.
+* **Hyperparameters refit on a schedule** (``fit()``, or on the ``fit_every`` / ``fit_growth``
+  schedule of observe calls) by Adam on the exact marginal likelihood with a dense Cholesky, on
+  at most ``fit_points`` of the held points.
 
 The posterior is the textbook one for the held data and is tested against both a closed form and
 the GPyTorch model's own (slow) posterior.
 
-Shapes: A agents, n observations, m queries, D features, W = capacity.
+Shapes: A agents, S observations, Q queries, D features, W = capacity.
 """
 
 from __future__ import annotations
@@ -30,41 +30,20 @@ import gpytorch
 import torch
 from torch import Tensor
 
-from egr_gp.models import gp as gpu
 from egr_gp.models.base import RewardModel
+from egr_gp.models.gp import (
+    GPHyperConfig,
+    fit_due,
+    fit_exact_mll,
+    kernel_matrix,
+    make_gp,
+    noise,
+    outputscale,
+    robust_cholesky,
+    validate_gp_config,
+)
 
-POLICIES = ("window", "reservoir")
-
-
-@dataclass
-class GPHyperConfig:
-    """Kernel, likelihood and fitting settings shared by the exact and the sparse GP.
-
-    Attributes:
-        kernel: ``rbf`` (the paper's squared exponential), ``matern52`` or ``rq``.
-        reward_scale: divide targets by this; None estimates it (RMS of the held rewards) at
-            every ``fit()``; before the first fit with non-zero data it is 1.
-        lengthscale_init, outputscale_init, noise_init: initial hyperparameters in unit reward
-            scale (features are in [0, 1]); ``outputscale_init = 1`` puts the prior std at the
-            reward scale.
-        noise_floor: lower bound of the noise variance (unit scale), against NotPSD.
-        fit_steps, fit_lr: Adam iterations and learning rate of ``fit()``.
-        fit_points: at most this many held points (a random subset) enter the likelihood.
-        refit_every: refit automatically every this many ``observe`` calls (0: only on ``fit()``).
-        seed: seeds the reservoir and fit-subset draws.
-    """
-
-    kernel: str = "rbf"
-    reward_scale: float | None = None
-    lengthscale_init: float = 0.2
-    outputscale_init: float = 1.0
-    noise_init: float = 0.01
-    noise_floor: float = 1e-4
-    fit_steps: int = 50
-    fit_lr: float = 0.05
-    fit_points: int = 500
-    refit_every: int = 0
-    seed: int = 0
+MEMORY_POLICIES = ("window", "reservoir")
 
 
 @dataclass
@@ -73,32 +52,27 @@ class ExactGPConfig(GPHyperConfig):
 
     Attributes:
         capacity: points held per agent (W).
-        policy: ``window`` (latest W) or ``reservoir`` (uniform sample of all seen).
+        memory_policy: ``window`` (latest W) or ``reservoir`` (uniform sample of all seen).
         query_chunk: queries per block in ``predict`` (bounds memory to A x W x chunk).
-        the rest: see :class:`GPHyperConfig`.
+        the rest: see :class:`~egr_gp.models.gp.GPHyperConfig`.
     """
 
+    kind: str = "exact"
     capacity: int = 1000
-    policy: str = "window"
+    memory_policy: str = "window"
     query_chunk: int = 256  # cache-sized blocks: measured fastest here (0.66 s vs 0.87 s at 4096)
 
 
 def validate_exact_config(cfg: ExactGPConfig) -> None:
-    if cfg.kernel not in gpu.KERNELS:
-        raise ValueError(f"model.kernel must be one of {gpu.KERNELS}, got {cfg.kernel!r}")
-    if cfg.policy not in POLICIES:
-        raise ValueError(f"model.policy must be one of {POLICIES}, got {cfg.policy!r}")
-    for name in ("capacity", "fit_points", "query_chunk"):
+    """Raise a ValueError naming the first out-of-range field."""
+    validate_gp_config(cfg)
+    if cfg.memory_policy not in MEMORY_POLICIES:
+        raise ValueError(
+            f"model.memory_policy must be one of {MEMORY_POLICIES}, got {cfg.memory_policy!r}"
+        )
+    for name in ("capacity", "query_chunk"):
         if getattr(cfg, name) < 1:
             raise ValueError(f"model.{name} must be >= 1, got {getattr(cfg, name)!r}")
-    for name in ("fit_steps", "refit_every"):
-        if getattr(cfg, name) < 0:
-            raise ValueError(f"model.{name} must be >= 0, got {getattr(cfg, name)!r}")
-    for name in ("lengthscale_init", "outputscale_init", "noise_init", "noise_floor", "fit_lr"):
-        if not getattr(cfg, name) > 0:
-            raise ValueError(f"model.{name} must be > 0, got {getattr(cfg, name)!r}")
-    if cfg.reward_scale is not None and not cfg.reward_scale > 0:
-        raise ValueError(f"model.reward_scale must be > 0 or null, got {cfg.reward_scale!r}")
 
 
 class ExactGPRewardModel(RewardModel):
@@ -114,7 +88,7 @@ class ExactGPRewardModel(RewardModel):
         super().__init__(n_agents, dim)
         self.config = cfg = config or ExactGPConfig()
         validate_exact_config(cfg)
-        self.gp = gpu.make_gp(
+        self.gp = make_gp(
             cfg.kernel,
             n_agents,
             dim,
@@ -140,7 +114,7 @@ class ExactGPRewardModel(RewardModel):
         x, y = self._check_xy(x, y)
         x, y = x.to(torch.float64), y.to(torch.float64)
         cap = self.config.capacity
-        if self.config.policy == "window":
+        if self.config.memory_policy == "window":
             self.x = torch.cat([self.x, x], dim=1)[:, -cap:]
             self.y = torch.cat([self.y, y], dim=1)[:, -cap:]
         else:
@@ -148,7 +122,7 @@ class ExactGPRewardModel(RewardModel):
         self.n_seen += x.shape[1]
         self._cache = None
         self._observe_calls += 1
-        if self.config.refit_every and self._observe_calls % self.config.refit_every == 0:
+        if fit_due(self._observe_calls, self.config.fit_every, self.config.fit_growth):
             self.fit()
 
     def _reservoir_insert(self, x: Tensor, y: Tensor) -> None:
@@ -192,7 +166,7 @@ class ExactGPRewardModel(RewardModel):
             idx = torch.randperm(self.n_held, generator=self.generator)[: cfg.fit_points]
             x, y = x[:, idx], y[:, idx]
         if cfg.fit_steps:
-            gpu.fit_exact_mll(self.gp, x, y, steps=cfg.fit_steps, lr=cfg.fit_lr)
+            fit_exact_mll(self.gp, x, y, steps=cfg.fit_steps, lr=cfg.fit_lr)
         self._cache = None
 
     # -- posterior ----------------------------------------------------------------------------
@@ -200,9 +174,9 @@ class ExactGPRewardModel(RewardModel):
     @torch.no_grad()
     def _factor(self) -> tuple[Tensor, Tensor]:
         if self._cache is None:
-            k = gpu.kernel_matrix(self.gp, self.x, self.x)
-            k.diagonal(dim1=-2, dim2=-1).add_(gpu.noise(self.gp)[:, None])
-            lower = gpu.robust_cholesky(k)
+            k = kernel_matrix(self.gp, self.x, self.x)
+            k.diagonal(dim1=-2, dim2=-1).add_(noise(self.gp)[:, None])
+            lower = robust_cholesky(k)
             alpha = torch.cholesky_solve((self.y / self.y_scale).unsqueeze(-1), lower).squeeze(-1)
             self._cache = (lower, alpha)
         return self._cache
@@ -210,14 +184,14 @@ class ExactGPRewardModel(RewardModel):
     @torch.no_grad()
     def predict(self, x: Tensor) -> tuple[Tensor, Tensor]:
         x = self._check_x(x).to(torch.float64)
-        prior_var = gpu.outputscale(self.gp)[:, None]  # [A, 1]
+        prior_var = outputscale(self.gp)[:, None]  # [A, 1]
         if self.n_held == 0:
             mean = torch.zeros(x.shape[:2], dtype=torch.float64)
             return mean, (prior_var.sqrt() * self.y_scale).expand_as(mean).clone()
         lower, alpha = self._factor()
         means, stds = [], []
         for chunk in x.split(self.config.query_chunk, dim=1):
-            k_star = gpu.kernel_matrix(self.gp, chunk, self.x)  # [A, c, W]
+            k_star = kernel_matrix(self.gp, chunk, self.x)  # [A, c, W]
             means.append(k_star @ alpha.unsqueeze(-1))
             v = torch.linalg.solve_triangular(lower, k_star.transpose(-1, -2), upper=False)
             var = (prior_var - v.square().sum(-2)).clamp_min(0.0)
@@ -257,13 +231,20 @@ class ExactGPRewardModel(RewardModel):
         self.generator.set_state(state["generator"])
         self._cache = None
 
+    def prior_std(self) -> Tensor:
+        return outputscale(self.gp).detach().sqrt() * self.y_scale
+
+    @property
+    def reward_scale(self) -> float:
+        return self.y_scale
+
     def stats(self) -> dict[str, float]:
         ls = self.gp.covar_module.base_kernel.lengthscale.detach()
         return {
             "n_seen": float(self.n_seen),
             "n_held": float(self.n_held),
             "lengthscale_mean": float(ls.mean()),
-            "noise_mean": float(gpu.noise(self.gp).detach().mean()) * self.y_scale**2,
-            "outputscale_mean": float(gpu.outputscale(self.gp).detach().mean()) * self.y_scale**2,
+            "noise_mean": float(noise(self.gp).detach().mean()) * self.y_scale**2,
+            "outputscale_mean": float(outputscale(self.gp).detach().mean()) * self.y_scale**2,
             "reward_scale": self.y_scale,
         }

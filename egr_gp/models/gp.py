@@ -8,20 +8,99 @@
 * :func:`fit_exact_mll`: Adam on the exact marginal likelihood with a dense Cholesky (not CG,
   which inflates small variances above ~800 points, gpytorch #728).
 * :func:`robust_cholesky`: Cholesky with escalating jitter (NotPSD never ends a run).
+* :class:`GPHyperConfig`: the kernel, likelihood and fitting settings both GP models share, with
+  the refit schedule (:func:`fit_due`) and their range checks (:func:`validate_gp_config`).
 
 Targets are divided by a reward scale so that hyperparameters live in unit scale; inputs are
 features in [0, 1] (the feature maps' fixed bounds). The prior mean stays 0, as in the paper.
 
-Shapes: A agents, n points, m queries, D feature dimensions.
+Shapes: A agents, S points, Q queries, D feature dimensions.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import gpytorch
 import torch
 from torch import Tensor
 
 KERNELS = ("rbf", "matern52", "rq")
+
+
+@dataclass
+class GPHyperConfig:
+    """Kernel, likelihood, fitting and refit-schedule settings shared by the exact and sparse GP.
+
+    Attributes:
+        kind: which model (each model's config sets its own: ``exact``, ``sparse``).
+        kernel: ``rbf`` (the paper's squared exponential), ``matern52`` or ``rq``.
+        reward_scale: divide targets by this; None estimates it (RMS of the held rewards) at
+            every ``fit()``; before the first fit with non-zero data it is 1.
+        lengthscale_init, outputscale_init, noise_init: initial hyperparameters in unit reward
+            scale (features are in [0, 1]); ``outputscale_init = 1`` puts the prior std at the
+            reward scale.
+        noise_floor: lower bound of the noise variance (unit scale), against NotPSD.
+        fit_steps, fit_lr: optimiser iterations and learning rate of ``fit()``.
+        fit_points: at most this many held points (a random subset) enter the objective. 256
+            points and 30 steps keep a refit of 10 agents near 1 s on one core.
+        fit_every: refit after this many ``observe`` calls (the trainer observes once per
+            iteration); 0 refits only when ``fit()`` is called.
+        fit_growth: each interval between refits is this times the previous one (1: every
+            ``fit_every`` calls; 2 with ``fit_every=5``: after 5, 15, 35, 75, ... calls), so that
+            hyperparameters follow the data early and refits stop dominating long runs.
+        seed: seeds the reservoir and fit-subset draws.
+    """
+
+    kind: str = ""
+    kernel: str = "rbf"
+    reward_scale: float | None = None
+    lengthscale_init: float = 0.2
+    outputscale_init: float = 1.0
+    noise_init: float = 0.01
+    noise_floor: float = 1e-4
+    fit_steps: int = 30
+    fit_lr: float = 0.05
+    fit_points: int = 256
+    fit_every: int = 10
+    fit_growth: float = 1.0
+    seed: int = 0
+
+
+def fit_due(calls: int, fit_every: int, fit_growth: float) -> bool:
+    """Whether the refit schedule fits after the ``calls``-th observe call (1-based).
+
+    The schedule fits at ``round(a_j)`` with ``a_0 = fit_every`` and
+    ``a_{j+1} = a_j + fit_every * fit_growth^(j+1)``.
+    """
+    if not fit_every or calls < 1:
+        return False
+    if fit_growth == 1:
+        return calls % fit_every == 0
+    step = at = float(fit_every)
+    while round(at) < calls:
+        step *= fit_growth
+        at += step
+    return round(at) == calls
+
+
+def validate_gp_config(cfg: GPHyperConfig, *, prefix: str = "model") -> None:
+    """Raise a ValueError naming the first out-of-range field of the shared GP settings."""
+    if cfg.kernel not in KERNELS:
+        raise ValueError(f"{prefix}.kernel must be one of {KERNELS}, got {cfg.kernel!r}")
+    for name in ("fit_points",):
+        if getattr(cfg, name) < 1:
+            raise ValueError(f"{prefix}.{name} must be >= 1, got {getattr(cfg, name)!r}")
+    for name in ("fit_steps", "fit_every"):
+        if getattr(cfg, name) < 0:
+            raise ValueError(f"{prefix}.{name} must be >= 0, got {getattr(cfg, name)!r}")
+    for name in ("lengthscale_init", "outputscale_init", "noise_init", "noise_floor", "fit_lr"):
+        if not getattr(cfg, name) > 0:
+            raise ValueError(f"{prefix}.{name} must be > 0, got {getattr(cfg, name)!r}")
+    if not cfg.fit_growth >= 1:
+        raise ValueError(f"{prefix}.fit_growth must be >= 1, got {cfg.fit_growth!r}")
+    if cfg.reward_scale is not None and not cfg.reward_scale > 0:
+        raise ValueError(f"{prefix}.reward_scale must be > 0 or null, got {cfg.reward_scale!r}")
 
 
 def make_kernel(name: str, n_agents: int, dim: int) -> gpytorch.kernels.ScaleKernel:

@@ -5,7 +5,7 @@ new observations, which is eq. 3's ``G_hat <- (1 - alpha) G_hat + alpha G`` in g
 learning rate plays alpha). The A agents' networks are one stacked ensemble (weights
 ``[A, in, out]``, one batched matmul per layer). Mean only: ``predict`` returns std = 0.
 
-Shapes: A agents, n observations, m queries, D features, H hidden units.
+Shapes: A agents, S observations, Q queries, D features, H hidden units.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ class StackedMLP(nn.Module):
             self.biases.append(nn.Parameter(torch.zeros(n_agents, 1, fan_out)))
 
     def forward(self, x: Tensor) -> Tensor:
-        """x: ``[A, n, D]`` -> ``[A, n]``."""
+        """x: ``[A, S, D]`` -> ``[A, S]``."""
         h = x
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):

@@ -7,14 +7,14 @@ costs ``O(M^2)`` per point and the memory is ``O(M^2)`` whatever was seen; each 
 two ``M x M`` Cholesky factors (cached between observations) and ``O(M^2)`` per query. With the
 inducing points at the data, the posterior is the exact GP's (tested).
 
-Hyperparameters are refit (``fit()``, or every ``refit_every`` observe calls) on a bounded
-reservoir sample of the observations (``fit_capacity`` points per agent, exact marginal
+Hyperparameters are refit (``fit()``, or on the ``fit_every`` schedule of observe calls) on a
+bounded reservoir sample of the observations (``fit_capacity`` points per agent, exact marginal
 likelihood); since the statistics depend on the lengthscales, they are then rebuilt from that
 reservoir, each point weighted by ``n_seen / n_held`` so that the posterior keeps the confidence
 of everything seen. Between refits the statistics are exact for all data. (gpytorch's own SGPR has
 no online update, issue #784, and adds a diagonal correction to the predictive variance.)
 
-Shapes: A agents, n observations, m queries, D features, M inducing points.
+Shapes: A agents, S observations, Q queries, D features, M inducing points.
 """
 
 from __future__ import annotations
@@ -24,9 +24,16 @@ from dataclasses import dataclass, fields
 import torch
 from torch import Tensor
 
-from egr_gp.models import gp as gpu
 from egr_gp.models.base import RewardModel
-from egr_gp.models.exact import ExactGPConfig, ExactGPRewardModel, GPHyperConfig
+from egr_gp.models.exact import ExactGPConfig, ExactGPRewardModel
+from egr_gp.models.gp import (
+    GPHyperConfig,
+    fit_due,
+    noise,
+    outputscale,
+    robust_cholesky,
+    validate_gp_config,
+)
 
 
 @dataclass
@@ -37,12 +44,21 @@ class SparseGPConfig(GPHyperConfig):
         n_inducing: M, inducing points per agent (64 suits D <= 4, 128-256 D = 6-8).
         fit_capacity: reservoir points per agent kept for hyperparameter refits.
         query_chunk: queries per block in ``predict``.
-        the rest: see :class:`~egr_gp.models.exact.GPHyperConfig`.
+        the rest: see :class:`~egr_gp.models.gp.GPHyperConfig`.
     """
 
-    n_inducing: int = 128
+    kind: str = "sparse"
+    n_inducing: int = 64
     fit_capacity: int = 1000
     query_chunk: int = 1024  # cache-sized blocks: 3x faster than 16384 here
+
+
+def validate_sparse_config(cfg: SparseGPConfig) -> None:
+    """Raise a ValueError naming the first out-of-range field."""
+    validate_gp_config(cfg)
+    for name in ("n_inducing", "fit_capacity", "query_chunk"):
+        if getattr(cfg, name) < 1:
+            raise ValueError(f"model.{name} must be >= 1, got {getattr(cfg, name)!r}")
 
 
 class SparseGPRewardModel(RewardModel):
@@ -63,10 +79,7 @@ class SparseGPRewardModel(RewardModel):
     ) -> None:
         super().__init__(n_agents, dim)
         self.config = cfg = config or SparseGPConfig()
-        if cfg.n_inducing < 1:
-            raise ValueError(f"model.n_inducing must be >= 1, got {cfg.n_inducing!r}")
-        if cfg.fit_capacity < 1:
-            raise ValueError(f"model.fit_capacity must be >= 1, got {cfg.fit_capacity!r}")
+        validate_sparse_config(cfg)
         # The reservoir and the hyperparameters live in an exact model over the reservoir.
         self.memory = ExactGPRewardModel(
             n_agents,
@@ -74,10 +87,11 @@ class SparseGPRewardModel(RewardModel):
             ExactGPConfig(
                 **{
                     **{f.name: getattr(cfg, f.name) for f in fields(GPHyperConfig)},
-                    "refit_every": 0,  # the sparse model schedules its own refits
+                    "kind": "exact",
+                    "fit_every": 0,  # the sparse model schedules its own refits
                 },
                 capacity=cfg.fit_capacity,
-                policy="reservoir",
+                memory_policy="reservoir",
             ),
         )
         self.gp = self.memory.gp
@@ -102,22 +116,29 @@ class SparseGPRewardModel(RewardModel):
     def y_scale(self) -> float:
         return self.memory.y_scale
 
+    @property
+    def reward_scale(self) -> float:
+        return self.memory.y_scale
+
+    def prior_std(self) -> Tensor:
+        return self.memory.prior_std()
+
     def _corr(self, x: Tensor) -> Tensor:
         """``[A, M, n]`` unit-outputscale kernel between inducing points and x."""
         return self.gp.covar_module.base_kernel(self.inducing, x).to_dense()
 
-    @torch.no_grad()
     def observe(self, x: Tensor, y: Tensor) -> None:
         x, y = self._check_xy(x, y)
         x, y = x.to(torch.float64), y.to(torch.float64)
-        c = self._corr(x)
-        self.S.baddbmm_(c, c.transpose(-1, -2))
-        self.r.add_((c @ y.unsqueeze(-1)).squeeze(-1))
+        with torch.no_grad():
+            c = self._corr(x)
+            self.S.baddbmm_(c, c.transpose(-1, -2))
+            self.r.add_((c @ y.unsqueeze(-1)).squeeze(-1))
         self.memory.observe(x, y)
         self.n_seen += x.shape[1]
         self._cache = None
         self._observe_calls += 1
-        if self.config.refit_every and self._observe_calls % self.config.refit_every == 0:
+        if fit_due(self._observe_calls, self.config.fit_every, self.config.fit_growth):
             self.fit()
 
     def fit(self) -> None:
@@ -135,12 +156,12 @@ class SparseGPRewardModel(RewardModel):
     def _factors(self) -> tuple[Tensor, Tensor]:
         if self._cache is None:
             ys2 = self.y_scale**2
-            s2 = gpu.outputscale(self.gp) * ys2  # [A]
-            sigma2 = gpu.noise(self.gp) * ys2
+            s2 = outputscale(self.gp) * ys2  # [A]
+            sigma2 = noise(self.gp) * ys2
             cmm = self._corr(self.inducing)
-            l_mm = gpu.robust_cholesky(cmm)
+            l_mm = robust_cholesky(cmm)
             q = cmm + (s2 / sigma2)[:, None, None] * self.S
-            l_q = gpu.robust_cholesky(q)
+            l_q = robust_cholesky(q)
             # mean(x) = (s2 / sigma2) c(x)^T Q^-1 r, precomputed as a weight vector
             w = torch.cholesky_solve(self.r.unsqueeze(-1), l_q).squeeze(-1) * (s2 / sigma2)[:, None]
             # var(x) / s2 = 1 - c^T (Cmm^-1 - Q^-1) c: one matmul per query block instead of two
@@ -152,7 +173,7 @@ class SparseGPRewardModel(RewardModel):
     @torch.no_grad()
     def predict(self, x: Tensor) -> tuple[Tensor, Tensor]:
         x = self._check_x(x).to(torch.float64)
-        s2 = (gpu.outputscale(self.gp) * self.y_scale**2)[:, None]
+        s2 = (outputscale(self.gp) * self.y_scale**2)[:, None]
         delta, w = self._factors()
         means, stds = [], []
         for chunk in x.split(self.config.query_chunk, dim=1):

@@ -1,0 +1,323 @@
+"""The batched tightly coupled rover domain: B independent worlds stepping at once.
+
+Every tensor is batch first. ``reset`` and ``step`` are plain tensor programs with no Python loop
+over worlds, rovers or POIs; the rover-target distances computed for the sensors are reused for
+the system reward. Conventions are those of ``shared/spec/rover-domain.md`` (see
+:mod:`egr_gp.rewards` and :mod:`egr_gp.sensors`).
+
+Shapes: B worlds, N rovers, P POIs, T steps per episode.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import torch
+from torch import Tensor
+
+from egr_gp.domain import checks, layouts, rewards, sensors
+from egr_gp.domain.layouts import Layout
+
+
+@dataclass
+class RoverEnvConfig:
+    """Configuration of the rover domain (also the Hydra ``env`` schema).
+
+    Attributes:
+        n_rovers: N, rovers per world.
+        world_width, world_height: the world is ``[0, W] x [0, H]``.
+        episode_length: T, moves per episode.
+        max_step: an action ``(dx, dy)`` is clipped to ``[-1, 1]`` per axis, then scaled by this.
+        min_dist: distances are clamped below at this in the score and the sensors.
+        score: ``"mean_closest"`` (paper eq. 7) or ``"closest_sq"`` (the lab's 2018 domain).
+        include_start: whether the start positions count toward the episode objective.
+        sensor_density: ``"inverse"`` (1/d, the paper) or ``"inverse_sq"`` (1/d^2).
+        sensor_frame: ``"world"`` (world-aligned quadrants) or ``"heading"`` (quadrants relative
+            to each rover's last direction of motion; initial heading +x).
+        shared_layout: one layout for all B worlds (B rollouts of one task) or one per world.
+        redraw_layout: draw a new layout at every ``reset()``; by default the layout is drawn at
+            the first reset (or at a reset with a seed) and kept, as in the paper's experiments.
+        layout: a layout config from :mod:`egr_gp.domain.layouts` (uniform, concentric or
+            file), or a mapping whose ``kind`` selects one; by default the uniform layout. Under
+            Hydra each kind is the typed schema of an ``env/layout`` group option.
+    """
+
+    n_rovers: int = 10
+    world_width: float = 30.0
+    world_height: float = 30.0
+    episode_length: int = 50
+    max_step: float = 1.0
+    min_dist: float = 1.0
+    score: str = "mean_closest"
+    include_start: bool = False
+    sensor_density: str = "inverse"
+    sensor_frame: str = "world"
+    shared_layout: bool = True
+    redraw_layout: bool = False
+    # Any: one of the layout configs (the kinds share no base class, so OmegaConf must not fix
+    # the type here; the env/layout group option gives the node its schema)
+    layout: Any = field(default_factory=layouts.UniformLayoutConfig)
+
+
+class StepResult(NamedTuple):
+    """What :meth:`RoverEnv.step` returns.
+
+    Attributes:
+        obs: ``[B, N, 8]`` sensor values after the move.
+        reward: ``[B]`` system reward ``G(z_t)`` of the new joint state.
+        objective: ``[B]`` running episode objective ``sum_k max_{tau <= t} s_k``.
+        done: ``[B]`` bool, True once ``episode_length`` moves are made.
+    """
+
+    obs: Tensor
+    reward: Tensor
+    objective: Tensor
+    done: Tensor
+
+
+class RoverEnv:
+    """B independent rover worlds.
+
+    State after :meth:`reset` (all batch first):
+        positions ``[B, N, 2]``, pois ``[B, P, 2]``, values ``[B, P]``, radius ``[B, P]``,
+        coupling ``[B, P]`` (long), t (the step counter, shared by all worlds), best_scores
+        ``[B, P]`` (running best score of each POI), heading ``[B, N]`` and trajectory
+        ``[B, T+1, N, 2]`` (index 0 the start positions).
+
+    Example:
+        >>> env = RoverEnv(batch_size=64)
+        >>> obs = env.reset(seed=0)                     # [64, 10, 8]
+        >>> out = env.step(torch.zeros(64, 10, 2))      # out.reward: [64]
+    """
+
+    def __init__(
+        self,
+        config: RoverEnvConfig | None = None,
+        *,
+        batch_size: int = 1,
+        dtype: torch.dtype = torch.float32,
+        device: torch.device | str = "cpu",
+        **overrides: Any,
+    ) -> None:
+        config = config if config is not None else RoverEnvConfig()
+        if overrides:
+            config = dataclasses.replace(config, **overrides)
+        config = dataclasses.replace(config, layout=layouts.layout_config(config.layout))
+        validate_env_config(config)
+        if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
+            raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
+        self.config = config
+        self.batch_size = batch_size
+        self.n_rovers = config.n_rovers
+        self.dtype = dtype
+        self.device = torch.device(device)
+        self.generator = torch.Generator()
+        self.layout: Layout | None = None
+        self.t = 0
+        self._hi = torch.tensor(
+            [config.world_width, config.world_height], dtype=dtype, device=device
+        )
+        self._lo = torch.zeros(2, dtype=dtype, device=device)
+
+    # -- episode --------------------------------------------------------------------------------
+
+    @torch.no_grad()
+    def reset(self, seed: int | None = None) -> Tensor:
+        """Start a new episode in every world.
+
+        Args:
+            seed: seeds the environment's generator and draws the layout anew from it (same seed,
+                same world). Without a seed the current layout is kept (unless ``redraw_layout``),
+                and a never-seeded environment seeds itself from the OS.
+
+        Returns:
+            ``[B, N, 8]`` observations at the start positions.
+        """
+        cfg = self.config
+        if seed is not None:
+            self.generator.manual_seed(int(seed))
+        elif self.layout is None:
+            self.generator.seed()
+        if seed is not None or self.layout is None or cfg.redraw_layout:
+            self._set_layout(
+                layouts.draw_layout(
+                    cfg.layout,
+                    batch_size=self.batch_size,
+                    n_rovers=cfg.n_rovers,
+                    world=(cfg.world_width, cfg.world_height),
+                    generator=self.generator,
+                    shared=cfg.shared_layout,
+                    dtype=self.dtype,
+                    device=self.device,
+                )
+            )
+        b, n, steps = self.batch_size, cfg.n_rovers, cfg.episode_length
+        self.t = 0
+        self.trajectory = torch.zeros(b, steps + 1, n, 2, dtype=self.dtype, device=self.device)
+        self.trajectory[:, 0] = self.layout.rover_start
+        self.positions = self.trajectory[:, 0]
+        self.heading = torch.zeros(b, n, dtype=self.dtype, device=self.device)
+        obs, scores = self._observe()
+        self.best_scores = scores if cfg.include_start else torch.zeros_like(scores)
+        return obs
+
+    @torch.no_grad()
+    def step(self, actions: Tensor) -> StepResult:
+        """Move every rover of every world by its action.
+
+        Args:
+            actions: ``[B, N, 2]`` ``(dx, dy)``; clipped per axis to ``[-1, 1]`` and scaled by
+                ``max_step``; the new positions are clamped to the world.
+
+        Returns:
+            :class:`StepResult` ``(obs [B, N, 8], reward [B], objective [B], done [B])``.
+        """
+        if self.t >= self.config.episode_length:
+            raise RuntimeError("the episode is over (done); call reset() before step()")
+        if actions.shape != self.positions.shape:
+            raise ValueError(
+                f"actions must have shape [B, N, 2] = {tuple(self.positions.shape)}, "
+                f"got {tuple(actions.shape)}"
+            )
+        if not torch.isfinite(actions).all():
+            raise ValueError("actions must be finite (no NaN or inf)")
+        move = actions.to(self.dtype).clamp(-1.0, 1.0)
+        if self.config.max_step != 1.0:
+            move = move * self.config.max_step
+        self.t += 1
+        new = self.trajectory[:, self.t]
+        torch.clamp(self.positions + move, self._lo, self._hi, out=new)
+        if self.heading_frame:
+            moved = new - self.positions
+            turned = torch.atan2(moved[..., 1], moved[..., 0])
+            self.heading = torch.where(moved.abs().sum(-1) > 0, turned, self.heading)
+        self.positions = new
+        obs, scores = self._observe()
+        self.best_scores = torch.maximum(self.best_scores, scores)
+        done = torch.full(
+            (self.batch_size,), self.t >= self.config.episode_length, device=self.device
+        )
+        return StepResult(obs, scores.sum(-1), self.best_scores.sum(-1), done)
+
+    # -- rewards of the current episode -----------------------------------------------------------
+
+    @property
+    def heading_frame(self) -> bool:
+        return self.config.sensor_frame == "heading"
+
+    def episode_objective(self) -> Tensor:
+        """``[B]`` episode objective of the trajectory so far (``G_episode`` once done)."""
+        return self.best_scores.sum(-1)
+
+    @torch.no_grad()
+    def difference_rewards(self) -> Tensor:
+        """``[B, N]`` episode difference rewards of the trajectory so far (needs t >= 1)."""
+        return rewards.difference_rewards(
+            self._trajectory_so_far(), *self._poi_args(), **self._kw()
+        )
+
+    @torch.no_grad()
+    def dpp_rewards(self, max_partners: int | None = None) -> Tensor:
+        """``[B, N, n]`` episode D++, ``n = 1 .. max_partners`` (default N - 1, at least 1)."""
+        n = max_partners if max_partners is not None else max(self.n_rovers - 1, 1)
+        return rewards.dpp_rewards(self._trajectory_so_far(), *self._poi_args(), n, **self._kw())
+
+    # -- internals --------------------------------------------------------------------------------
+
+    def _set_layout(self, layout: Layout) -> None:
+        cfg = self.config
+        self.layout = layout
+        self.pois, self.values = layout.pois, layout.values
+        self.radius, self.coupling = layout.radius, layout.coupling
+        n, p = cfg.n_rovers, layout.n_pois
+        # Constants of the hot path, computed once per layout.
+        self._weights = sensors.target_weights(self.values, n)  # [B, N, P+N]
+        self._offsets = sensors.channel_offsets(p, n, self.device)  # [P+N]
+        self._lut = sensors.QUADRANT_LUT.to(self.device)
+        observable = self.coupling <= n
+        self._kth = (self.coupling.clamp(max=n) - 1).unsqueeze(-1)  # [B, P, 1]
+        # A POI needing more rovers than exist can never be observed: a radius of -inf fails
+        # the test, so the hot path needs no padding.
+        self._radius_eff = torch.where(observable, self.radius, float("-inf")).to(self.dtype)
+        self._numer = self.values * self.coupling.to(self.dtype)  # V c, as V / mean = V c / sum
+
+    def _observe(self) -> tuple[Tensor, Tensor]:
+        """Sensors ``[B, N, 8]`` and POI scores ``[B, P]`` at the current positions."""
+        cfg = self.config
+        targets = torch.cat([self.pois, self.positions], dim=-2)  # [B, P+N, 2]
+        obs, dist = sensors.sense(
+            self.positions,
+            targets,
+            self._weights,
+            self._offsets,
+            cfg.min_dist,
+            cfg.sensor_density,
+            self.heading if self.heading_frame else None,
+            lut=self._lut,
+        )
+        d = dist[..., : self.layout.n_pois].transpose(-1, -2)  # [B, P, N]
+        return obs, self._scores(d)
+
+    def _scores(self, d: Tensor) -> Tensor:
+        """POI scores from ``[B, P, N]`` distances; same result as :func:`rewards.poi_scores`.
+
+        A POI is observed iff at least ``c`` rovers are strictly inside its radius, which a count
+        decides without sorting. Rewards are sparse (most POIs unobserved at most steps), so only
+        the observed POIs' distance lists are sorted; in the worst case (every POI observed) this
+        is one full sort, as in :func:`rewards.poi_scores`.
+        """
+        min_dist = self.config.min_dist
+        observed = (d < self._radius_eff.unsqueeze(-1)).sum(-1) >= self.coupling  # [B, P]
+        scores = torch.zeros(observed.shape, dtype=d.dtype, device=d.device)
+        rows = observed.view(-1).nonzero().squeeze(-1)
+        if rows.numel() == 0:
+            return scores
+        d_obs = d.reshape(-1, d.shape[-1]).index_select(0, rows)  # [R, N]
+        if self.config.score == "mean_closest":
+            closest = torch.sort(d_obs, dim=-1).values.clamp_(min=min_dist)
+            sums = closest.cumsum(-1).gather(-1, self._kth.view(-1, 1).index_select(0, rows))
+            value = self._numer.reshape(-1).index_select(0, rows) / sums.squeeze(-1)
+        else:
+            nearest = d_obs.amin(-1).clamp_(min=min_dist)
+            value = self.values.reshape(-1).index_select(0, rows) / nearest.square()
+        return scores.view(-1).index_copy_(0, rows, value).view(observed.shape)
+
+    def _trajectory_so_far(self) -> Tensor:
+        return self.trajectory[:, : self.t + 1]
+
+    def _poi_args(self) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        return self.pois, self.values, self.radius, self.coupling
+
+    def _kw(self) -> dict[str, Any]:
+        cfg = self.config
+        return {"min_dist": cfg.min_dist, "score": cfg.score, "include_start": cfg.include_start}
+
+
+def validate_env_config(cfg: RoverEnvConfig) -> None:
+    """Raise a ValueError naming the first field of the config that is out of range."""
+    _int_at_least(cfg.n_rovers, "env.n_rovers", 1)
+    _int_at_least(cfg.episode_length, "env.episode_length", 1)
+    for name in ("world_width", "world_height", "max_step", "min_dist"):
+        checks.check_positive(getattr(cfg, name), f"env.{name}")
+    if cfg.score not in checks.SCORES:
+        raise ValueError(f"env.score must be one of {checks.SCORES}, got {cfg.score!r}")
+    if cfg.sensor_density not in sensors.DENSITIES:
+        raise ValueError(
+            f"env.sensor_density must be one of {sensors.DENSITIES}, got {cfg.sensor_density!r}"
+        )
+    if cfg.sensor_frame not in sensors.FRAMES:
+        raise ValueError(
+            f"env.sensor_frame must be one of {sensors.FRAMES}, got {cfg.sensor_frame!r}"
+        )
+    layouts.validate_layout_config(
+        layouts.layout_config(cfg.layout),
+        n_rovers=cfg.n_rovers,
+        world=(cfg.world_width, cfg.world_height),
+    )
+
+
+def _int_at_least(x: Any, name: str, low: int) -> None:
+    if isinstance(x, bool) or not isinstance(x, int) or x < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {x!r}")

@@ -1,0 +1,163 @@
+"""Criteria that turn a claim's :class:`~egr_gp.report.claim_statistics.Measurement` into a
+verdict: ``reproduced``, ``partly ...`` or ``not``. Each has a ``description``, the sentence
+``claims.md`` prints, so the report states the rule the code applies."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from egr_gp.report.claim_statistics import Measurement
+
+# "explores the outer ring" needs the ring to bring at least this share of the objective at the
+# peak (added after the first paper run: a significant but 2 % share is not what Fig. 6 shows)
+EXPLORE_SHARE = 0.05
+
+
+class Criterion(Protocol):
+    description: str
+
+    def verdict(self, m: Measurement) -> str: ...
+
+
+@dataclass(frozen=True)
+class Beats:
+    """``a`` beats ``b``: higher mean and Welch p < ``alpha`` (higher only: partly)."""
+
+    alpha: float = 0.05
+
+    @property
+    def description(self) -> str:
+        return f"reproduced: higher mean with Welch p < {self.alpha:g}; partly: higher, p >= it"
+
+    def verdict(self, m: Measurement) -> str:
+        a, b, p = m.numbers["a"], m.numbers["b"], m.numbers["p"]
+        if a > b and p < self.alpha:
+            return "reproduced"
+        return "partly (not significant)" if a > b else "not"
+
+
+@dataclass(frozen=True)
+class AtLeast:
+    """The number ``key`` at least ``full`` (reproduced) or ``partly``."""
+
+    full: float
+    partly: float | None = None
+    key: str = "ratio"
+
+    @property
+    def description(self) -> str:
+        text = f"reproduced: {self.key} >= {self.full:g}"
+        return text + (f"; partly: >= {self.partly:g}" if self.partly is not None else "")
+
+    def verdict(self, m: Measurement) -> str:
+        x = m.numbers[self.key]
+        if x >= self.full:  # nan compares False: an undefined ratio counts against the claim
+            return "reproduced"
+        return "partly" if self.partly is not None and x >= self.partly else "not"
+
+
+@dataclass(frozen=True)
+class ShareBelow:
+    """``a``'s share below ``limit``."""
+
+    limit: float = 0.5
+
+    @property
+    def description(self) -> str:
+        return f"reproduced: the share < {self.limit:g}"
+
+    def verdict(self, m: Measurement) -> str:
+        return "reproduced" if m.numbers["a"] < self.limit else "not"
+
+
+@dataclass(frozen=True)
+class ShareAbove:
+    """``a``'s share above ``limit``; partly if only above ``b``'s share."""
+
+    limit: float = 0.5
+
+    @property
+    def description(self) -> str:
+        return f"reproduced: the share > {self.limit:g}; partly: above the reference method's"
+
+    def verdict(self, m: Measurement) -> str:
+        a = m.numbers["a"]
+        if a > self.limit:
+            return "reproduced"
+        return "partly" if a > m.numbers.get("b", np.inf) else "not"
+
+
+@dataclass(frozen=True)
+class ExploresAndReturns:
+    """Peak share of ``a`` above ``b``'s (Welch p < 0.05) and at least ``min_share``, and ``a``'s
+    final share below half its peak."""
+
+    min_share: float = EXPLORE_SHARE
+    alpha: float = 0.05
+
+    @property
+    def description(self) -> str:
+        return (
+            f"reproduced: peak share above the reference's (Welch p < {self.alpha:g}), at least "
+            f"{self.min_share:g} (else 'partly (small)'), and the final share below half the peak;"
+            " partly: one of the two"
+        )
+
+    def verdict(self, m: Measurement) -> str:
+        n = m.numbers
+        explored = n["peak_a"] > n["peak_b"] and n["p"] < self.alpha
+        came_back = n["final_a"] < 0.5 * n["peak_a"]
+        if explored and came_back:
+            return "reproduced" if n["peak_a"] >= self.min_share else "partly (small)"
+        if explored or (n["peak_a"] > n["peak_b"] and came_back):
+            return "partly"
+        return "not"
+
+
+@dataclass(frozen=True)
+class EveryFacet:
+    """Every facet's ratio ``<= at_most`` (or ``>= at_least``), facets above ``beyond`` only."""
+
+    at_most: float | None = None
+    at_least: float | None = None
+    beyond: float | None = None
+
+    @property
+    def description(self) -> str:
+        op = f"<= {self.at_most:g}" if self.at_most is not None else f">= {self.at_least:g}"
+        where = f" beyond coupling {self.beyond:g}" if self.beyond is not None else ""
+        return f"reproduced: every ratio{where} {op}; partly: some"
+
+    def verdict(self, m: Measurement) -> str:
+        beyond = self.beyond
+        ratios = {c: r for c, r in m.numbers["ratios"].items() if beyond is None or c > beyond}
+        if not ratios:
+            return "not"
+        ok = [
+            r <= self.at_most if self.at_most is not None else r >= self.at_least
+            for r in ratios.values()
+        ]
+        if all(ok):
+            return "reproduced"
+        return f"partly ({sum(ok)} of {len(ok)} couplings)" if any(ok) else "not"
+
+
+@dataclass(frozen=True)
+class BothAtLeast:
+    """Both measured ratios (at one facet) at least ``full`` (partly: both >= ``partly``)."""
+
+    full: float = 0.9
+    partly: float = 0.7
+
+    @property
+    def description(self) -> str:
+        return f"reproduced: both ratios >= {self.full:g}; partly: both >= {self.partly:g}"
+
+    def verdict(self, m: Measurement) -> str:
+        r = [next(iter(x["ratios"].values())) for x in (m.numbers["first"], m.numbers["second"])]
+        if min(r) >= self.full:
+            return "reproduced"
+        return "partly" if min(r) >= self.partly else "not"

@@ -1,0 +1,146 @@
+"""``egr-report``: learning curves, final-score tables, trajectories, posterior-std maps and the
+paper's claims, from sweep directories.
+
+Reads every run directory (one with ``metrics.csv``) under the given roots, groups them
+(:mod:`egr_gp.report.runs`), and writes per sweep ``<out>/<sweep>/``: ``final_scores.csv``,
+``curves*.png``, ``trajectories*.png``, ``posterior_std*.png`` and, for a coupling sweep,
+``final_vs_coupling.png``; and at the top ``summary.md`` (all tables) and ``claims.csv`` /
+``claims.md`` (:data:`egr_gp.report.claims.PAPER_CLAIMS`, each with its statistic, our number,
+its criterion and the verdict).
+
+Statistics are per seed (:mod:`egr_gp.report.stats`): the final score is the mean
+training-batch objective over the last 10 % of iterations; 95 % Student t intervals; Welch's t
+and Mann-Whitney U tests against the reference group (EGR with the exact GP, else the sparse GP;
+in an ablation, the sweep's default setting); bootstrap intervals for ratios.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+from egr_gp.report import figures, tables
+from egr_gp.report.claims import CLAIM_FIELDS, HISTORY, PAPER_CLAIMS, judge_claims
+from egr_gp.report.runs import Run, facet_label, find_runs, group_runs, label, sweep_defaults
+from egr_gp.training import metrics as M
+
+EXAMPLES = """examples:
+  egr-report multirun/reproduce/paper --out results/paper     # the paper profile's sweeps
+  egr-report multirun/2026-12-14/10-00-00 --out results/mine  # any egr-train -m sweep
+  egr-report multirun/a multirun/b --out results/both         # several roots, one report
+"""
+
+
+def report(roots: list[str | Path], out: str | Path) -> dict[str, Any]:
+    """Write everything for the runs under ``roots`` into ``out``; returns what was written."""
+    out = Path(out)
+    runs = [r for root in roots for r in find_runs(root)]
+    if not runs:
+        raise ValueError(f"no runs (directories with metrics.csv) under {[str(r) for r in roots]}")
+    out.mkdir(parents=True, exist_ok=True)
+    sweeps: dict[str, list[Run]] = defaultdict(list)
+    for r in runs:
+        sweeps[r.sweep].append(r)
+    by_sweep, summaries, written = {}, [], []
+    for sweep, sruns in sorted(sweeps.items()):
+        grouped = group_runs(sruns)
+        by_sweep[sweep] = grouped
+        rows = tables.final_table(sweep, grouped, sweep_defaults(sruns))
+        summaries.append((sweep, rows))
+        written += _sweep_outputs(out / sweep, sweep, grouped, rows)
+    claim_rows = judge_claims(by_sweep)
+    tables.write_csv(out / "claims.csv", claim_rows, CLAIM_FIELDS)
+    claim_table = ["| claim | statistic | ours | verdict |", "|---|---|---|---|"] + [
+        f"| {c['claim']} | {c['statistic']} | {c['value']} | {c['verdict']} |" for c in claim_rows
+    ]
+    lines = [
+        "# egr-report summary",
+        "",
+        f"Runs: {len(runs)} in {len(sweeps)} sweeps. Final score = mean training-batch "
+        "objective over the last 10 % of iterations, one number per seed; 95 % Student t "
+        "CI; tests against the reference row (Welch t, Mann-Whitney U).",
+        "",
+    ]
+    if claim_rows:
+        lines += ["## Claims", "", *claim_table, ""]
+    for sweep, rows in summaries:
+        lines += [f"## {sweep}", "", tables.markdown_table(rows), ""]
+    (out / "summary.md").write_text("\n".join(lines))
+    criteria = [
+        f"- {c.text.format(a='EGR', b='D++')}: {c.criterion.description}" for c in PAPER_CLAIMS
+    ]
+    body = claim_table if claim_rows else ["(no sweep named uniform, concentric, ...)"]
+    (out / "claims.md").write_text(
+        "\n".join(
+            ["# The paper's claims", "", HISTORY, "", "Criteria:", "", *dict.fromkeys(criteria)]
+            + ["", *body, ""]
+        )
+    )
+    return {"runs": len(runs), "sweeps": sorted(sweeps), "figures": [str(p) for p in written]}
+
+
+def _sweep_outputs(d: Path, sweep: str, grouped, rows) -> list[Path]:
+    """One sweep's table and figures."""
+    tables.write_csv(d / "final_scores.csv", rows, tables.TABLE_FIELDS + tables.share_columns(rows))
+    written = [figures.plot_curves(d / "curves.png", grouped, sweep)]
+    first = next(iter(next(iter(grouped.values())).values()))[0]
+    for col, value in M.value_columns(first.metrics).items():
+        written.append(
+            figures.plot_curves(
+                d / f"curves_{col}.png", grouped, sweep, col, f"objective from POIs worth {value}"
+            )
+        )
+    facet_keys = {k for f in grouped for k, _ in f}
+    if "env.layout.coupling" in facet_keys:
+        written.append(
+            figures.plot_final_vs(
+                d / "final_vs_coupling.png", grouped, "env.layout.coupling", sweep
+            )
+        )
+    main = any("method" in dict(g) for groups in grouped.values() for g in groups)
+    for facet, groups in grouped.items():
+        suffix = "_" + "_".join(f"{k.split('.')[-1]}{v}" for k, v in facet) if facet else ""
+        title = f"{sweep} {facet_label(facet)}".strip()
+        p = figures.plot_trajectories(d / f"trajectories{suffix}.png", groups, title)
+        if p:
+            written.append(p)
+        if not main:
+            continue
+        for group, gruns in groups.items():
+            run = min(gruns, key=lambda r: r.seed)
+            tag = dict(group).get("method", "run")
+            p = figures.plot_posterior_std(
+                d / f"posterior_std_{tag}{suffix}.png", run, f"{title} {label(group)}".strip()
+            )
+            if p:
+                written.append(p)
+    return written
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="egr-report",
+        description=__doc__.split("\n")[0],
+        epilog=EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("roots", nargs="+", help="sweep directories (egr-train -m outputs)")
+    parser.add_argument("--out", default="results", help="output directory (default results/)")
+    args = parser.parse_args(argv)
+    try:
+        done = report(args.roots, args.out)
+    except ValueError as e:
+        print(f"egr-report: error: {e}", file=sys.stderr)
+        return 2
+    print(
+        f"egr-report: {done['runs']} runs, sweeps {done['sweeps']}, "
+        f"{len(done['figures'])} figures -> {args.out}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

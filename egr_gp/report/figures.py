@@ -1,0 +1,187 @@
+"""Figures of a sweep: learning curves with 95 % bands, trajectories of the learned rovers,
+posterior-std maps and the final score against a facet (coupling).
+
+Library code draws with whatever matplotlib backend is active (scripts and CI set
+``MPLBACKEND=Agg``); every function writes a PNG and returns its path.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+
+from egr_gp.report.runs import Run, _group_order, facet_label, label
+from egr_gp.report.stats import curve_band, mean_ci, smooth
+from egr_gp.training import metrics as M
+
+COLORS = {
+    "egr_exact": "tab:blue",
+    "egr_sparse": "tab:cyan",
+    "nn": "tab:red",
+    "dpp": "tab:green",
+    "d": "tab:purple",
+    "g": "tab:gray",
+}
+
+
+def _color(group: tuple, i: int) -> str:
+    m = dict(group).get("method")
+    return COLORS.get(m, f"C{i % 10}")
+
+
+def plot_curves(
+    path: Path,
+    grouped: dict[tuple, dict[tuple, list[Run]]],
+    title: str,
+    column: str = M.OBJECTIVE,
+    ylabel: str = "episode objective G",
+) -> Path:
+    """One panel per facet; mean over seeds (smoothed) with its 95 % band, one line per group."""
+    facets = list(grouped)
+    cols = min(4, len(facets))
+    rows = math.ceil(len(facets) / cols)
+    size = (7.0, 4.5) if len(facets) == 1 else (4.2 * cols, 3.2 * rows)
+    fig, axes = plt.subplots(rows, cols, figsize=size, dpi=110, squeeze=False)
+    for ax, facet in zip(axes.flat, facets, strict=False):
+        for i, (group, runs) in enumerate(grouped[facet].items()):
+            if column not in runs[0].metrics:
+                continue
+            it, mean, lo, hi = curve_band(runs, column)
+            w = max(1, len(it) // 30)
+            c = _color(group, i)
+            ax.plot(it, smooth(mean, w), color=c, lw=1.4, label=f"{label(group)} (n={len(runs)})")
+            ax.fill_between(it, smooth(lo, w), smooth(hi, w), color=c, alpha=0.18, lw=0)
+        ax.set_title(facet_label(facet) or title, fontsize=9)
+        ax.set_xlabel("iteration")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(facets) :]:
+        ax.axis("off")
+    axes.flat[0].legend(fontsize=7)
+    fig.suptitle(f"{title}: mean over seeds, 95 % CI band", fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def plot_trajectories(path: Path, groups: dict[tuple, list[Run]], title: str) -> Path | None:
+    """The lowest seed's evaluation episode of each group, side by side."""
+    from egr_gp.domain.plotting import draw_world
+
+    shown = []
+    for group, runs in groups.items():
+        run = min(runs, key=lambda r: r.seed)
+        if (run.path / "eval_trajectory.pt").exists():
+            shown.append((group, run))
+    if not shown:
+        return None
+    cols = min(3, len(shown))
+    rows = math.ceil(len(shown) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 4 * rows), dpi=110, squeeze=False)
+    for ax, (group, run) in zip(axes.flat, shown, strict=False):
+        ev = torch.load(run.path / "eval_trajectory.pt", weights_only=True)
+        env = run.config.get("env", {})
+        draw_world(
+            ax,
+            ev["pois"],
+            ev["values"],
+            ev["radius"],
+            ev["coupling"],
+            ev["trajectory"],
+            world=(env.get("world_width", 30.0), env.get("world_height", 30.0)),
+            title=f"{label(group)}, seed {run.seed}: G = {ev['objective']:.2f}",
+        )
+    for ax in list(axes.flat)[len(shown) :]:
+        ax.axis("off")
+    fig.suptitle(f"{title}: evaluation episode (mean actions) after training", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def plot_posterior_std(path: Path, run: Run, title: str, agent: int = 0) -> Path | None:
+    """Agent ``agent``'s posterior std over the world (rows: points of training; columns: 0 ..
+    c-1 imagined partners), from the run's ``posterior_maps.pt``."""
+    maps_path = run.path / "posterior_maps.pt"
+    if not maps_path.exists():
+        return None
+    maps = torch.load(maps_path, weights_only=True)
+    snaps = maps["snapshots"]
+    if not snaps:
+        return None
+    n_cols = snaps[0]["std"].shape[1]
+    xs, ys = maps["xs"].numpy(), maps["ys"].numpy()
+    stds = np.stack([s["std"][agent].float().numpy() for s in snaps])  # [S, n+1, R, R]
+    vmax = float(stds.max())
+    fig, axes = plt.subplots(
+        len(snaps),
+        n_cols,
+        figsize=(3.1 * n_cols + 0.8, 2.9 * len(snaps)),
+        dpi=100,
+        squeeze=False,
+    )
+    pois = maps["pois"].numpy()
+    extent = (xs[0], xs[-1], ys[0], ys[-1])
+    for i, snap in enumerate(snaps):
+        for n in range(n_cols):
+            ax = axes[i, n]
+            im = ax.imshow(
+                stds[i, n], origin="lower", extent=extent, vmin=0, vmax=vmax, cmap="viridis"
+            )
+            ax.plot(pois[:, 0], pois[:, 1], "r*", ms=5)
+            ax.set_title(f"iteration {snap['iteration']}, {n} partner{'s' * (n != 1)}", fontsize=8)
+            ax.set_xticks([])
+            ax.set_yticks([])
+    fig.colorbar(im, ax=axes, shrink=0.6, label="posterior std of G")
+    fig.suptitle(
+        f"{title}: rover {agent}'s GP posterior std, alone with n imagined partners", fontsize=9
+    )
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def plot_final_vs(
+    path: Path, grouped: dict[tuple, dict[tuple, list[Run]]], key: str, title: str
+) -> Path:
+    """Final score against a facet key (coupling), one line per method, 95 % CI error bars."""
+    fig, ax = plt.subplots(figsize=(6, 3.8), dpi=110)
+    by_group: dict[tuple, list[tuple[float, tuple]]] = defaultdict(list)
+    for facet, groups in grouped.items():
+        x = float(dict(facet)[key])
+        for group, runs in groups.items():
+            by_group[group].append((x, mean_ci([r.final() for r in runs])))
+    for i, (group, pts) in enumerate(sorted(by_group.items(), key=lambda kv: _group_order(kv[0]))):
+        pts.sort()
+        x = [p[0] for p in pts]
+        m = np.array([p[1][0] for p in pts])
+        lo = np.array([p[1][1] for p in pts])
+        hi = np.array([p[1][2] for p in pts])
+        ax.errorbar(
+            x,
+            m,
+            yerr=[m - lo, hi - m],
+            color=_color(group, i),
+            marker="o",
+            ms=3,
+            capsize=2,
+            lw=1.2,
+            label=label(group),
+        )
+    ax.set_xlabel(key.split(".")[-1])
+    ax.set_ylabel("final score (objective, last 10 %)")
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path

@@ -1,0 +1,177 @@
+"""``egr-reproduce``: run a reproduction profile (Hydra multiruns) and report it.
+
+    egr-reproduce --profile quick            # CI: every sweep at toy size, a few minutes
+    egr-reproduce --profile paper            # the paper's experiments, 10 seeds (REPRODUCTION.md)
+    egr-reproduce --profile paper --only uniform,concentric --launcher slurm
+
+A profile (``egr_gp/profiles/<name>.yaml``) lists sweeps; each sweep is a list of ``egr-train``
+overrides and becomes one ``egr-train -m`` into ``<root>/<sweep>`` with
+``trainer.seed=range(0, seeds)``, ``resume=auto`` and the profile's common overrides. A profile
+may start from another (``base``) and override its seeds, common overrides and per-sweep
+overrides; overrides of the same key replace each other (the later wins), so the quick profile
+shrinks the paper's sweeps without restating them. Rerunning after an interruption continues
+each unfinished run from its checkpoint and re-evaluates finished ones in seconds.
+After the sweeps, ``egr-report <root> --out <results>`` writes the figures and tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+LAUNCHERS = ("local", "slurm")
+
+
+def load_profile(name_or_path: str) -> dict[str, Any]:
+    """The profile as ``{"seeds", "n_jobs", "sweeps": {name: {"seeds", "overrides"}}}`` with
+    ``base`` profiles resolved and every sweep's overrides merged (common ones first)."""
+    raw = _read_profile(name_or_path)
+    if "base" in raw:
+        base = load_profile(raw["base"])
+        seeds = raw.get("seeds", base["seeds"])
+        n_jobs = raw.get("n_jobs", base["n_jobs"])
+        extra = list(raw.get("overrides", []))
+        per = raw.get("sweep_overrides", {}) or {}
+        unknown = set(per) - set(base["sweeps"])
+        if unknown:
+            raise ValueError(f"sweep_overrides names unknown sweeps {sorted(unknown)}")
+        sweeps = {
+            name: {
+                # a base sweep with its own seeds keeps its ratio to the base's seeds, capped
+                "seeds": min(sweep["seeds"], seeds) if "seeds" in raw else sweep["seeds"],
+                "overrides": merge_overrides(sweep["overrides"], extra, per.get(name, [])),
+            }
+            for name, sweep in base["sweeps"].items()
+        }
+        return {"seeds": seeds, "n_jobs": n_jobs, "sweeps": sweeps}
+    for key in ("seeds", "sweeps"):
+        if key not in raw:
+            raise ValueError(f"profile {name_or_path!r} must define {key!r}")
+    seeds, common = int(raw["seeds"]), list(raw.get("overrides", []))
+    if seeds < 1:
+        raise ValueError(f"profile seeds must be >= 1, got {seeds}")
+    sweeps = {}
+    for name, sweep in raw["sweeps"].items():
+        sweeps[name] = {
+            "seeds": int(sweep.get("seeds", seeds)),
+            "overrides": merge_overrides(common, sweep.get("overrides", [])),
+        }
+    return {"seeds": seeds, "n_jobs": int(raw.get("n_jobs", 2)), "sweeps": sweeps}
+
+
+def merge_overrides(*lists: list[str]) -> list[str]:
+    """Concatenate override lists; a later ``key=value`` replaces an earlier one of that key."""
+    merged: dict[str, str] = {}
+    for overrides in lists:
+        for item in overrides:
+            if not isinstance(item, str) or "=" not in item:
+                raise ValueError(
+                    f"overrides must be 'key=value' strings (quote values with commas in YAML), "
+                    f"got {item!r}"
+                )
+            key = item.split("=", 1)[0].lstrip("+~")
+            merged.pop(key, None)
+            merged[key] = item
+    return list(merged.values())
+
+
+def sweep_command(
+    root: Path, name: str, sweep: dict[str, Any], n_jobs: int, launcher: str = "local"
+) -> list[str]:
+    """The ``egr-train -m`` command line of one sweep."""
+    return [
+        sys.executable,
+        "-m",
+        "egr_gp.training.cli",
+        "-m",
+        f"hydra/launcher={launcher}",
+        *([f"hydra.launcher.n_jobs={n_jobs}"] if launcher == "local" else []),
+        f"hydra.sweep.dir={root / name}",
+        *sweep["overrides"],
+        f"trainer.seed=range(0,{sweep['seeds']})",
+        "resume=auto",
+    ]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="egr-reproduce", description=__doc__.split("\n")[0])
+    parser.add_argument("--profile", default="quick", help="quick, paper, or a profile YAML path")
+    parser.add_argument("--root", help="where the sweeps go (default multirun/reproduce/<profile>)")
+    parser.add_argument("--results", help="where egr-report writes (default results/<profile>)")
+    parser.add_argument("--only", help="comma-separated sweep names to run (default: all)")
+    parser.add_argument("--launcher", default="local", choices=LAUNCHERS)
+    parser.add_argument("--n-jobs", type=int, help="joblib workers (default: the profile's)")
+    parser.add_argument("--no-report", action="store_true", help="run the sweeps only")
+    parser.add_argument("--dry-run", action="store_true", help="print the commands only")
+    args = parser.parse_args(argv)
+    try:
+        profile = load_profile(args.profile)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"egr-reproduce: error: {e}", file=sys.stderr)
+        return 2
+    label = Path(args.profile).stem
+    root = Path(args.root or f"multirun/reproduce/{label}").resolve()
+    names = list(profile["sweeps"])
+    if args.only:
+        names = [n.strip() for n in args.only.split(",") if n.strip()]
+        unknown = [n for n in names if n not in profile["sweeps"]]
+        if unknown:
+            print(
+                f"egr-reproduce: error: --only names unknown sweeps {unknown}; "
+                f"the profile has {list(profile['sweeps'])}",
+                file=sys.stderr,
+            )
+            return 2
+    n_jobs = args.n_jobs or profile["n_jobs"]
+    root.mkdir(parents=True, exist_ok=True)
+    timing_path = root / "timings.json"
+    timings = json.loads(timing_path.read_text()) if timing_path.exists() else {}
+    for name in names:
+        cmd = sweep_command(root, name, profile["sweeps"][name], n_jobs, args.launcher)
+        print(f"[egr-reproduce] {name}: {' '.join(cmd[3:])}", flush=True)
+        if args.dry_run:
+            continue
+        start = time.perf_counter()
+        log = root / f"{name}.log"
+        with open(log, "w") as f:
+            rc = subprocess.call(cmd, stdout=f, stderr=subprocess.STDOUT)
+        wall = time.perf_counter() - start
+        timings[name] = {"wall_s": round(wall, 1), "returncode": rc}
+        timing_path.write_text(json.dumps(timings, indent=2))
+        print(f"[egr-reproduce] {name}: {wall:.0f} s, exit {rc} (log {log})", flush=True)
+        if rc != 0:
+            print(f"egr-reproduce: error: sweep {name} failed; see {log}", file=sys.stderr)
+            return 1
+    if args.dry_run or args.no_report:
+        return 0
+    from egr_gp.report import cli
+
+    return cli.main([str(root), "--out", args.results or f"results/{label}"])
+
+
+def _read_profile(name_or_path: str) -> dict[str, Any]:
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml") and path.exists():
+        return yaml.safe_load(path.read_text())
+    available = sorted(
+        p.name[:-5]
+        for p in resources.files("egr_gp.profiles").iterdir()
+        if p.name.endswith(".yaml")
+    )
+    if name_or_path not in available:
+        raise ValueError(f"profile must be one of {available} or a YAML path, got {name_or_path!r}")
+    return yaml.safe_load(
+        resources.files("egr_gp.profiles").joinpath(f"{name_or_path}.yaml").read_text()
+    )
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,215 @@
+"""Runs on disk: finding them, reading their metrics, and grouping them for comparison.
+
+A run is a directory with ``metrics.csv`` (and, from Hydra, ``.hydra/overrides.yaml`` and the
+trainer's ``config.yaml``). Its sweep is the first directory below the root (or the root itself).
+Within a sweep, runs are grouped by the overrides that vary across it, ignoring the seed; when
+``method`` varies, the other varying overrides (e.g. ``env.layout.coupling``) form facets and
+methods are compared within each facet.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from egr_gp.shaping import REWARD_RULES
+from egr_gp.training import metrics as M
+
+# overrides that never distinguish groups
+IGNORED = {"trainer.seed", "resume", "trainer.threads", "trainer.progress"}
+METHOD_LABELS = {
+    "egr_exact": "EGR (exact GP)",
+    "egr_sparse": "EGR (sparse GP)",
+    "nn": "NN baseline",
+    "dpp": "D++ (functional form)",
+    "d": "D",
+    "g": "G",
+}
+METHOD_ORDER = list(METHOD_LABELS)
+# the final score: the mean over the last 10 % of iterations
+FINAL_FRACTION = 0.1
+
+
+def method_of(config: dict[str, Any]) -> str:
+    """A run's method from its config: the reward kind, followed by the GP's kind for rewards
+    whose rule uses the ``model`` group (``egr_sparse``)."""
+    reward = config.get("reward", {}).get("kind", "?")
+    rule = REWARD_RULES.get(reward)
+    if rule is not None and rule.uses_gp:
+        return f"{reward}_{config.get('model', {}).get('kind', '?')}"
+    return reward
+
+
+@dataclass
+class Run:
+    """One training run: where it is, its overrides and its metrics (column -> ``[iterations]``)."""
+
+    path: Path
+    sweep: str
+    overrides: dict[str, str]
+    metrics: dict[str, np.ndarray]
+    config: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def method(self) -> str:
+        """The ``method`` override, else the reward kind (with the GP kind for GP rewards)."""
+        if "method" in self.overrides:
+            return self.overrides["method"]
+        return method_of(self.config)
+
+    @property
+    def seed(self) -> int:
+        return int(
+            self.overrides.get("trainer.seed", self.config.get("trainer", {}).get("seed", 0))
+        )
+
+    def final(self, column: str = M.OBJECTIVE) -> float:
+        """Mean of ``column`` over the last 10 % of iterations (at least one)."""
+        values = self.metrics[column]
+        k = max(1, math.ceil(FINAL_FRACTION * len(values)))
+        return float(values[-k:].mean())
+
+
+def find_runs(root: str | Path) -> list[Run]:
+    """Every run directory under ``root`` (those holding a non-empty ``metrics.csv``)."""
+    root = Path(root)
+    runs = []
+    for metrics_path in sorted(root.rglob("metrics.csv")):
+        run_dir = metrics_path.parent
+        metrics = _read_metrics(metrics_path)
+        if not metrics:
+            continue
+        rel = run_dir.relative_to(root).parts
+        sweep = rel[0] if len(rel) > 1 else root.name
+        overrides = {}
+        over_path = run_dir / ".hydra" / "overrides.yaml"
+        if over_path.exists():
+            for item in yaml.safe_load(over_path.read_text()) or []:
+                key, _, value = item.partition("=")
+                overrides[key.lstrip("+~")] = value
+        config = {}
+        if (run_dir / "config.yaml").exists():
+            config = yaml.safe_load((run_dir / "config.yaml").read_text()) or {}
+        runs.append(Run(run_dir, sweep, overrides, metrics, config))
+    return runs
+
+
+def _read_metrics(path: Path) -> dict[str, np.ndarray]:
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        return {}
+    return {
+        k: np.array([float(r[k]) if r[k] not in ("", None) else np.nan for r in rows])
+        for k in rows[0]
+    }
+
+
+# -- grouping ---------------------------------------------------------------------------------
+
+
+def varying_keys(runs: list[Run]) -> list[str]:
+    """Override keys whose value differs across ``runs`` (seed and bookkeeping excluded)."""
+    keys = sorted({k for r in runs for k in r.overrides} - IGNORED)
+    return [k for k in keys if len({r.overrides.get(k) for r in runs}) > 1]
+
+
+def group_runs(runs: list[Run]) -> dict[tuple, dict[tuple, list[Run]]]:
+    """``{facet: {group: [runs]}}``; facet and group are tuples of ``(key, value)``."""
+    keys = varying_keys(runs)
+    facet_keys = [k for k in keys if k != "method"] if "method" in keys else []
+    group_keys = ["method"] if "method" in keys else keys
+    out: dict[tuple, dict[tuple, list[Run]]] = defaultdict(lambda: defaultdict(list))
+    for r in runs:
+        facet = tuple((k, r.overrides.get(k)) for k in facet_keys)
+        group = tuple((k, r.overrides.get(k)) for k in group_keys)
+        out[facet][group].append(r)
+    return {
+        f: dict(sorted(g.items(), key=lambda kv: _group_order(kv[0])))
+        for f, g in sorted(out.items(), key=lambda kv: [_num(v) for _, v in kv[0]])
+    }
+
+
+def _num(v: str | None) -> Any:
+    try:
+        return (0, float(v))
+    except (TypeError, ValueError):
+        return (1, str(v))
+
+
+def _group_order(group: tuple) -> list:
+    d = dict(group)
+    if "method" in d:
+        m = d["method"]
+        return [METHOD_ORDER.index(m) if m in METHOD_ORDER else len(METHOD_ORDER), m]
+    return [_num(v) for _, v in group]
+
+
+def label(group: tuple) -> str:
+    d = dict(group)
+    if list(d) == ["method"]:
+        return METHOD_LABELS.get(d["method"], d["method"])
+    return ", ".join(f"{k.split('.')[-1]}={v}" for k, v in group) or "all runs"
+
+
+def facet_label(facet: tuple) -> str:
+    return ", ".join(f"{k.split('.')[-1]}={v}" for k, v in facet)
+
+
+def reference_group(
+    groups: dict[tuple, list[Run]], defaults: dict[str, Any] | None = None
+) -> tuple | None:
+    """The group the others are tested against: EGR with the exact GP (else the sparse GP) among
+    methods; in an ablation, the group whose values are the sweep's ``defaults`` (what the sweep
+    composes to without the ablated overrides, :func:`sweep_defaults`)."""
+    for m in REFERENCE_METHODS:
+        for g in groups:
+            if dict(g).get("method") == m:
+                return g
+    for g in groups:
+        d = dict(g)
+        if d and defaults and all(k in defaults and _same(v, defaults[k]) for k, v in d.items()):
+            return g
+    return None
+
+
+REFERENCE_METHODS = ("egr_exact", "egr_sparse")
+
+
+def sweep_defaults(runs: list[Run]) -> dict[str, Any]:
+    """The value each varying override would have without it: the sweep's other overrides
+    composed with the shipped configuration (the ablation's reference setting)."""
+    keys = [k for k in varying_keys(runs) if k != "method"]
+    if not keys or not runs:
+        return {}
+    from hydra import compose, initialize_config_module
+    from omegaconf import OmegaConf
+
+    import egr_gp.training.config  # noqa: F401 - registers the schemas
+
+    base = [f"{k}={v}" for k, v in runs[0].overrides.items() if k not in keys and k not in IGNORED]
+    try:
+        with initialize_config_module("egr_gp.conf", version_base="1.3"):
+            cfg = compose("config", overrides=base)
+    except Exception:  # noqa: BLE001 - runs from another version of the configs: no reference
+        return {}
+    out = {}
+    for k in keys:
+        value = OmegaConf.select(cfg, k, default=None)
+        if value is not None:
+            out[k] = value
+    return out
+
+
+def _same(a: str | None, b: Any) -> bool:
+    try:
+        return float(a) == float(b)
+    except (TypeError, ValueError):
+        return str(a) == str(b)

@@ -1,0 +1,81 @@
+"""Statistics over seeds (one number per seed: seeds are the unit of replication).
+
+* :func:`mean_ci`: the mean and its 95 % Student t interval;
+* :func:`compare`: Welch's t-test and the Mann-Whitney U test;
+* :func:`ratio_ci`: a ratio of means with a percentile-bootstrap interval (2000 resamples, fixed
+  seed);
+* :func:`curve_band`, :func:`smooth`: per-iteration means with bands, and a trailing average.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import stats
+
+from egr_gp.report.runs import Run
+from egr_gp.training import metrics as M
+
+BOOTSTRAP = 2000
+
+
+def mean_ci(values: np.ndarray | list[float]) -> tuple[float, float, float]:
+    """Mean and the 95 % Student t interval ``(mean, lo, hi)``; the interval is nan for n < 2."""
+    x = np.asarray(values, dtype=float)
+    m = float(x.mean())
+    if x.size < 2:
+        return m, math.nan, math.nan
+    half = float(stats.t.ppf(0.975, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size))
+    return m, m - half, m + half
+
+
+def compare(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """Two-sided p-values ``(Welch t-test, Mann-Whitney U)`` of samples a vs b (nan if n < 2)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if a.size < 2 or b.size < 2:
+        return math.nan, math.nan
+    if np.ptp(np.concatenate([a, b])) == 0:
+        return 1.0, 1.0
+    welch = float(stats.ttest_ind(a, b, equal_var=False).pvalue)
+    mwu = float(stats.mannwhitneyu(a, b, alternative="two-sided").pvalue)
+    return welch, mwu
+
+
+def ratio_ci(a: np.ndarray, b: np.ndarray, seed: int = 0) -> tuple[float, float, float]:
+    """``mean(a) / mean(b)`` and its 95 % percentile-bootstrap interval over seeds."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    r = float(a.mean() / b.mean()) if b.mean() != 0 else math.nan
+    if a.size < 2 or b.size < 2:
+        return r, math.nan, math.nan
+    rng = np.random.default_rng(seed)
+    ra = a[rng.integers(0, a.size, (BOOTSTRAP, a.size))].mean(1)
+    rb = b[rng.integers(0, b.size, (BOOTSTRAP, b.size))].mean(1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        boot = ra / rb
+    boot = boot[np.isfinite(boot)]
+    if boot.size == 0:
+        return r, math.nan, math.nan
+    return r, float(np.percentile(boot, 2.5)), float(np.percentile(boot, 97.5))
+
+
+def curve_band(runs: list[Run], column: str = M.OBJECTIVE) -> tuple[np.ndarray, ...]:
+    """Per-iteration mean and 95 % t band over seeds: ``(iterations, mean, lo, hi)``, truncated
+    to the shortest run."""
+    n = min(len(r.metrics[column]) for r in runs)
+    y = np.stack([r.metrics[column][:n] for r in runs])
+    mean = y.mean(0)
+    if len(runs) < 2:
+        return np.arange(n), mean, mean, mean
+    half = stats.t.ppf(0.975, len(runs) - 1) * y.std(0, ddof=1) / math.sqrt(len(runs))
+    return np.arange(n), mean, mean - half, mean + half
+
+
+def smooth(y: np.ndarray, window: int) -> np.ndarray:
+    """Trailing moving average (the first values average what exists)."""
+    if window <= 1:
+        return y
+    c = np.cumsum(np.insert(np.asarray(y, dtype=float), 0, 0.0))
+    end = np.arange(1, len(y) + 1)
+    start = np.maximum(0, end - window)
+    return (c[end] - c[start]) / (end - start)

@@ -1,0 +1,136 @@
+"""Final-score tables: one row per (facet, group) with the mean over seeds, its 95 % interval,
+the evaluation objective and the tests against the reference group; as CSV and as Markdown."""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from egr_gp.report.runs import Run, facet_label, label, reference_group
+from egr_gp.report.stats import compare, mean_ci
+from egr_gp.training import metrics as M
+
+TABLE_FIELDS = [
+    "sweep",
+    "facet",
+    "group",
+    "seeds",
+    "final_mean",
+    "final_ci_lo",
+    "final_ci_hi",
+    "eval_mean",
+    "reference",
+    "p_welch",
+    "p_mannwhitney",
+]
+
+
+# where POI values differ: the share of the final objective from the POIs worth v
+SHARE_PREFIX = "share_value"
+
+
+def final_table(
+    sweep: str,
+    grouped: dict[tuple, dict[tuple, list[Run]]],
+    defaults: dict[str, Any] | None = None,
+) -> list[dict[str, Any]]:
+    """One row per (facet, group): final score with CI, evaluation objective, tests vs reference
+    (:func:`~egr_gp.report.runs.reference_group`; ``defaults``: the sweep's reference values)."""
+    rows = []
+    for facet, groups in grouped.items():
+        ref = reference_group(groups, defaults)
+        ref_scores = np.array([r.final() for r in groups[ref]]) if ref else None
+        for group, runs in groups.items():
+            scores = np.array([r.final() for r in runs])
+            m, lo, hi = mean_ci(scores)
+            evals = [e for e in (_eval_objective(r) for r in runs) if e is not None]
+            if ref is not None and group != ref:
+                p_t, p_u = compare(scores, ref_scores)
+            else:
+                p_t = p_u = math.nan
+            rows.append(
+                {
+                    "sweep": sweep,
+                    "facet": facet_label(facet),
+                    "group": label(group),
+                    "seeds": len(runs),
+                    "final_mean": m,
+                    "final_ci_lo": lo,
+                    "final_ci_hi": hi,
+                    "eval_mean": float(np.mean(evals)) if evals else math.nan,
+                    "reference": label(ref) if ref is not None and group != ref else "",
+                    "p_welch": p_t,
+                    "p_mannwhitney": p_u,
+                    **_value_shares(runs),
+                }
+            )
+    return rows
+
+
+def _value_shares(runs: list[Run]) -> dict[str, float]:
+    """Where POI values differ (the rings): the mean share of the final objective from each
+    value, ``share_value15`` etc. (mean over seeds of each seed's share)."""
+    cols = M.value_columns(runs[0].metrics)
+    return {
+        f"{SHARE_PREFIX}{v}": float(np.mean([r.final(c) / max(r.final(), 1e-9) for r in runs]))
+        for c, v in cols.items()
+    }
+
+
+def share_columns(rows: list[dict[str, Any]]) -> list[str]:
+    """The ``share_value*`` columns present in ``rows``, by value."""
+    found = {k for row in rows for k in row if k.startswith(SHARE_PREFIX)}
+    return sorted(found, key=lambda k: float(k.removeprefix(SHARE_PREFIX)))
+
+
+def _eval_objective(run: Run) -> float | None:
+    path = run.path / "eval_trajectory.pt"
+    if not path.exists():
+        return None
+    return float(torch.load(path, weights_only=True)["objective"])
+
+
+def write_csv(path: Path, rows: list[dict[str, Any]], fields: list[str]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        for row in rows:
+            w.writerow({k: _fmt(row.get(k)) for k in fields})
+
+
+def _fmt(v: Any) -> Any:
+    if isinstance(v, float):
+        return "" if math.isnan(v) else f"{v:.4g}"
+    return v
+
+
+def markdown_table(rows: list[dict[str, Any]]) -> str:
+    shares = share_columns(rows)
+    head = "| facet | group | seeds | final score (95 % CI) | eval | vs | p (Welch) | p (MWU) |"
+    head += "".join(f" share of G from POIs worth {k.removeprefix(SHARE_PREFIX)} |" for k in shares)
+    lines = [head, "|" + "---|" * (8 + len(shares))]
+    for r in rows:
+        ci = (
+            f"{r['final_mean']:.3f} [{r['final_ci_lo']:.3f}, {r['final_ci_hi']:.3f}]"
+            if not math.isnan(r["final_ci_lo"])
+            else f"{r['final_mean']:.3f}"
+        )
+        lines.append(
+            f"| {r['facet'] or '-'} | {r['group']} | {r['seeds']} | {ci} | "
+            f"{_fmt(r['eval_mean'])} | {r['reference'] or '-'} | {_pfmt(r['p_welch'])} | "
+            f"{_pfmt(r['p_mannwhitney'])} |"
+            + "".join(f" {r.get(k, math.nan):.2f} |" for k in shares)
+        )
+    return "\n".join(lines)
+
+
+def _pfmt(p: float) -> str:
+    if p is None or (isinstance(p, float) and math.isnan(p)):
+        return "-"
+    return f"{p:.2g}"

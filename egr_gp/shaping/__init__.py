@@ -1,0 +1,42 @@
+"""Shaping: from rollouts to each rover's per-step reward.
+
+* :mod:`~egr_gp.shaping.features`: what a reward model sees, and how ``z_{-i}`` / ``z_{+n}``
+  enter it.
+* :mod:`~egr_gp.shaping.acquisition`: UCB-style optimism on BoTorch's model API.
+* :mod:`~egr_gp.shaping.stepping_stones`: eqs. 11-13 and Algorithm 1.
+* :mod:`~egr_gp.shaping.counterfactuals`: the counterfactual sources (the functional form, a
+  learned model), the one seam every reward goes through.
+* :mod:`~egr_gp.shaping.rules`: the table from reward kind to source and rule.
+"""
+
+from egr_gp.shaping.counterfactuals import (
+    Counterfactuals,
+    ModelCounterfactuals,
+    Rollout,
+    TrueCounterfactuals,
+    model_estimates,
+)
+from egr_gp.shaping.rules import REWARD_KINDS, REWARD_RULES, RewardRule
+from egr_gp.shaping.stepping_stones import (
+    STD_UNITS,
+    Shaped,
+    ShapingConfig,
+    algorithm1,
+    validate_shaping_config,
+)
+
+__all__ = [
+    "REWARD_KINDS",
+    "REWARD_RULES",
+    "STD_UNITS",
+    "Counterfactuals",
+    "ModelCounterfactuals",
+    "RewardRule",
+    "Rollout",
+    "Shaped",
+    "ShapingConfig",
+    "TrueCounterfactuals",
+    "algorithm1",
+    "model_estimates",
+    "validate_shaping_config",
+]

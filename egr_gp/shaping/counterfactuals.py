@@ -1,0 +1,314 @@
+"""Counterfactual sources: the one seam between a batch of rollouts and every reward rule.
+
+A source turns a batch of rollouts into :class:`Counterfactuals`: per step, ``G(z)``, each rover's
+``G(z_{-i})`` and ``G(z_{+n})`` for ``n = 1 .. K``, and the std at ``z_{+n}`` (or None). A reward
+rule (:mod:`egr_gp.shaping.rules`) then turns these into per-step rewards, whatever the source:
+
+* :class:`TrueCounterfactuals`: the functional form, from the joint state and the POIs (closed
+  form, :mod:`egr_gp.domain.scoring`); per step or as increments of the running episode
+  objective. This is what "D++ with the functional form" and D use.
+* :class:`ModelCounterfactuals`: a learned reward model's estimates at the counterfactual
+  features of each rover (:mod:`egr_gp.shaping.features`); for GPs ``G(z_{+n})`` is the
+  optimistic value ``mean + alpha * sigma'`` (eqs. 12-13). It also feeds the model
+  (:meth:`~ModelCounterfactuals.observe`, Algorithm 1's "update the posterior").
+
+Both have ``observe(rollout) -> stats`` (a no-op for the true source) and
+``__call__(rollout, minus=..., plus=...) -> Counterfactuals``.
+
+Shapes: B worlds, T steps, N = A rovers, P POIs, K partners, D features.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple, Protocol
+
+import torch
+from torch import Tensor
+
+from egr_gp.domain import scoring
+from egr_gp.domain.layouts import Layout
+from egr_gp.models.base import RewardModel
+from egr_gp.shaping.acquisition import OptimisticUCB, RewardModelAdapter
+from egr_gp.shaping.features import FeatureConfig, counterfactual_features
+from egr_gp.shaping.stepping_stones import ShapingConfig
+
+TIMINGS = ("instantaneous", "increment")
+
+
+@dataclass
+class Rollout:
+    """What a counterfactual source reads of a batch of B episodes of T steps.
+
+    Attributes:
+        positions: ``[B, T + 1, N, 2]`` (index 0: the start positions).
+        obs: ``[B, T, N, 8]`` sensor values after each move.
+        g: ``[B, T]`` the broadcast system reward ``G(z_t)`` after each move.
+        layout: the worlds they ran in (:class:`~egr_gp.domain.layouts.Layout`: POIs
+            ``[B, P, 2]``, values, radius, coupling ``[B, P]``); only the functional form reads it.
+    """
+
+    positions: Tensor
+    obs: Tensor
+    g: Tensor
+    layout: Layout | None = None
+
+
+class Counterfactuals(NamedTuple):
+    """Per-step system rewards of a batch of rollouts and of each rover's counterfactuals.
+
+    Attributes:
+        g: ``[B, T]`` ``G(z_t)`` (or its increment of the episode objective).
+        g_minus: ``[B, T, N]`` ``G(z_{-i})``, or None when not asked for.
+        g_plus: ``[B, T, N, K]`` ``G(z_{+n})`` (optimistic for a GP), or None.
+        std: ``[B, T, N, K]`` the posterior std at ``z_{+n}``, or None (no uncertainty).
+    """
+
+    g: Tensor
+    g_minus: Tensor | None
+    g_plus: Tensor | None
+    std: Tensor | None
+
+
+class CounterfactualSource(Protocol):
+    """What the trainer needs of a source (see the module docstring)."""
+
+    model: RewardModel | None
+
+    def observe(self, rollout: Rollout) -> dict[str, float]: ...
+
+    def __call__(self, rollout: Rollout, *, minus: bool, plus: bool) -> Counterfactuals: ...
+
+
+class TrueCounterfactuals:
+    """The functional form: true ``G``, ``G(z_{-i})``, ``G(z_{+n})`` of every step, computed
+    from the rollout's joint states and its layout.
+
+    Args:
+        max_partners: K.
+        timing: ``instantaneous`` (the rewards of each joint state ``z_t``) or ``increment``
+            (the increase of the running episode objective ``sum_k max_{tau <= t} s_k``, which
+            sums to the episode objective).
+        include_start: with ``increment``, whether the start positions count.
+        min_dist, score: the domain's score settings (:mod:`egr_gp.domain.rewards`).
+    """
+
+    model = None
+
+    def __init__(
+        self,
+        *,
+        max_partners: int,
+        timing: str = "instantaneous",
+        include_start: bool = False,
+        min_dist: float = 1.0,
+        score: str = "mean_closest",
+    ) -> None:
+        if timing not in TIMINGS:
+            raise ValueError(f"timing must be one of {TIMINGS}, got {timing!r}")
+        self.max_partners, self.timing = max_partners, timing
+        self.include_start, self.min_dist, self.score = include_start, min_dist, score
+
+    @classmethod
+    def for_env(cls, env_config, *, max_partners: int, timing: str = "instantaneous"):
+        """The source with the score settings of a :class:`~egr_gp.domain.env.RoverEnvConfig`."""
+        return cls(
+            max_partners=max_partners,
+            timing=timing,
+            include_start=env_config.include_start,
+            min_dist=env_config.min_dist,
+            score=env_config.score,
+        )
+
+    def observe(self, rollout: Rollout) -> dict[str, float]:
+        return {}
+
+    def __call__(
+        self, rollout: Rollout, *, minus: bool = True, plus: bool = True
+    ) -> Counterfactuals:
+        if rollout.layout is None:
+            raise ValueError("the functional form needs the rollout's layout (Rollout.layout)")
+        lay = rollout.layout
+        increment = self.timing == "increment"
+        start = 0 if (increment and self.include_start) else 1
+        positions = rollout.positions[:, start:]
+        b, steps = positions.shape[:2]
+        d = scoring.rover_poi_distances(positions, lay.pois.unsqueeze(1))  # [B, T, P, N]
+        cf = scoring.counterfactual_scores(
+            d,
+            lay.values.unsqueeze(1).expand(b, steps, -1),
+            lay.radius.unsqueeze(1).expand(b, steps, -1),
+            lay.coupling.unsqueeze(1).expand(b, steps, -1),
+            self.min_dist,
+            self.score,
+            removed=minus,
+            max_partners=self.max_partners if plus else 0,
+        )
+        # kernels are POI-major; per rover: removed [B, T, N, P], added [B, T, N, K, P]
+        removed = None if cf.removed is None else cf.removed.movedim(-2, -1)
+        added = None if cf.added is None else cf.added.full().movedim(-3, -1)
+        signal = _increments if increment else _instantaneous
+        g = signal(cf.base, start)
+        return Counterfactuals(
+            g,
+            None if removed is None else signal(removed, start),
+            None if added is None else signal(added, start),
+            None,
+        )
+
+
+def _instantaneous(per_poi: Tensor, start: int) -> Tensor:
+    return per_poi.sum(-1)
+
+
+def _increments(per_poi: Tensor, start: int) -> Tensor:
+    """Per-step increase of the running episode objective ``sum_k max_{tau <= t} s_k``.
+
+    ``per_poi``: ``[B, T', ..., P]`` over the counted steps (``T' = T + 1`` when the start
+    positions count, ``start = 0``); returns ``[B, T, ...]``.
+    """
+    best = per_poi.cummax(dim=1).values.sum(-1)  # running objective
+    first = best.narrow(1, 0, 1)
+    prev = torch.cat(
+        [torch.zeros_like(first) if start == 1 else first, best.narrow(1, 0, best.shape[1] - 1)],
+        dim=1,
+    )
+    inc = best - prev
+    return inc if start == 1 else inc.narrow(1, 1, inc.shape[1] - 1)
+
+
+class ModelCounterfactuals:
+    """A learned reward model's estimates of each rover's counterfactuals (eqs. 11-13).
+
+    Args:
+        model: the A = N agents' :class:`~egr_gp.models.base.RewardModel`.
+        shaping: optimism and std settings (:class:`~egr_gp.shaping.stepping_stones.ShapingConfig`).
+        features: the model's input (:class:`~egr_gp.shaping.features.FeatureConfig`).
+        max_partners: K.
+        world: ``(W, H)``; min_dist: the sensors' distance clamp.
+    """
+
+    def __init__(
+        self,
+        model: RewardModel,
+        shaping: ShapingConfig,
+        features: FeatureConfig,
+        *,
+        max_partners: int,
+        world: tuple[float, float],
+        min_dist: float = 1.0,
+    ) -> None:
+        self.model, self.shaping, self.features = model, shaping, features
+        self.max_partners, self.world, self.min_dist = max_partners, world, min_dist
+
+    def observe(self, rollout: Rollout) -> dict[str, float]:
+        """Every step's features with the broadcast G: Algorithm 1's "update the posterior",
+        once per batch of rollouts; the model refits on its own schedule. Returns the model's
+        stats as ``model_*`` metrics."""
+        b, steps = rollout.g.shape
+        n = rollout.positions.shape[-2]
+        x, _, _ = counterfactual_features(
+            self.features,
+            rollout.positions[:, 1:].reshape(b * steps, n, 2),
+            rollout.obs.reshape(b * steps, n, -1),
+            self.max_partners,
+            world=self.world,
+            min_dist=self.min_dist,
+        )
+        y = rollout.g.reshape(1, b * steps).expand(n, -1)
+        self.model.observe(x.transpose(0, 1).double(), y.double())
+        return {f"model_{k}": v for k, v in self.model.stats().items()}
+
+    def __call__(
+        self, rollout: Rollout, *, minus: bool = True, plus: bool = True
+    ) -> Counterfactuals:
+        b, steps = rollout.g.shape
+        n = rollout.positions.shape[-2]
+        g_minus, g_plus, std = model_estimates(
+            self.model,
+            self.shaping,
+            self.features,
+            rollout.positions[:, 1:].reshape(b * steps, n, 2),
+            rollout.obs.reshape(b * steps, n, -1),
+            world=self.world,
+            min_dist=self.min_dist,
+            max_partners=self.max_partners,
+        )
+        k = g_plus.shape[-1]
+        return Counterfactuals(
+            rollout.g.double(),
+            g_minus.reshape(b, steps, n),
+            g_plus.reshape(b, steps, n, k),
+            None if std is None else std.reshape(b, steps, n, k),
+        )
+
+
+def model_estimates(
+    model: RewardModel,
+    shaping: ShapingConfig,
+    features: FeatureConfig,
+    positions: Tensor,
+    obs: Tensor | None,
+    *,
+    world: tuple[float, float],
+    min_dist: float = 1.0,
+    max_partners: int | None = None,
+) -> tuple[Tensor, Tensor, Tensor | None]:
+    """A learned model's counterfactual estimates of one joint state per world.
+
+    Args:
+        model: a :class:`~egr_gp.models.base.RewardModel` over ``features``.
+        positions: ``[B, A, 2]``; obs: ``[B, A, 8]``.
+        max_partners: K; None means ``shaping.max_partners`` or else A - 1.
+
+    Returns:
+        ``(g_minus [B, A], g_plus [B, A, K], sigma [B, A, K] or None)``: the posterior mean at
+        ``z_{-i}``, the optimistic value at ``z_{+n}``, and the raw std there.
+    """
+    b, a = positions.shape[:2]
+    k = max_partners or shaping.max_partners or max(a - 1, 1)
+    _, x_minus, x_plus = counterfactual_features(
+        features, positions, obs, k, world=world, min_dist=min_dist
+    )
+    # agent-first query batch: [A, B (1 + K), 1, D]
+    queries = (
+        torch.cat([x_minus.unsqueeze(2), x_plus], dim=2)
+        .transpose(0, 1)
+        .reshape(a, b * (k + 1), 1, -1)
+    )
+    acq = OptimisticUCB(
+        RewardModelAdapter(model),
+        shaping.alpha,
+        shaping.std_transform,
+        tuple(shaping.std_range),
+        model.prior_std()[:, None],
+        std_unit=model.reward_scale if shaping.std_units == "reward_scale" else 1.0,
+    )
+    mean, std = acq.mean_and_std(queries.to(torch.float64))
+    mean = mean.reshape(a, b, k + 1).transpose(0, 1)
+    std = std.reshape(a, b, k + 1).transpose(0, 1)
+    if not model.has_uncertainty:
+        return mean[..., 0], mean[..., 1:], None
+    return mean[..., 0], acq.optimistic(mean[..., 1:], std[..., 1:]), std[..., 1:]
+
+
+class OracleRewardModel:
+    """Compatibility: the former ``egr_gp.models.OracleRewardModel``; use
+    :class:`TrueCounterfactuals` (which also covers trajectories and increments)."""
+
+    has_uncertainty = False
+
+    def __init__(self, *, min_dist: float = 1.0, score: str = "mean_closest") -> None:
+        self.min_dist, self.score = min_dist, score
+
+    def counterfactuals(self, positions, pois, values, radius, coupling, max_partners: int):
+        """``(g [B], g_minus [B, N], g_plus [B, N, K])`` of one joint state ``[B, N, 2]``."""
+        source = TrueCounterfactuals(
+            max_partners=max_partners, min_dist=self.min_dist, score=self.score
+        )
+        # one step: a rollout whose start is the joint state itself (not counted)
+        pos = torch.stack([positions, positions], dim=1)
+        layout = Layout(pois, values, radius, coupling, positions)
+        empty = positions.new_zeros(0)
+        cf = source(Rollout(pos, empty, empty, layout))
+        return cf.g[:, 0], cf.g_minus[:, 0], cf.g_plus[:, 0]

@@ -1,0 +1,123 @@
+"""Stepping stones: eqs. 11-13 and Algorithm 1 of the paper, vectorised over ``[B, A, K]``.
+
+One implementation serves every reward kind that uses D++; they differ only in where the
+counterfactual estimates come from (:mod:`egr_gp.shaping.counterfactuals`):
+
+* the functional form ("D++ with the functional form"): true ``G(z_{-i})``, ``G(z_{+n})``, no std;
+* the neural baseline: its mean, no std (so no optimism and no threshold break);
+* EGR: a GP's posterior mean and optimistic value at the counterfactual features, and its std.
+
+``D_hat_i = G(z) - G_hat(z_{-i})`` (eq. 11); ``D++_hat(i, n) = (G_hat(z_{+n}) + alpha *
+sigma'(z_{+n}) - G(z)) / n`` (eqs. 12-13, ``sigma'`` the clipped or normalised std). Algorithm 1:
+if ``D++_hat(N_A - 1) <= D_hat`` return ``D_hat``; else for n = 1 .. N_A - 1: stop if
+``sigma(n) < threshold``; return ``D++_hat(n)`` at the first n where ``D++_hat(n) >
+D++_hat(n - 1)`` (with ``D++_hat(0) = D_hat``); if none, return ``D_hat``.
+
+Shapes: B worlds (or world-steps), A = N agents, K partners (n = 1 .. K).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+from egr_gp.shaping.acquisition import STD_TRANSFORMS
+
+
+@dataclass
+class ShapingConfig:
+    """Algorithm-1 settings (also the Hydra ``reward`` schema's shaping part).
+
+    Attributes:
+        alpha: optimism (eq. 12); 0 turns EGR into plain D++ on the GP mean.
+        std_transform: ``clip`` (the paper) or ``normalize``.
+        std_range: ``[lo, hi]`` of the clip (paper: [0.4, 1.2]) or of the normalised std.
+        threshold: Algorithm 1's break when ``sigma(n) < threshold`` (raw std, reward units);
+            the paper gives no value, 0 never breaks.
+        max_partners: the largest n; None means N_A - 1 as in the paper.
+        std_units: ``absolute`` (the paper: the clip range is in reward units) or
+            ``reward_scale`` (the range is in units of the model's reward scale, the RMS of the
+            rewards it holds, so that the floor ``alpha * lo`` stays proportionate when rewards
+            are small).
+    """
+
+    alpha: float = 1.0
+    std_transform: str = "clip"
+    std_range: list[float] = field(default_factory=lambda: [0.4, 1.2])
+    threshold: float = 0.0
+    max_partners: int | None = None
+    std_units: str = "absolute"
+
+
+def validate_shaping_config(cfg: ShapingConfig) -> None:
+    if not cfg.alpha >= 0:
+        raise ValueError(f"reward.alpha must be >= 0, got {cfg.alpha!r}")
+    if cfg.std_transform not in STD_TRANSFORMS:
+        raise ValueError(
+            f"reward.std_transform must be one of {STD_TRANSFORMS}, got {cfg.std_transform!r}"
+        )
+    lo, hi = cfg.std_range
+    if not 0 <= lo <= hi:
+        raise ValueError(
+            f"reward.std_range must be [lo, hi] with 0 <= lo <= hi, got {list(cfg.std_range)}"
+        )
+    if cfg.std_units not in STD_UNITS:
+        raise ValueError(f"reward.std_units must be one of {STD_UNITS}, got {cfg.std_units!r}")
+    if not cfg.threshold >= 0:
+        raise ValueError(f"reward.threshold must be >= 0, got {cfg.threshold!r}")
+    if cfg.max_partners is not None and cfg.max_partners < 1:
+        raise ValueError(f"reward.max_partners must be >= 1 or null, got {cfg.max_partners!r}")
+
+
+STD_UNITS = ("absolute", "reward_scale")
+
+
+class Shaped(NamedTuple):
+    """Output of :func:`algorithm1`.
+
+    Attributes:
+        reward: ``[B, A]`` the shaped reward.
+        partners: ``[B, A]`` long, the n whose D++ was returned (0: D was returned).
+        d: ``[B, A]`` ``D_hat``; dpp: ``[B, A, K]`` ``D++_hat(n)``.
+    """
+
+    reward: Tensor
+    partners: Tensor
+    d: Tensor
+    dpp: Tensor
+
+
+def algorithm1(
+    g: Tensor, g_minus: Tensor, g_plus: Tensor, sigma: Tensor | None = None, threshold: float = 0.0
+) -> Shaped:
+    """Algorithm 1 for all worlds and agents at once.
+
+    Args:
+        g: ``[B]`` the broadcast system reward ``G(z)``.
+        g_minus: ``[B, A]`` estimates of ``G(z_{-i})``.
+        g_plus: ``[B, A, K]`` optimistic estimates ``G_hat(z_{+n}) + alpha sigma'(z_{+n})``.
+        sigma: ``[B, A, K]`` raw posterior std at ``z_{+n}`` for the threshold break, or None
+            (models without uncertainty: no break).
+        threshold: break when ``sigma(n) < threshold``.
+
+    Returns:
+        :class:`Shaped`.
+    """
+    k = g_plus.shape[-1]
+    n = torch.arange(1, k + 1, dtype=g_plus.dtype, device=g_plus.device)
+    d = g.unsqueeze(-1) - g_minus
+    dpp = (g_plus - g[:, None, None]) / n
+    early = dpp[..., -1] <= d  # D++(N_A - 1) <= D: return D
+    prev = torch.cat([d.unsqueeze(-1), dpp[..., :-1]], dim=-1)
+    valid = dpp > prev
+    if sigma is not None:
+        broken = sigma < threshold
+        valid = valid & (broken.cumsum(-1) == 0)  # the loop stops at the first break
+    has = valid.any(-1) & ~early
+    first = valid.to(torch.int8).argmax(-1)  # index of the first improving n
+    reward = torch.where(has, dpp.gather(-1, first.unsqueeze(-1)).squeeze(-1), d)
+    partners = torch.where(has, first + 1, torch.zeros_like(first))
+    return Shaped(reward, partners, d, dpp)

@@ -1,0 +1,97 @@
+"""Posterior maps: what a rover's reward model believes about the world, position by position.
+
+For the paper's claim that optimism comes from the posterior std (sec. 5), the useful picture is
+the std (and mean) of rover ``i``'s model at every point of the world when the rover stands there
+alone with ``n = 0 .. n_max`` imagined partners (``z_{+n}`` of eq. 12). The other rovers are
+taken out of the picture (moved far outside the world), so the map shows the rover's own
+coordinate and partner axes and not where its teammates happen to be.
+
+Shapes: A = N agents, R grid points per axis (``resolution``), K partners, D features.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from egr_gp.domain.env import RoverEnv
+from egr_gp.domain.sensors import rover_sensors
+from egr_gp.shaping.features import FeatureConfig, counterfactual_features
+
+# where absent rovers stand: far enough that 1/d sensor densities vanish and no count sees them
+_FAR = -1.0e4
+
+
+@dataclass
+class PosteriorMaps:
+    """Posterior over a grid of positions.
+
+    Attributes:
+        xs: ``[R]`` grid x coordinates; ys: ``[R]`` grid y coordinates.
+        mean, std: ``[A, n_max + 1, R, R]`` (agent, imagined partners, y index, x index).
+    """
+
+    xs: Tensor
+    ys: Tensor
+    mean: Tensor
+    std: Tensor
+
+
+@torch.no_grad()
+def posterior_maps(
+    model,
+    env: RoverEnv,
+    features: FeatureConfig,
+    max_partners: int,
+    n_max: int,
+    resolution: int = 31,
+) -> PosteriorMaps:
+    """Every agent's posterior mean and std at each grid point with 0 .. ``n_max`` partners.
+
+    Args:
+        model: a :class:`~egr_gp.models.base.RewardModel` over ``features``.
+        env: an env with the run's config (its layout gives the POI sensor readings).
+        features: the model's feature map.
+        max_partners: K, what the model's features were built with (the trainer's), which fixes
+            the count normalisation of ``position_count``.
+        n_max: the largest number of imagined partners drawn (<= ``max_partners``).
+        resolution: R, grid points per axis.
+    """
+    if not 0 <= n_max <= max_partners:
+        raise ValueError(f"n_max must be in [0, {max_partners}], got {n_max!r}")
+    if resolution < 2:
+        raise ValueError(f"resolution must be >= 2, got {resolution!r}")
+    cfg = env.config
+    n = cfg.n_rovers
+    xs = torch.linspace(0.0, cfg.world_width, resolution)
+    ys = torch.linspace(0.0, cfg.world_height, resolution)
+    gy, gx = torch.meshgrid(ys, xs, indexing="ij")
+    grid = torch.stack([gx.reshape(-1), gy.reshape(-1)], dim=-1)  # [R * R, 2]
+    g = grid.shape[0]
+    # world (i, p): rover i at grid point p, every other rover far away
+    positions = torch.full((n, g, n, 2), _FAR)
+    agents = torch.arange(n)
+    positions[agents, :, agents] = grid
+    positions = positions.reshape(n * g, n, 2)
+    # heading-frame sensors are read with heading 0
+    obs = rover_sensors(
+        positions, env.pois[:1], env.values[:1], min_dist=cfg.min_dist, density=cfg.sensor_density
+    )
+    x, _, x_plus = counterfactual_features(
+        features,
+        positions,
+        obs,
+        max_partners,
+        world=(cfg.world_width, cfg.world_height),
+        min_dist=cfg.min_dist,
+    )
+    own_x = x.reshape(n, g, n, -1)[agents, :, agents]  # [A, R * R, D]
+    own_plus = x_plus.reshape(n, g, n, max_partners, -1)[agents, :, agents, :n_max]
+    queries = torch.cat([own_x.unsqueeze(2), own_plus], dim=2)  # [A, R * R, n_max + 1, D]
+    mean, std = model.predict(queries.reshape(n, g * (n_max + 1), -1).double())
+    shape = (n, resolution, resolution, n_max + 1)
+    mean = mean.reshape(shape).permute(0, 3, 1, 2).float()
+    std = std.reshape(shape).permute(0, 3, 1, 2).float()
+    return PosteriorMaps(xs, ys, mean, std)

@@ -1,0 +1,204 @@
+"""The configuration schema of ``egr-train`` (Hydra structured configs) and its range checks.
+
+Importing this module registers every schema in Hydra's ConfigStore, so the configs compose
+(``egr-train``, tests, notebooks using ``hydra.compose``):
+
+* ``schema``: :class:`Config`, the whole run; its ``model`` and ``env.layout`` are left to the
+  groups below, so that each option brings its own typed schema;
+* ``model/exact_schema``, ``model/sparse_schema``: :class:`~egr_gp.models.ExactGPConfig` and
+  :class:`~egr_gp.models.SparseGPConfig`, the schemas of ``conf/model/{exact,sparse}.yaml``;
+* ``env/layout/{uniform,concentric,file}_schema``: the layout configs of
+  :mod:`egr_gp.domain.layouts`, the schemas of ``conf/env/layout/*.yaml``.
+
+Each setting has one default, in its dataclass; YAML files set only what differs. OmegaConf
+rejects wrong types and unknown keys while composing; :func:`validate_config` rejects
+out-of-range values before any training, with one line naming the field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, OmegaConf
+
+from egr_gp.domain.env import RoverEnvConfig, validate_env_config
+from egr_gp.domain.layouts import ConcentricLayoutConfig, FileLayoutConfig, UniformLayoutConfig
+from egr_gp.models import GP_MODELS, NeuralConfig, SparseGPConfig
+from egr_gp.shaping import REWARD_KINDS, REWARD_RULES, ShapingConfig, validate_shaping_config
+from egr_gp.shaping.features import FEATURE_MAPS, FeatureConfig
+
+# `${egr_ceil_div:18,${env.layout.coupling}}`: experiment/coupling_sweep scales the POI count.
+if not OmegaConf.has_resolver("egr_ceil_div"):
+    OmegaConf.register_new_resolver("egr_ceil_div", lambda a, b: -(-int(a) // int(b)))
+
+# Keys that were renamed: a run that still uses the old one is stopped with the new name.
+RENAMED_KEYS = {"model.policy": "model.memory_policy"}
+
+
+@dataclass
+class RewardConfig(ShapingConfig):
+    """Which reward each rover learns from, and the Algorithm-1 settings.
+
+    Attributes:
+        kind: a key of :data:`egr_gp.shaping.REWARD_RULES`: ``g`` (system reward), ``d``
+            (difference), ``dpp`` (D++ with the functional form), ``nn`` (the neural baseline
+            through Algorithm 1), ``egr`` (a GP model, the ``model`` group).
+        timing: ``instantaneous`` (reward ``G(z_t)`` and its counterfactuals at every step) or
+            ``increment`` (the increase of the running episode objective, which sums to the episode
+            objective; for the kinds of the functional form, whose counterfactuals are exact;
+            learned models model the instantaneous G).
+        features: the learned models' input (:class:`~egr_gp.shaping.features.FeatureConfig`).
+        neural: the neural baseline's settings (``kind=nn``).
+        alpha, std_transform, std_range, threshold, max_partners, std_units: inherited from
+            :class:`~egr_gp.shaping.ShapingConfig`.
+    """
+
+    kind: str = "egr"
+    timing: str = "instantaneous"
+    features: FeatureConfig = field(default_factory=FeatureConfig)
+    neural: NeuralConfig = field(default_factory=NeuralConfig)
+
+    def shaping(self) -> ShapingConfig:
+        """The Algorithm-1 part alone."""
+        return ShapingConfig(
+            **{f.name: getattr(self, f.name) for f in dataclasses.fields(ShapingConfig)}
+        )
+
+
+@dataclass
+class TrainerConfig:
+    """REINFORCE with one independent policy per rover.
+
+    Attributes:
+        iterations: training iterations; each runs ``batch_size`` episodes in parallel worlds.
+        batch_size: B, parallel episodes per iteration.
+        lr: Adam learning rate of the policies.
+        gamma: discount of the per-rover returns.
+        entropy_coef: weight of the Gaussian policies' entropy bonus.
+        hidden, layers: each policy's MLP (8 sensors -> hidden x layers -> (dx, dy)).
+        init_log_std: initial log std of the Gaussian policies.
+        normalize_advantages: divide advantages by their std (after subtracting the baseline, the
+            per-step, per-rover mean return over the batch).
+        checkpoint_every: save a checkpoint every this many iterations (and at the end).
+        seed: seeds the world, the policies, the sampling and the models.
+        threads: ``torch.set_num_threads`` (null: torch's default; joblib workers get one).
+        progress: show a tqdm progress bar.
+        posterior_maps: for GP rewards (egr), save each rover's posterior mean and std over a
+            grid of the world, alone with 0 .. coupling-1 imagined partners, at these fractions
+            of training (0: after the first update) into ``posterior_maps.pt``; [] for none.
+        map_resolution: grid points per axis of those maps.
+    """
+
+    iterations: int = 200
+    batch_size: int = 32
+    lr: float = 3e-3
+    gamma: float = 0.99
+    entropy_coef: float = 1e-3
+    hidden: int = 32
+    layers: int = 2
+    init_log_std: float = -0.5
+    normalize_advantages: bool = True
+    checkpoint_every: int = 10
+    seed: int = 0
+    threads: int | None = None
+    progress: bool = True
+    posterior_maps: list[float] = field(default_factory=lambda: [0.0, 0.1, 0.5, 1.0])
+    map_resolution: int = 31
+
+    def map_iterations(self) -> list[int]:
+        """The 1-based iterations after which posterior maps are saved."""
+        return sorted({max(1, round(f * self.iterations)) for f in self.posterior_maps})
+
+
+@dataclass
+class Config:
+    """The whole run.
+
+    Attributes:
+        env: the rover domain (:class:`~egr_gp.domain.env.RoverEnvConfig`).
+        reward: which reward and its settings (:class:`RewardConfig`).
+        model: the GP of ``reward=egr``: :class:`~egr_gp.models.SparseGPConfig` (default) or
+            :class:`~egr_gp.models.ExactGPConfig`; under Hydra the ``model`` group sets it.
+        trainer: REINFORCE and the run's outputs (:class:`TrainerConfig`).
+        resume: false, true (continue the checkpoint in this run's directory, e.g. with
+            ``hydra.run.dir=<old run>``), ``auto`` (continue if that checkpoint exists, else
+            start; what ``egr-reproduce`` passes), or the path of a run directory to continue.
+    """
+
+    env: RoverEnvConfig = field(default_factory=RoverEnvConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    model: Any = field(default_factory=SparseGPConfig)
+    trainer: TrainerConfig = field(default_factory=TrainerConfig)
+    resume: Any = False
+
+
+def validate_config(cfg: Config) -> None:
+    """Raise a ValueError naming the first out-of-range field."""
+    validate_env_config(cfg.env)
+    r = cfg.reward
+    if r.kind not in REWARD_RULES:
+        raise ValueError(f"reward.kind must be one of {REWARD_KINDS}, got {r.kind!r}")
+    rule = REWARD_RULES[r.kind]
+    if r.timing not in rule.timings:
+        raise ValueError(
+            f"reward.timing must be one of {rule.timings} for reward.kind={r.kind}, got "
+            f"{r.timing!r} (learned models model the instantaneous G(z), so increments are for "
+            f"the kinds of the functional form)"
+        )
+    validate_shaping_config(r.shaping())
+    if r.features.kind not in FEATURE_MAPS:
+        raise ValueError(
+            f"reward.features.kind must be one of {FEATURE_MAPS}, got {r.features.kind!r}"
+        )
+    if not r.features.count_radius > 0:
+        raise ValueError(
+            f"reward.features.count_radius must be > 0, got {r.features.count_radius!r}"
+        )
+    m = cfg.model
+    spec = GP_MODELS.get(getattr(m, "kind", None))
+    if spec is None or type(m) is not spec.config:
+        raise ValueError(
+            f"model must be the config of one of the GP models {sorted(GP_MODELS)} "
+            f"(model=exact|sparse), got {type(m).__name__}"
+        )
+    spec.validate(m)
+    t = cfg.trainer
+    for name in ("iterations", "batch_size", "hidden", "layers", "checkpoint_every"):
+        if getattr(t, name) < 1:
+            raise ValueError(f"trainer.{name} must be >= 1, got {getattr(t, name)!r}")
+    if any(not 0 <= f <= 1 for f in t.posterior_maps):
+        raise ValueError(
+            f"trainer.posterior_maps must be fractions in [0, 1], got {list(t.posterior_maps)}"
+        )
+    if t.map_resolution < 2:
+        raise ValueError(f"trainer.map_resolution must be >= 2, got {t.map_resolution!r}")
+    if not t.lr > 0:
+        raise ValueError(f"trainer.lr must be > 0, got {t.lr!r}")
+    if not 0 <= t.gamma <= 1:
+        raise ValueError(f"trainer.gamma must be in [0, 1], got {t.gamma!r}")
+    if not t.entropy_coef >= 0:
+        raise ValueError(f"trainer.entropy_coef must be >= 0, got {t.entropy_coef!r}")
+    if t.threads is not None and t.threads < 1:
+        raise ValueError(f"trainer.threads must be >= 1 or null, got {t.threads!r}")
+    if not (isinstance(cfg.resume, bool) or isinstance(cfg.resume, str)):
+        raise ValueError(f"resume must be true, false or a run directory, got {cfg.resume!r}")
+
+
+def _register() -> None:
+    cs = ConfigStore.instance()
+    schema = OmegaConf.structured(Config)
+    # the model and layout groups give these nodes their own typed schema (merging one GP's or
+    # layout's schema into another's would fail: they are different dataclasses)
+    schema.model = MISSING
+    schema.env.layout = MISSING
+    cs.store(name="schema", node=schema)
+    for kind, spec in GP_MODELS.items():
+        cs.store(group="model", name=f"{kind}_schema", node=spec.config)
+    for layout in (UniformLayoutConfig, ConcentricLayoutConfig, FileLayoutConfig):
+        cs.store(group="env/layout", name=f"{layout().kind}_schema", node=layout)
+
+
+_register()

@@ -1,0 +1,41 @@
+"""The names of the per-iteration metrics: one place for the trainer that writes them and the
+report that reads them (``metrics.csv`` columns, TensorBoard tags ``charts/<name>``).
+
+Columns, in the order a row has them: ``iteration``; the batch's episode objective (mean, std);
+the mean shaped reward and mean ``G(z_t)``; the policy loss and std; POIs observed per episode;
+where POI values differ, the objective earned from the POIs of each value; the shaping stats
+(Algorithm 1's mean n, the mean posterior std at ``z_{+n}``); the reward model's stats
+(``model_*``); the wall time.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+ITERATION = "iteration"
+OBJECTIVE = "objective_mean"
+OBJECTIVE_STD = "objective_std"
+SHAPED_REWARD = "shaped_reward_mean"
+G_MEAN = "g_mean"
+LOSS = "loss"
+POLICY_STD = "policy_std"
+POIS_OBSERVED = "pois_observed"
+PARTNERS = "partners_mean"
+POSTERIOR_STD = "posterior_std_mean"
+MODEL_PREFIX = "model_"
+WALL_TIME = "wall_time"
+
+# the objective earned from the POIs worth v: objective_value5, objective_value15 on the rings
+_VALUE_PREFIX = "objective_value"
+
+
+def objective_value_column(value: float) -> str:
+    """The column of the objective earned from the POIs worth ``value``."""
+    return f"{_VALUE_PREFIX}{value:g}"
+
+
+def value_columns(columns: Iterable[str]) -> dict[str, str]:
+    """``{column: value}`` for the per-POI-value objective columns among ``columns``, in order
+    of the value (values as written, e.g. ``"15"``)."""
+    found = {c: c.removeprefix(_VALUE_PREFIX) for c in columns if c.startswith(_VALUE_PREFIX)}
+    return dict(sorted(found.items(), key=lambda kv: float(kv[1])))

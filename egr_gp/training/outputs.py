@@ -1,0 +1,115 @@
+"""What a run writes besides checkpoints: ``metrics.csv``, TensorBoard events, the evaluation
+episode with its pictures, and the posterior-map snapshots.
+
+Shapes: T steps, N rovers, P POIs, A agents, R grid points per axis.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from egr_gp.training import metrics as M
+
+
+class MetricsLog:
+    """Appends metric rows to ``metrics.csv`` and to TensorBoard (``tb/``, tags ``charts/...``).
+
+    Args:
+        out_dir: the run directory.
+        start: the first iteration this log will write (a resumed run drops later events).
+    """
+
+    def __init__(self, out_dir: Path, start: int = 0) -> None:
+        from torch.utils.tensorboard import SummaryWriter
+
+        self.path = out_dir / "metrics.csv"
+        self.writer = SummaryWriter(str(out_dir / "tb"), purge_step=start or None)
+
+    def append(self, row: dict[str, float]) -> None:
+        new = not self.path.exists() or row[M.ITERATION] == 0
+        with open(self.path, "w" if new else "a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(row))
+            if new:
+                w.writeheader()
+            w.writerow(row)
+        for key, value in row.items():
+            if key != M.ITERATION:
+                self.writer.add_scalar(f"charts/{key}", value, row[M.ITERATION])
+
+    def close(self) -> None:
+        self.writer.close()
+
+
+def rewrite_metrics(out_dir: Path, rows: list[dict[str, float]]) -> None:
+    """Replace ``metrics.csv`` by ``rows`` (a resumed run drops rows written after its
+    checkpoint)."""
+    with open(out_dir / "metrics.csv", "w", newline="") as f:
+        if rows:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+
+
+def save_evaluation(
+    out_dir: Path,
+    env,
+    objective: float,
+    rows: list[dict[str, float]],
+    *,
+    world: tuple[float, float],
+    label: str,
+) -> Path:
+    """``eval_trajectory.pt`` (trajectory ``[T+1, N, 2]`` and the world of world 0), with
+    ``trajectory.png`` and ``learning_curve.png``."""
+    from egr_gp.domain.plotting import save_learning_curve, save_world_png
+
+    path = out_dir / "eval_trajectory.pt"
+    torch.save(
+        {
+            "trajectory": env.trajectory[0],
+            "pois": env.pois[0],
+            "values": env.values[0],
+            "radius": env.radius[0],
+            "coupling": env.coupling[0],
+            "objective": objective,
+        },
+        path,
+    )
+    save_world_png(
+        out_dir / "trajectory.png",
+        env.pois[0],
+        env.values[0],
+        env.radius[0],
+        env.coupling[0],
+        env.trajectory[0],
+        world=world,
+        title=f"{label}: evaluation episode, G = {objective:.3f}",
+    )
+    save_learning_curve(out_dir / "learning_curve.png", rows, title=f"reward = {label}")
+    return path
+
+
+def append_posterior_maps(out_dir: Path, iteration: int, maps: Any, env) -> Path:
+    """Add one snapshot (mean and std ``[A, n + 1, R, R]`` in float16) of
+    :func:`egr_gp.training.analysis.posterior_maps` to ``posterior_maps.pt`` (atomically)."""
+    path = out_dir / "posterior_maps.pt"
+    saved = torch.load(path, weights_only=True) if path.exists() else {"snapshots": []}
+    snaps = [s for s in saved["snapshots"] if s["iteration"] != iteration]
+    snaps.append({"iteration": iteration, "mean": maps.mean.half(), "std": maps.std.half()})
+    saved.update(
+        xs=maps.xs,
+        ys=maps.ys,
+        pois=env.pois[0],
+        values=env.values[0],
+        radius=env.radius[0],
+        snapshots=sorted(snaps, key=lambda s: s["iteration"]),
+    )
+    tmp = path.with_suffix(".tmp")
+    torch.save(saved, tmp)
+    os.replace(tmp, path)
+    return path

@@ -1,0 +1,316 @@
+"""REINFORCE for independent rover policies, with any reward of :data:`egr_gp.shaping.REWARD_RULES`.
+
+One iteration, read top to bottom in :meth:`Trainer.iteration`:
+
+1. **Roll out** B episodes of T steps in B parallel copies of the world (one batched env).
+2. **Observe**: the counterfactual source takes the rollouts in; for a learned model this is
+   Algorithm 1's "update the posterior" with every step's features and the broadcast ``G(z_t)``,
+   once per batch (the model refits on its own schedule, ``model.fit_every``).
+3. **Counterfactuals**: the source returns ``G``, ``G(z_{-i})``, ``G(z_{+n})`` and the std per step
+   (:mod:`egr_gp.shaping.counterfactuals`: the functional form or the model's estimates).
+4. **Rule**: the reward kind's rule turns them into per-step, per-rover rewards (G broadcast, D,
+   or Algorithm 1; :mod:`egr_gp.shaping.rules`).
+5. **Policy gradient**: discounted per-rover returns, minus the per-step per-rover mean return over
+   the batch (baseline), optionally normalised; entropy bonus; Adam.
+
+Outputs (:mod:`egr_gp.training.outputs`, :mod:`egr_gp.training.checkpoint`): ``metrics.csv``,
+TensorBoard events (``tb/``), ``checkpoints/last.pt`` every ``checkpoint_every`` iterations, and
+at the end ``eval_trajectory.pt`` with ``trajectory.png`` and ``learning_curve.png``; for GP
+rewards ``posterior_maps.pt`` at ``trainer.posterior_maps``.
+
+Shapes: B worlds, T steps, N = A rovers, P POIs, K partners, D features.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import Tensor
+from tqdm import tqdm
+
+from egr_gp.domain.env import RoverEnv
+from egr_gp.models import GP_MODELS, NeuralRewardModel, RewardModel
+from egr_gp.shaping import REWARD_RULES, ModelCounterfactuals, Rollout, TrueCounterfactuals
+from egr_gp.shaping.features import feature_dim
+from egr_gp.training import checkpoint
+from egr_gp.training import metrics as M
+from egr_gp.training.config import Config
+from egr_gp.training.outputs import (
+    MetricsLog,
+    append_posterior_maps,
+    rewrite_metrics,
+    save_evaluation,
+)
+from egr_gp.training.policies import PolicyEnsemble
+
+CheckpointError = checkpoint.CheckpointError
+
+
+def _neural_model(cfg: Config, n: int, dim: int, seed: int) -> RewardModel:
+    return NeuralRewardModel(n, dim, dataclasses.replace(cfg.reward.neural, seed=seed))
+
+
+def _gp_model(cfg: Config, n: int, dim: int, seed: int) -> RewardModel:
+    model_class = GP_MODELS[cfg.model.kind].model
+    return model_class(n, dim, dataclasses.replace(cfg.model, seed=seed))
+
+
+# a rule's ``model`` and ``source`` fields name these (egr_gp.shaping.rules)
+_MODELS = {"neural": _neural_model, "gp": _gp_model}
+
+
+@dataclass
+class Batch:
+    """One iteration's B episodes.
+
+    Attributes:
+        rollout: what the counterfactual source reads (positions, obs, G per step).
+        objective: ``[B]`` episode objectives; poi_best: ``[B, P]`` each POI's best score.
+        log_prob: ``[B, T, N]`` log-probabilities of the sampled actions; entropy: ``[N]``.
+    """
+
+    rollout: Rollout
+    objective: Tensor
+    poi_best: Tensor
+    log_prob: Tensor
+    entropy: Tensor
+
+
+class Trainer:
+    """Trains N rover policies under the configured reward (see the module docstring).
+
+    Args:
+        cfg: the run's :class:`~egr_gp.training.config.Config` (validated).
+        out_dir: the run directory.
+    """
+
+    def __init__(self, cfg: Config, out_dir: str | Path) -> None:
+        self.cfg = cfg
+        self.out = Path(out_dir)
+        self.out.mkdir(parents=True, exist_ok=True)
+        t = cfg.trainer
+        if t.threads is not None:
+            torch.set_num_threads(t.threads)
+        torch.manual_seed(t.seed)
+        self.env = RoverEnv(cfg.env, batch_size=t.batch_size)
+        self.env.reset(seed=t.seed)
+        self.n = cfg.env.n_rovers
+        self.k = cfg.reward.max_partners or max(self.n - 1, 1)
+        self.world = (cfg.env.world_width, cfg.env.world_height)
+        gen = torch.Generator().manual_seed(t.seed + 1)
+        self.policy = PolicyEnsemble(
+            self.n, hidden=t.hidden, layers=t.layers, init_log_std=t.init_log_std, generator=gen
+        )
+        self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=t.lr)
+        self.sampler = torch.Generator().manual_seed(t.seed + 2)
+        self.rule = REWARD_RULES[cfg.reward.kind]
+        self.source = self._make_source()
+        self.model = self.source.model
+        self._map_at = set(t.map_iterations()) if self.rule.uses_gp else set()
+        self.iteration_index = 0
+        self.rows: list[dict[str, float]] = []
+        self.elapsed = 0.0
+
+    def _make_source(self) -> TrueCounterfactuals | ModelCounterfactuals:
+        return _SOURCES[self.rule.source](self)
+
+    def _true_source(self) -> TrueCounterfactuals:
+        timing = self.cfg.reward.timing
+        return TrueCounterfactuals.for_env(self.cfg.env, max_partners=self.k, timing=timing)
+
+    def _model_source(self) -> ModelCounterfactuals:
+        r, seed = self.cfg.reward, self.cfg.trainer.seed
+        model = _MODELS[self.rule.model](self.cfg, self.n, feature_dim(r.features.kind), seed)
+        return ModelCounterfactuals(
+            model,
+            r.shaping(),
+            r.features,
+            max_partners=self.k,
+            world=self.world,
+            min_dist=self.cfg.env.min_dist,
+        )
+
+    # -- the loop -------------------------------------------------------------------------------
+
+    def run(self) -> list[dict[str, float]]:
+        """Train from the current iteration to ``trainer.iterations``; returns the metric rows."""
+        t = self.cfg.trainer
+        log = MetricsLog(self.out, self.iteration_index)
+        bar = tqdm(
+            range(self.iteration_index, t.iterations),
+            initial=self.iteration_index,
+            total=t.iterations,
+            disable=not t.progress,
+            desc=f"{self.cfg.reward.kind}",
+        )
+        try:
+            for it in bar:
+                start = time.perf_counter()
+                row = self.iteration()
+                self.elapsed += time.perf_counter() - start
+                row = {M.ITERATION: it, **row, M.WALL_TIME: round(self.elapsed, 4)}
+                self.rows.append(row)
+                self.iteration_index = it + 1
+                log.append(row)
+                if self.iteration_index in self._map_at:
+                    self.save_posterior_maps()
+                bar.set_postfix(objective=f"{row[M.OBJECTIVE]:.3f}")
+                done = self.iteration_index == t.iterations
+                if self.iteration_index % t.checkpoint_every == 0 or done:
+                    self.save_checkpoint()
+        finally:
+            log.close()
+        self.evaluate()
+        return self.rows
+
+    def iteration(self) -> dict[str, float]:
+        """One iteration: roll out, observe, counterfactuals, rule, policy-gradient step."""
+        batch = self.rollout()
+        model_stats = self.source.observe(batch.rollout)
+        cf = self.source(batch.rollout, minus=self.rule.minus, plus=self.rule.plus)
+        shaped, shaping_stats = self.rule.shape(cf, self.n, self.cfg.reward.threshold)
+        loss = self.policy_gradient(batch, shaped)
+        objective = batch.objective
+        return {
+            M.OBJECTIVE: float(objective.mean()),
+            M.OBJECTIVE_STD: float(objective.std()) if objective.numel() > 1 else 0.0,
+            M.SHAPED_REWARD: float(shaped.mean()),
+            M.G_MEAN: float(batch.rollout.g.mean()),
+            M.LOSS: float(loss),
+            M.POLICY_STD: float(self.policy.log_std.detach().exp().mean()),
+            **self._poi_stats(batch.poi_best),
+            **shaping_stats,
+            **model_stats,
+        }
+
+    def _poi_stats(self, poi_best: Tensor) -> dict[str, float]:
+        """POIs observed per episode and, where POI values differ (the concentric rings), the
+        objective earned from the POIs of each value."""
+        stats = {M.POIS_OBSERVED: float((poi_best > 0).sum(-1).float().mean())}
+        values = self.env.values
+        distinct = torch.unique(values)
+        if distinct.numel() > 1:
+            for v in distinct.tolist():
+                share = (poi_best * (values == v)).sum(-1).mean()
+                stats[M.objective_value_column(v)] = float(share)
+        return stats
+
+    def rollout(self) -> Batch:
+        """B episodes of T steps with actions sampled from the policies."""
+        obs = self.env.reset()
+        obs_after, g, log_probs = [], [], []
+        for _ in range(self.cfg.env.episode_length):
+            actions, log_prob, entropy = self.policy.sample(obs, self.sampler)
+            out = self.env.step(actions)
+            obs = out.obs
+            obs_after.append(obs)
+            g.append(out.reward)
+            log_probs.append(log_prob)
+        rollout = Rollout(
+            self.env.trajectory.clone(),
+            torch.stack(obs_after, dim=1),
+            torch.stack(g, dim=1),
+            self.env.layout,
+        )
+        return Batch(
+            rollout,
+            out.objective.clone(),
+            self.env.best_scores.clone(),
+            torch.stack(log_probs, dim=1),
+            entropy,
+        )
+
+    def policy_gradient(self, batch: Batch, shaped: Tensor) -> Tensor:
+        """REINFORCE step on ``shaped`` ``[B, T, N]``; returns the loss."""
+        t = self.cfg.trainer
+        returns = torch.zeros_like(shaped)
+        running = torch.zeros_like(shaped[:, 0])
+        for step in range(shaped.shape[1] - 1, -1, -1):  # a loop over time, not over rovers
+            running = shaped[:, step] + t.gamma * running
+            returns[:, step] = running
+        advantages = returns - returns.mean(0, keepdim=True)
+        if t.normalize_advantages:
+            advantages = advantages / (advantages.std() + 1e-8)
+        loss = -(batch.log_prob * advantages).mean() - t.entropy_coef * batch.entropy.mean()
+        self.optimizer.zero_grad()
+        loss.backward()
+        self.optimizer.step()
+        return loss.detach()
+
+    # -- outputs -------------------------------------------------------------------------------
+
+    @torch.no_grad()
+    def evaluate(self) -> Path:
+        """One episode with the policies' mean actions; saves its trajectory and the plots."""
+        env = RoverEnv(self.cfg.env, batch_size=1)
+        obs = env.reset(seed=self.cfg.trainer.seed)
+        for _ in range(self.cfg.env.episode_length):
+            out = env.step(self.policy(obs))
+            obs = out.obs
+        return save_evaluation(
+            self.out,
+            env,
+            float(out.objective[0]),
+            self.rows,
+            world=self.world,
+            label=self.cfg.reward.kind,
+        )
+
+    def save_posterior_maps(self) -> Path:
+        """Append this iteration's posterior maps to ``posterior_maps.pt``."""
+        from egr_gp.training.analysis import posterior_maps
+
+        n_max = min(int(self.env.coupling.max()) - 1, self.k)
+        maps = posterior_maps(
+            self.model,
+            self.env,
+            self.cfg.reward.features,
+            self.k,
+            n_max,
+            self.cfg.trainer.map_resolution,
+        )
+        return append_posterior_maps(self.out, self.iteration_index, maps, self.env)
+
+    # -- checkpoints ----------------------------------------------------------------------------
+
+    def state(self) -> dict[str, Any]:
+        return {
+            "iteration": self.iteration_index,
+            "elapsed": self.elapsed,
+            "config": checkpoint.frozen_config(self.cfg),
+            "policy": self.policy.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "model": None if self.model is None else self.model.state_dict(),
+            "rng": {
+                "sampler": self.sampler.get_state(),
+                "env": self.env.generator.get_state(),
+                "torch": torch.get_rng_state(),
+            },
+            "rows": self.rows,
+        }
+
+    def save_checkpoint(self) -> Path:
+        """Write ``checkpoints/last.pt`` atomically."""
+        return checkpoint.save(self.out / "checkpoints" / "last.pt", self.state())
+
+    def load_checkpoint(self, path: str | Path) -> None:
+        """Continue from a checkpoint; raises :class:`CheckpointError` with a clear message."""
+        state = checkpoint.load(path, self.cfg)
+        self.policy.load_state_dict(state["policy"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        if self.model is not None:
+            self.model.load_state_dict(state["model"])
+        self.sampler.set_state(state["rng"]["sampler"])
+        self.env.generator.set_state(state["rng"]["env"])
+        torch.set_rng_state(state["rng"]["torch"])
+        self.iteration_index, self.elapsed = int(state["iteration"]), float(state["elapsed"])
+        self.rows = list(state["rows"])
+        rewrite_metrics(self.out, self.rows)  # drop rows a killed run wrote after its checkpoint
+
+
+_SOURCES = {"true": Trainer._true_source, "model": Trainer._model_source}

@@ -1,0 +1,48 @@
+"""The PettingZoo view passes the library's own API test and agrees with the batched domain."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from pettingzoo.test import parallel_api_test
+
+from egr_gp.domain.env import RoverEnv
+from egr_gp.domain.pettingzoo_env import RoverParallelEnv
+
+
+@pytest.mark.parametrize("reward", ["global", "increment"])
+def test_parallel_api(reward):
+    parallel_api_test(RoverParallelEnv(episode_length=25, reward=reward), num_cycles=60)
+
+
+def test_agrees_with_batched_env_and_increments_sum_to_objective():
+    pz = RoverParallelEnv(episode_length=15, reward="increment", n_rovers=4)
+    batched = RoverEnv(batch_size=1, episode_length=15, n_rovers=4)
+    obs, _ = pz.reset(seed=3)
+    obs_b = batched.reset(seed=3)
+    assert pz.agents == ["rover_0", "rover_1", "rover_2", "rover_3"]
+    np.testing.assert_allclose(np.stack([obs[a] for a in pz.agents]), obs_b[0].numpy())
+    rng = np.random.default_rng(0)
+    total = 0.0
+    while pz.agents:
+        acts = {a: rng.uniform(-1, 1, size=2).astype(np.float32) for a in pz.agents}
+        obs, rew, term, trunc, info = pz.step(acts)
+        out = batched.step(torch.from_numpy(np.stack([acts[f"rover_{i}"] for i in range(4)]))[None])
+        np.testing.assert_allclose(
+            np.stack([obs[f"rover_{i}"] for i in range(4)]), out.obs[0].numpy()
+        )
+        assert len(set(rew.values())) == 1
+        total += rew["rover_0"]
+    assert all(trunc.values()) and not any(term.values())
+    assert total == pytest.approx(float(out.objective[0]), abs=1e-5)
+    assert pz.state().shape == (8,)
+
+
+def test_bad_reward_kind_and_unknown_agent():
+    with pytest.raises(ValueError, match="reward must be one of"):
+        RoverParallelEnv(reward="shaped")
+    pz = RoverParallelEnv(episode_length=3)
+    pz.reset(seed=0)
+    with pytest.raises(ValueError, match="unknown or finished agents"):
+        pz.step({"rover_99": np.zeros(2)})

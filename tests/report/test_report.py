@@ -1,0 +1,241 @@
+"""egr-report: grouping, statistics against independent computations, claims on synthetic
+sweeps whose answer is known, and the whole command on a small real sweep."""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from hydra import compose, initialize_config_module
+
+from egr_gp import report
+from egr_gp.training import cli
+
+
+def _fake_run(root: Path, sweep: str, name: str, overrides: dict, curve, extra=None) -> Path:
+    d = root / sweep / name
+    (d / ".hydra").mkdir(parents=True)
+    (d / ".hydra" / "overrides.yaml").write_text(
+        yaml.safe_dump([f"{k}={v}" for k, v in overrides.items()])
+    )
+    cols = {"iteration": list(range(len(curve))), "objective_mean": list(curve)}
+    cols.update(extra or {})
+    with open(d / "metrics.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        w.writerows(zip(*cols.values(), strict=True))
+    return d
+
+
+def test_mean_ci_matches_the_t_interval_by_hand():
+    x = np.arange(10, dtype=float)  # mean 4.5, sd sqrt(55/6)
+    m, lo, hi = report.mean_ci(x)
+    half = 2.2621571628 * math.sqrt(55 / 6) / math.sqrt(10)  # t_{0.975, 9}
+    assert (
+        m == 4.5 and lo == pytest.approx(4.5 - half, rel=1e-8) and hi == pytest.approx(4.5 + half)
+    )
+    assert math.isnan(report.mean_ci([1.0])[1])
+
+
+def test_tests_and_ratio():
+    a = np.array([10.0, 11, 12, 10.5, 11.5])
+    b = np.array([1.0, 2, 1.5, 2.5, 1.2])
+    p_t, p_u = report.compare(a, b)
+    assert p_t < 1e-4 and p_u < 0.05  # clearly different
+    assert report.compare(a, a) == (1.0, 1.0) or report.compare(a, a)[0] > 0.9
+    r, lo, hi = report.ratio_ci(a, b)
+    assert r == pytest.approx(a.mean() / b.mean()) and lo < r < hi
+
+
+def test_final_score_is_the_mean_of_the_last_tenth(tmp_path):
+    curve = list(range(20))  # last 10 % = iterations 18, 19
+    _fake_run(tmp_path, "s", "0", {"method": "g", "trainer.seed": 0}, curve)
+    (run,) = report.find_runs(tmp_path)
+    assert run.final() == 18.5 and run.sweep == "s" and run.method == "g" and run.seed == 0
+
+
+def test_grouping_facets_by_the_other_varying_override(tmp_path):
+    for c in (2, 3):
+        for m in ("egr_sparse", "dpp"):
+            for s in (0, 1):
+                _fake_run(
+                    tmp_path,
+                    "cs",
+                    f"{c}{m}{s}",
+                    {
+                        "env.layout.coupling": c,
+                        "method": m,
+                        "trainer.seed": s,
+                        "trainer.threads": 1,
+                    },
+                    [1.0, 2.0],
+                )
+    grouped = report.group_runs(report.find_runs(tmp_path))
+    assert list(grouped) == [(("env.layout.coupling", "2"),), (("env.layout.coupling", "3"),)]
+    for groups in grouped.values():
+        assert [dict(g)["method"] for g in groups] == ["egr_sparse", "dpp"]  # method order
+        assert all(len(runs) == 2 for runs in groups.values())
+    ablation = tmp_path / "ab"
+    for a in (0, 1, 2):
+        _fake_run(ablation, "alpha", str(a), {"reward.alpha": a, "trainer.seed": 0}, [1.0])
+    runs = report.find_runs(ablation)
+    groups = report.group_runs(runs)[()]
+    defaults = report.sweep_defaults(runs)  # what the sweep composes to without its ablation
+    assert defaults == {"reward.alpha": 1.0}
+    assert report.reference_group(groups, defaults) == (("reward.alpha", "1"),)
+
+
+def _sweep(root, sweep, means, seeds=10, extra=None, spread=0.1, facet=None):
+    rng = np.random.default_rng(0)
+    for m, level in means.items():
+        for s in range(seeds):
+            value = level + spread * rng.standard_normal()
+            overrides = {"method": m, "trainer.seed": s, **(facet or {})}
+            tag = "_".join(str(v) for v in (facet or {}).values())
+            cols = {k: [f(value)] * 20 for k, f in (extra or {}).get(m, {}).items()}
+            _fake_run(root, sweep, f"{m}{tag}_{s}", overrides, [value] * 20, cols)
+
+
+def _verdicts(root):
+    grouped = {s: report.group_runs(runs) for s, runs in _by_sweep(report.find_runs(root)).items()}
+    return {c["claim"]: c["verdict"] for c in report.judge_claims(grouped)}
+
+
+def _by_sweep(runs):
+    out = {}
+    for r in runs:
+        out.setdefault(r.sweep, []).append(r)
+    return out
+
+
+def test_claims_on_synthetic_uniform_sweeps(tmp_path):
+    _sweep(tmp_path / "a", "uniform", {"egr_exact": 4.8, "nn": 2.0, "dpp": 5.0})
+    v = _verdicts(tmp_path / "a")
+    assert (
+        v["uniform, coupling 3: EGR (exact GP) significantly beats the NN baseline"] == "reproduced"
+    )
+    assert v[
+        "uniform, coupling 3: EGR (exact GP) is comparable to D++ with the functional form"
+    ] == ("reproduced")
+    _sweep(tmp_path / "b", "uniform", {"egr_exact": 1.0, "nn": 2.0, "dpp": 5.0})
+    v = _verdicts(tmp_path / "b")
+    assert v["uniform, coupling 3: EGR (exact GP) significantly beats the NN baseline"] == "not"
+    assert (
+        v["uniform, coupling 3: EGR (exact GP) is comparable to D++ with the functional form"]
+        == "not"
+    )
+
+
+def test_claims_on_synthetic_concentric_and_coupling_sweeps(tmp_path):
+    outer_heavy = {"objective_value15": lambda v: 0.8 * v, "objective_value5": lambda v: 0.2 * v}
+    inner_heavy = {"objective_value15": lambda v: 0.1 * v, "objective_value5": lambda v: 0.9 * v}
+    _sweep(
+        tmp_path,
+        "concentric",
+        {"egr_sparse": 40.0, "dpp": 30.0},
+        extra={"egr_sparse": outer_heavy, "dpp": inner_heavy},
+    )
+    for c, levels in (
+        (2, {"egr_sparse": 5, "nn": 5, "dpp": 5}),
+        (5, {"egr_sparse": 4.5, "nn": 0.5, "dpp": 5}),
+    ):
+        _sweep(tmp_path, "coupling_sweep", levels, facet={"env.layout.coupling": c})
+    v = _verdicts(tmp_path)
+    assert v["concentric: D++ settles on the inner ring"] == "reproduced"
+    assert v["concentric: EGR (sparse GP) leaves the inner ring for the outer ring"] == "reproduced"
+    assert v["concentric: EGR (sparse GP) ends ahead of D++"] == "reproduced"
+    assert v["coupling sweep: the NN baseline fails beyond coupling 2"] == "reproduced"
+    at2 = "coupling sweep: at coupling 2 EGR (sparse GP) and the NN baseline are comparable to D++"
+    assert v[at2] == "reproduced"
+    assert v["coupling sweep: EGR (sparse GP) stays close to the upper bound up to coupling 9"] == (
+        "reproduced"
+    )
+
+
+def test_egr_report_on_a_small_real_sweep(tmp_path):
+    """Two methods x two seeds trained for real; the table is recomputed from metrics.csv."""
+    tiny = [
+        "env.n_rovers=3",
+        "env.episode_length=5",
+        "env.layout.n_pois=3",
+        "env.layout.coupling=2",
+        "trainer.iterations=10",
+        "trainer.batch_size=4",
+        "trainer.progress=false",
+        "model.n_inducing=8",
+        "model.fit_every=0",
+        "trainer.map_resolution=5",
+    ]
+    for m in ("egr_sparse", "dpp"):
+        for s in (0, 1):
+            over = [f"method={m}", f"trainer.seed={s}"]
+            d = tmp_path / "sweeps" / "uniform" / f"{m}_{s}"
+            with initialize_config_module("egr_gp.conf", version_base="1.3"):
+                cli.run(compose("config", overrides=[*tiny, *over]), d)
+            (d / ".hydra").mkdir()
+            (d / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(over))
+    out = tmp_path / "results"
+    assert report.main([str(tmp_path / "sweeps"), "--out", str(out)]) == 0
+    for name in (
+        "curves.png",
+        "trajectories.png",
+        "posterior_std_egr_sparse.png",
+        "final_scores.csv",
+    ):
+        assert (out / "uniform" / name).is_file(), name
+    assert not (out / "uniform" / "posterior_std_dpp.png").exists()  # no GP, no map
+    rows = list(csv.DictReader(open(out / "uniform" / "final_scores.csv")))
+    assert [r["group"] for r in rows] == ["EGR (sparse GP)", "D++ (functional form)"]
+    dpp = [
+        list(csv.DictReader(open(tmp_path / "sweeps" / "uniform" / f"dpp_{s}" / "metrics.csv")))
+        for s in (0, 1)
+    ]
+    by_hand = np.mean([float(r[-1]["objective_mean"]) for r in dpp])  # last 10 % of 10 = 1 row
+    assert float(rows[1]["final_mean"]) == pytest.approx(by_hand, rel=1e-3)
+    assert rows[1]["reference"] == "EGR (sparse GP)" and 0 <= float(rows[1]["p_welch"]) <= 1
+    assert "## uniform" in (out / "summary.md").read_text()
+
+
+def test_egr_report_without_runs_is_an_error(tmp_path, capsys):
+    assert report.main([str(tmp_path), "--out", str(tmp_path / "r")]) == 2
+    assert "no runs" in capsys.readouterr().err
+
+
+def test_reversed_claim_needs_a_real_excursion(tmp_path):
+    """EGR visits the 5-valued outer ring early (30 % of its objective) and returns; D++ never
+    goes. The same excursion at 1 % is only 'partly (small)'."""
+
+    def sweep(root, share):
+        for m in ("egr_sparse", "dpp"):
+            for s in range(6):
+                total = np.full(40, 20.0 + s)
+                outer = np.zeros(40)
+                if m == "egr_sparse":
+                    outer[8:20] = share * total[8:20]
+                cols = {"objective_value5": outer, "objective_value15": total - outer}
+                _fake_run(
+                    root,
+                    "concentric_reversed",
+                    f"{m}{s}",
+                    {"method": m, "trainer.seed": s},
+                    total,
+                    cols,
+                )
+
+    sweep(tmp_path / "big", 0.3)
+    claim = (
+        "concentric reversed: EGR (sparse GP) explores the (low-value) outer ring and comes back"
+    )
+    assert _verdicts(tmp_path / "big")[claim] == "reproduced"
+    sweep(tmp_path / "small", 0.01)
+    assert _verdicts(tmp_path / "small")[claim] == "partly (small)"
+
+
+def test_trailing_moving_average():
+    y = np.array([1.0, 2, 3, 4, 5])
+    np.testing.assert_allclose(report.smooth(y, 2), [1, 1.5, 2.5, 3.5, 4.5])
+    np.testing.assert_allclose(report.smooth(y, 10), np.cumsum(y) / np.arange(1, 6))

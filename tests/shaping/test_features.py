@@ -1,0 +1,29 @@
+"""Feature maps: how removal and partners enter a reward model's input."""
+
+from __future__ import annotations
+
+import torch
+
+from egr_gp.shaping.features import FeatureConfig, counterfactual_features
+
+
+def test_features_express_removal_and_partners():
+    positions = torch.tensor([[[5.0, 5.0], [6.0, 5.0], [20.0, 20.0]]])
+    x, xm, xp = counterfactual_features(
+        FeatureConfig(count_radius=3.0), positions, None, 2, world=(30.0, 30.0)
+    )
+    k_max = 3 + 2
+    torch.testing.assert_close(x[0, :, 2], torch.tensor([2.0, 2.0, 1.0]) / k_max)
+    torch.testing.assert_close(xm[0, :, 2], torch.tensor([1.0, 1.0, 0.0]) / k_max)
+    torch.testing.assert_close(
+        xp[0, :, :, 2], torch.tensor([[3.0, 4.0], [3.0, 4.0], [2.0, 3.0]]) / k_max
+    )
+    torch.testing.assert_close(x[0, :, :2], positions[0] / 30.0)
+    obs = torch.rand(1, 3, 8)
+    s, sm, sp = counterfactual_features(
+        FeatureConfig(kind="sensors"), positions, obs, 2, world=(30.0, 30.0)
+    )
+    raw = lambda f: f / (1 - f)  # noqa: E731 - invert the squash
+    torch.testing.assert_close(raw(s[..., 4:]) - raw(sm[..., 4:]), torch.full((1, 3, 4), 0.25))
+    torch.testing.assert_close(raw(sp[..., 1, 4:]) - raw(s[..., 4:]), torch.full((1, 3, 4), 0.5))
+    torch.testing.assert_close(s[..., :4], sm[..., :4])
