@@ -14,6 +14,8 @@ import numpy as np
 import torch
 
 SCORES = ("mean_closest", "closest_sq")
+# couplings are held at most this (any coupling above the number of rovers scores 0)
+MAX_COUPLING = 2**31 - 1
 
 
 def as_points(x: Any, name: str, dtype: torch.dtype | None = None) -> torch.Tensor:
@@ -23,7 +25,8 @@ def as_points(x: Any, name: str, dtype: torch.dtype | None = None) -> torch.Tens
         x: array-like of points; numpy arrays, torch tensors and nested lists are accepted.
         name: argument name used in error messages.
         dtype: target dtype; by default the input's floating dtype (integers become the torch
-            default dtype).
+            default dtype; float16 and bfloat16 become float32, whose range the squared
+            distances and the sums of the scores need).
 
     Returns:
         A tensor of shape ``[..., n_points, 2]``.
@@ -31,6 +34,8 @@ def as_points(x: Any, name: str, dtype: torch.dtype | None = None) -> torch.Tens
     t = to_tensor(x, name)
     if dtype is None:
         dtype = t.dtype if t.is_floating_point() else torch.get_default_dtype()
+        if torch.finfo(dtype).bits < 32:
+            dtype = torch.float32
     t = t.to(dtype)
     if t.ndim < 2 or t.shape[-1] != 2:
         raise ValueError(
@@ -87,13 +92,22 @@ def as_coupling(x: Any, n_pois: int, name: str = "coupling") -> torch.Tensor:
     """Convert the coupling to an integer tensor ``[..., P]`` with every entry >= 1.
 
     Coupling above the number of rovers is legal: such a POI can never be observed and scores 0.
+    Any coupling is held at most :data:`MAX_COUPLING` (a POI needing that many rovers is
+    unobservable all the same), so that huge values neither overflow nor index out of range.
     """
-    raw = to_tensor(x, name)
-    if raw.is_floating_point():
-        if not bool(torch.isfinite(raw).all()) or bool((raw != raw.round()).any()):
-            raise ValueError(f"{name} must be a whole number of rovers (an integer >= 1)")
-    c = as_per_poi(raw.to(torch.float64), name, n_pois, torch.float64, minimum=1)
-    return c.to(torch.long)
+    if isinstance(x, torch.Tensor):
+        raw = x.to(torch.float64)
+    else:
+        try:  # through float64: Python ints beyond int64 (10**19) are not an error
+            raw = torch.as_tensor(np.asarray(x, dtype=np.float64))
+        except (TypeError, ValueError) as e:
+            raise ValueError(
+                f"{name} must be numeric array-like, got {type(x).__name__}: {e}"
+            ) from None
+    if not bool(torch.isfinite(raw).all()) or bool((raw != raw.round()).any()):
+        raise ValueError(f"{name} must be a whole number of rovers (an integer >= 1)")
+    c = as_per_poi(raw, name, n_pois, torch.float64, minimum=1)
+    return c.clamp(max=MAX_COUPLING).to(torch.long)
 
 
 def check_score(score: str) -> str:

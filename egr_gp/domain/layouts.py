@@ -315,10 +315,10 @@ def _from_file(cfg: FileLayoutConfig, draws: int, n_rovers: int, world, gen) -> 
     width, height = world
     if "world" in data:
         w = data["world"]
-        if not (isinstance(w, (list, tuple)) and len(w) == 2) or [float(w[0]), float(w[1])] != [
-            width,
-            height,
-        ]:
+        ok = isinstance(w, (list, tuple)) and len(w) == 2
+        if ok:
+            ok = [_number(v, f"layout file {cfg.path}: world") for v in w] == [width, height]
+        if not ok:
             raise ValueError(
                 f"layout file {cfg.path}: world {w} does not match the environment's world "
                 f"[{width:g}, {height:g}]"
@@ -331,19 +331,24 @@ def _from_file(cfg: FileLayoutConfig, draws: int, n_rovers: int, world, gen) -> 
         where = f"layout file {cfg.path}: pois[{i}]"
         if not isinstance(row, dict) or "x" not in row or "y" not in row:
             raise ValueError(f"{where} must be a mapping with at least x and y")
-        x, y = float(row["x"]), float(row["y"])
+        x, y = _number(row["x"], f"{where}.x"), _number(row["y"], f"{where}.y")
         _require(
             0 <= x <= width and 0 <= y <= height,
             f"{where}.x/y",
             f"inside the world [0, {width:g}] x [0, {height:g}]",
             (x, y),
         )
-        v = float(row.get("value", cfg.default_value))
-        r = float(row.get("radius", cfg.default_radius))
+        v = _number(row.get("value", cfg.default_value), f"{where}.value")
+        r = _number(row.get("radius", cfg.default_radius), f"{where}.radius")
         c = row.get("coupling", cfg.default_coupling)
         _require(v >= 0, f"{where}.value", ">= 0", v)
         _require(r > 0, f"{where}.radius", "> 0", r)
-        _require(isinstance(c, int) and c >= 1, f"{where}.coupling", "an integer >= 1", c)
+        _require(
+            isinstance(c, int) and not isinstance(c, bool) and c >= 1,
+            f"{where}.coupling",
+            "an integer >= 1",
+            c,
+        )
         pois.append((x, y))
         values.append(v)
         radius.append(r)
@@ -359,7 +364,12 @@ def _from_file(cfg: FileLayoutConfig, draws: int, n_rovers: int, world, gen) -> 
                 f"(n_rovers={n_rovers}), got "
                 f"{len(rovers) if isinstance(rovers, list) else repr(rovers)}"
             )
-        start = torch.tensor([[float(p[0]), float(p[1])] for p in rovers], dtype=torch.float64)
+        starts = []
+        for j, p in enumerate(rovers):
+            where = f"layout file {cfg.path}: rovers[{j}]"
+            _require(isinstance(p, (list, tuple)) and len(p) == 2, where, "an [x, y] pair", p)
+            starts.append([_number(p[0], f"{where}.x"), _number(p[1], f"{where}.y")])
+        start = torch.tensor(starts, dtype=torch.float64)
         if bool(((start < 0) | (start > torch.tensor([width, height], dtype=torch.float64))).any()):
             raise ValueError(f"layout file {cfg.path}: every rover start must lie inside the world")
         start = start.expand(draws, -1, -1)
@@ -383,6 +393,13 @@ def _range(bounds, name: str, *, positive: bool) -> None:
     else:
         _require(lo >= 0, name, "[low, high] with 0 <= low <= high", bounds)
     _require(lo <= hi, name, "[low, high] with low <= high", bounds)
+
+
+def _number(x: Any, name: str) -> float:
+    """A finite number from a layout file, or a ValueError naming the file and field."""
+    if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+        raise ValueError(f"{name} must be a finite number, got {x!r}")
+    return float(x)
 
 
 def _require(ok: bool, name: str, expected: str, got: Any) -> None:

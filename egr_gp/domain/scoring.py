@@ -124,7 +124,7 @@ def counterfactual_scores(
     out_removed = None if sub.removed is None else fill(sub.removed, 0).view(*lead, n_rovers)
     out_added = None
     if sub.added is not None:
-        head = fill(sub.added.head, 1).view(-1, *lead, n_rovers)
+        head = fill(sub.added.head, 1).view(sub.added.head.shape[0], *lead, n_rovers)
         tail = fill(sub.added.tail, 0).view(*lead, n_rovers)
         out_added = AddedScores(head, tail, max_partners)
     return CounterfactualScores(base, out_removed, out_added)

@@ -39,6 +39,7 @@ from egr_gp.models.gp import (
     make_gp,
     noise,
     outputscale,
+    rms,
     robust_cholesky,
     validate_gp_config,
 )
@@ -158,9 +159,9 @@ class ExactGPRewardModel(RewardModel):
             return
         cfg = self.config
         if cfg.reward_scale is None:
-            rms = float(self.y.square().mean().sqrt())
-            if rms > 0:
-                self.y_scale = rms
+            scale = rms(self.y)
+            if scale > 0:
+                self.y_scale = scale
         x, y = self.x, self.y / self.y_scale
         if self.n_held > cfg.fit_points:
             idx = torch.randperm(self.n_held, generator=self.generator)[: cfg.fit_points]

@@ -84,6 +84,18 @@ def fit_due(calls: int, fit_every: int, fit_growth: float) -> bool:
     return round(at) == calls
 
 
+def rms(y: Tensor) -> float:
+    """Root mean square of ``y``, without overflow for rewards near the float64 limit (the
+    plain formula squares them) nor underflow for tiny ones."""
+    plain = float(y.square().mean().sqrt())
+    if plain > 0 and plain != float("inf"):
+        return plain
+    peak = float(y.abs().max()) if y.numel() else 0.0
+    if peak == 0:
+        return 0.0
+    return peak * float((y / peak).square().mean().sqrt())
+
+
 def validate_gp_config(cfg: GPHyperConfig, *, prefix: str = "model") -> None:
     """Raise a ValueError naming the first out-of-range field of the shared GP settings."""
     if cfg.kernel not in KERNELS:

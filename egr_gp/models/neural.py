@@ -31,6 +31,9 @@ class NeuralConfig:
     seed: int = 0
 
 
+FLOAT32_MAX = float(torch.finfo(torch.float32).max) ** 0.5  # squared errors must stay finite
+
+
 class StackedMLP(nn.Module):
     """A independent MLPs ``D -> H -> ... -> 1`` with tanh, evaluated with one bmm per layer.
 
@@ -79,8 +82,14 @@ class NeuralRewardModel(RewardModel):
 
     def observe(self, x: Tensor, y: Tensor) -> None:
         x, y = self._check_xy(x, y)
-        x, y = x.float(), y.float()
         n = x.shape[1]
+        if n == 0:
+            return
+        if bool((y.abs() > FLOAT32_MAX).any()):
+            raise ValueError(
+                f"y must lie within +-{FLOAT32_MAX:.3g}: the neural baseline trains in float32"
+            )
+        x, y = x.float(), y.float()
         for _ in range(self.config.steps_per_observe):
             idx = torch.randint(0, n, (min(self.config.batch_size, n),), generator=self.generator)
             loss = (self.net(x[:, idx]) - y[:, idx]).square().mean(-1).sum()

@@ -155,15 +155,15 @@ class SparseGPRewardModel(RewardModel):
     @torch.no_grad()
     def _factors(self) -> tuple[Tensor, Tensor]:
         if self._cache is None:
-            ys2 = self.y_scale**2
-            s2 = outputscale(self.gp) * ys2  # [A]
-            sigma2 = noise(self.gp) * ys2
+            # signal-to-noise ratio s2 / sigma2: the reward scale cancels (and squaring a scale
+            # near 1e200 would overflow)
+            snr = outputscale(self.gp) / noise(self.gp)  # [A]
             cmm = self._corr(self.inducing)
             l_mm = robust_cholesky(cmm)
-            q = cmm + (s2 / sigma2)[:, None, None] * self.S
+            q = cmm + snr[:, None, None] * self.S
             l_q = robust_cholesky(q)
             # mean(x) = (s2 / sigma2) c(x)^T Q^-1 r, precomputed as a weight vector
-            w = torch.cholesky_solve(self.r.unsqueeze(-1), l_q).squeeze(-1) * (s2 / sigma2)[:, None]
+            w = torch.cholesky_solve(self.r.unsqueeze(-1), l_q).squeeze(-1) * snr[:, None]
             # var(x) / s2 = 1 - c^T (Cmm^-1 - Q^-1) c: one matmul per query block instead of two
             # triangular solves (float64 keeps the difference of the two inverses accurate)
             delta = torch.cholesky_inverse(l_mm) - torch.cholesky_inverse(l_q)
@@ -173,14 +173,14 @@ class SparseGPRewardModel(RewardModel):
     @torch.no_grad()
     def predict(self, x: Tensor) -> tuple[Tensor, Tensor]:
         x = self._check_x(x).to(torch.float64)
-        s2 = (outputscale(self.gp) * self.y_scale**2)[:, None]
+        prior_std = outputscale(self.gp).sqrt()[:, None] * self.y_scale  # [A, 1]
         delta, w = self._factors()
         means, stds = [], []
         for chunk in x.split(self.config.query_chunk, dim=1):
             c = self._corr(chunk)  # [A, M, c]
             means.append((w.unsqueeze(-2) @ c).squeeze(-2))
             ratio = (1 - (c * (delta @ c)).sum(-2)).clamp_min(0.0)
-            stds.append((s2 * ratio).sqrt())
+            stds.append(prior_std * ratio.sqrt())
         return torch.cat(means, dim=1), torch.cat(stds, dim=1)
 
     def state_dict(self) -> dict:

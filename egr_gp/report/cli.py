@@ -24,22 +24,40 @@ from typing import Any
 
 from egr_gp.report import figures, tables
 from egr_gp.report.claims import CLAIM_FIELDS, HISTORY, PAPER_CLAIMS, judge_claims
-from egr_gp.report.runs import Run, facet_label, find_runs, group_runs, label, sweep_defaults
+from egr_gp.report.runs import Run, facet_label, group_runs, label, scan_runs, sweep_defaults
 from egr_gp.training import metrics as M
 
 EXAMPLES = """examples:
   egr-report multirun/reproduce/paper --out results/paper     # the paper profile's sweeps
   egr-report multirun/2026-12-14/10-00-00 --out results/mine  # any egr-train -m sweep
   egr-report multirun/a multirun/b --out results/both         # several roots, one report
+  egr-report multirun/reproduce/paper --allow-partial         # include unfinished runs too
+
+Bad or unfinished runs are named on stderr and in summary.md and left out of the statistics
+(exit 2, nothing written, when no usable run is left).
 """
 
 
-def report(roots: list[str | Path], out: str | Path) -> dict[str, Any]:
-    """Write everything for the runs under ``roots`` into ``out``; returns what was written."""
+def report(roots: list[str | Path], out: str | Path, allow_partial: bool = False) -> dict[str, Any]:
+    """Write everything for the runs under ``roots`` into ``out``; returns what was written.
+
+    Bad and unfinished runs (:func:`~egr_gp.report.runs.scan_runs`) are named on stderr and in
+    ``summary.md`` and left out of the statistics (unfinished ones are kept with
+    ``allow_partial``); with no usable run, nothing is written (a ValueError).
+    """
     out = Path(out)
-    runs = [r for root in roots for r in find_runs(root)]
+    runs, skipped = [], []
+    for root in roots:
+        found, left_out = scan_runs(root, allow_partial)
+        runs += found
+        skipped += left_out
+    for s in skipped:
+        print(f"egr-report: skipped {s.path}: {s.reason}", file=sys.stderr)
     if not runs:
-        raise ValueError(f"no runs (directories with metrics.csv) under {[str(r) for r in roots]}")
+        raise ValueError(
+            f"no usable runs (directories with a complete metrics.csv) under "
+            f"{[str(r) for r in roots]}" + (f"; {len(skipped)} skipped" if skipped else "")
+        )
     out.mkdir(parents=True, exist_ok=True)
     sweeps: dict[str, list[Run]] = defaultdict(list)
     for r in runs:
@@ -64,6 +82,17 @@ def report(roots: list[str | Path], out: str | Path) -> dict[str, Any]:
         "CI; tests against the reference row (Welch t, Mann-Whitney U).",
         "",
     ]
+    if skipped:
+        lines += [
+            "## Skipped runs",
+            "",
+            "Left out of every statistic below:",
+            "",
+            "| run | why |",
+            "|---|---|",
+            *[f"| {s.path} | {s.reason} |" for s in skipped],
+            "",
+        ]
     if claim_rows:
         lines += ["## Claims", "", *claim_table, ""]
     for sweep, rows in summaries:
@@ -79,7 +108,12 @@ def report(roots: list[str | Path], out: str | Path) -> dict[str, Any]:
             + ["", *body, ""]
         )
     )
-    return {"runs": len(runs), "sweeps": sorted(sweeps), "figures": [str(p) for p in written]}
+    return {
+        "runs": len(runs),
+        "skipped": [str(s.path) for s in skipped],
+        "sweeps": sorted(sweeps),
+        "figures": [str(p) for p in written],
+    }
 
 
 def _sweep_outputs(d: Path, sweep: str, grouped, rows) -> list[Path]:
@@ -129,15 +163,20 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("roots", nargs="+", help="sweep directories (egr-train -m outputs)")
     parser.add_argument("--out", default="results", help="output directory (default results/)")
+    parser.add_argument(
+        "--allow-partial",
+        action="store_true",
+        help="include unfinished runs (their row counts shown in the tables)",
+    )
     args = parser.parse_args(argv)
     try:
-        done = report(args.roots, args.out)
+        done = report(args.roots, args.out, args.allow_partial)
     except ValueError as e:
         print(f"egr-report: error: {e}", file=sys.stderr)
         return 2
     print(
-        f"egr-report: {done['runs']} runs, sweeps {done['sweeps']}, "
-        f"{len(done['figures'])} figures -> {args.out}"
+        f"egr-report: {done['runs']} runs ({len(done['skipped'])} skipped), sweeps "
+        f"{done['sweeps']}, {len(done['figures'])} figures -> {args.out}"
     )
     return 0
 

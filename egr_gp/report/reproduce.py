@@ -34,6 +34,7 @@ def load_profile(name_or_path: str) -> dict[str, Any]:
     """The profile as ``{"seeds", "n_jobs", "sweeps": {name: {"seeds", "overrides"}}}`` with
     ``base`` profiles resolved and every sweep's overrides merged (common ones first)."""
     raw = _read_profile(name_or_path)
+    _check_shape(raw, name_or_path)
     if "base" in raw:
         base = load_profile(raw["base"])
         seeds = raw.get("seeds", base["seeds"])
@@ -65,6 +66,41 @@ def load_profile(name_or_path: str) -> dict[str, Any]:
             "overrides": merge_overrides(common, sweep.get("overrides", [])),
         }
     return {"seeds": seeds, "n_jobs": int(raw.get("n_jobs", 2)), "sweeps": sweeps}
+
+
+def _check_shape(raw: Any, name: str) -> None:
+    """A ValueError naming what is malformed in a profile's YAML."""
+
+    def need(ok: bool, what: str) -> None:
+        if not ok:
+            raise ValueError(f"profile {name!r}: {what}")
+
+    need(isinstance(raw, dict), f"must be a mapping, got {type(raw).__name__}")
+    for key in ("seeds", "n_jobs"):
+        if key in raw:
+            v = raw[key]
+            ok = isinstance(v, int) and not isinstance(v, bool) and v >= 1
+            need(ok, f"{key} must be an integer >= 1, got {v!r}")
+    for key in ("overrides",):
+        need(isinstance(raw.get(key, []), list), f"{key} must be a list of key=value strings")
+    if "sweeps" in raw:
+        sweeps = raw["sweeps"]
+        need(isinstance(sweeps, dict) and sweeps, "sweeps must be a mapping of sweep names")
+        for sweep_name, sweep in sweeps.items():
+            need(isinstance(sweep, dict), f"sweep {sweep_name!r} must be a mapping")
+            need(
+                isinstance(sweep.get("overrides", []), list),
+                f"sweep {sweep_name!r}: overrides must be a list",
+            )
+            if "seeds" in sweep:
+                v = sweep["seeds"]
+                ok = isinstance(v, int) and not isinstance(v, bool) and v >= 1
+                need(ok, f"sweep {sweep_name!r}: seeds must be an integer >= 1, got {v!r}")
+    if "sweep_overrides" in raw:
+        per = raw["sweep_overrides"] or {}
+        need(isinstance(per, dict), "sweep_overrides must be a mapping")
+        for k, v in per.items():
+            need(isinstance(v, list), f"sweep_overrides[{k!r}] must be a list")
 
 
 def merge_overrides(*lists: list[str]) -> list[str]:
@@ -112,10 +148,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-report", action="store_true", help="run the sweeps only")
     parser.add_argument("--dry-run", action="store_true", help="print the commands only")
     args = parser.parse_args(argv)
+    if args.n_jobs is not None and args.n_jobs < 1:
+        print(f"egr-reproduce: error: --n-jobs must be >= 1, got {args.n_jobs}", file=sys.stderr)
+        return 2
     try:
         profile = load_profile(args.profile)
-    except (ValueError, FileNotFoundError) as e:
-        print(f"egr-reproduce: error: {e}", file=sys.stderr)
+    except (ValueError, FileNotFoundError, yaml.YAMLError) as e:
+        first = (str(e).strip().splitlines() or [""])[0]
+        print(f"egr-reproduce: error: profile {args.profile}: {first}", file=sys.stderr)
         return 2
     label = Path(args.profile).stem
     root = Path(args.root or f"multirun/reproduce/{label}").resolve()
@@ -130,8 +170,9 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
             )
             return 2
-    n_jobs = args.n_jobs or profile["n_jobs"]
-    root.mkdir(parents=True, exist_ok=True)
+    n_jobs = args.n_jobs if args.n_jobs is not None else profile["n_jobs"]
+    if not args.dry_run:
+        root.mkdir(parents=True, exist_ok=True)
     timing_path = root / "timings.json"
     timings = json.loads(timing_path.read_text()) if timing_path.exists() else {}
     for name in names:
@@ -160,7 +201,10 @@ def main(argv: list[str] | None = None) -> int:
 def _read_profile(name_or_path: str) -> dict[str, Any]:
     path = Path(name_or_path)
     if path.suffix in (".yaml", ".yml") and path.exists():
-        return yaml.safe_load(path.read_text())
+        try:
+            return yaml.safe_load(path.read_text())
+        except yaml.YAMLError as e:
+            raise ValueError(f"not valid YAML ({type(e).__name__})") from None
     available = sorted(
         p.name[:-5]
         for p in resources.files("egr_gp.profiles").iterdir()

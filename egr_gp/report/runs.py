@@ -56,6 +56,7 @@ class Run:
     overrides: dict[str, str]
     metrics: dict[str, np.ndarray]
     config: dict[str, Any] = field(default_factory=dict)
+    partial: str = ""  # why the run is unfinished, when kept with allow_partial
 
     @property
     def method(self) -> str:
@@ -77,39 +78,104 @@ class Run:
         return float(values[-k:].mean())
 
 
-def find_runs(root: str | Path) -> list[Run]:
-    """Every run directory under ``root`` (those holding a non-empty ``metrics.csv``)."""
+@dataclass
+class Skipped:
+    """A run directory left out of the statistics, and why."""
+
+    path: Path
+    reason: str
+
+
+def find_runs(root: str | Path, allow_partial: bool = False) -> list[Run]:
+    """The usable runs under ``root`` (see :func:`scan_runs`, which also says what it skipped)."""
+    return scan_runs(root, allow_partial)[0]
+
+
+def scan_runs(root: str | Path, allow_partial: bool = False) -> tuple[list[Run], list[Skipped]]:
+    """Every run directory under ``root`` (those holding ``metrics.csv``), and those left out.
+
+    Left out: an empty or unreadable ``metrics.csv`` or ``config.yaml``; an unfinished run (fewer
+    rows than its config's ``trainer.iterations``, or no ``eval_trajectory.pt``, which a run
+    writes last) unless ``allow_partial``, which keeps it with ``Run.partial`` saying what it has.
+    """
     root = Path(root)
-    runs = []
+    runs, skipped = [], []
     for metrics_path in sorted(root.rglob("metrics.csv")):
         run_dir = metrics_path.parent
-        metrics = _read_metrics(metrics_path)
-        if not metrics:
+        try:
+            metrics = read_metrics(metrics_path)
+            config = _read_yaml(run_dir / "config.yaml", {})
+            overrides = _overrides(run_dir)
+        except ValueError as e:
+            skipped.append(Skipped(run_dir, str(e)))
+            continue
+        partial = _unfinished(run_dir, metrics, config)
+        if partial and not allow_partial:
+            skipped.append(Skipped(run_dir, f"unfinished: {partial}"))
             continue
         rel = run_dir.relative_to(root).parts
         sweep = rel[0] if len(rel) > 1 else root.name
-        overrides = {}
-        over_path = run_dir / ".hydra" / "overrides.yaml"
-        if over_path.exists():
-            for item in yaml.safe_load(over_path.read_text()) or []:
-                key, _, value = item.partition("=")
-                overrides[key.lstrip("+~")] = value
-        config = {}
-        if (run_dir / "config.yaml").exists():
-            config = yaml.safe_load((run_dir / "config.yaml").read_text()) or {}
-        runs.append(Run(run_dir, sweep, overrides, metrics, config))
-    return runs
+        runs.append(Run(run_dir, sweep, overrides, metrics, config, partial))
+    return runs, skipped
 
 
-def _read_metrics(path: Path) -> dict[str, np.ndarray]:
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
+def _unfinished(run_dir: Path, metrics: dict[str, np.ndarray], config: dict[str, Any]) -> str:
+    """Why a run is unfinished ("" if it is not, or if it has no config to tell)."""
+    expected = config.get("trainer", {}).get("iterations") if config else None
+    rows = len(next(iter(metrics.values())))
+    if expected is not None and rows < int(expected):
+        return f"{rows} of {expected} iterations"
+    if config and not (run_dir / "eval_trajectory.pt").exists():
+        return f"{rows} iterations but no eval_trajectory.pt (stopped before its evaluation)"
+    return ""
+
+
+def _overrides(run_dir: Path) -> dict[str, str]:
+    """The run's command-line overrides: its own ``overrides.yaml`` (written by egr-train once
+    the run is accepted), else Hydra's ``.hydra/overrides.yaml``."""
+    items: list = []
+    for path in (run_dir / "overrides.yaml", run_dir / ".hydra" / "overrides.yaml"):
+        if path.exists():
+            items = _read_yaml(path, [])
+            break
+    out = {}
+    for item in items:
+        key, _, value = str(item).partition("=")
+        out[key.lstrip("+~")] = value
+    return out
+
+
+def _read_yaml(path: Path, default: Any) -> Any:
+    if not path.exists():
+        return default
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError) as e:
+        raise ValueError(f"unreadable {path.name} ({type(e).__name__})") from None
+    return default if data is None else data
+
+
+def read_metrics(path: Path) -> dict[str, np.ndarray]:
+    """``metrics.csv`` as ``{column: [iterations]}``; a ValueError naming the file, row and
+    column when it is empty or holds something that is not a number."""
+    try:
+        with open(path, newline="") as f:
+            rows = list(csv.DictReader(f))
+    except (OSError, UnicodeDecodeError, csv.Error) as e:
+        raise ValueError(f"unreadable {path} ({type(e).__name__})") from None
     if not rows:
-        return {}
-    return {
-        k: np.array([float(r[k]) if r[k] not in ("", None) else np.nan for r in rows])
-        for k in rows[0]
-    }
+        raise ValueError(f"empty {path} (no rows)")
+    out = {}
+    for k in rows[0]:
+        values = []
+        for i, r in enumerate(rows):
+            v = r.get(k)
+            try:
+                values.append(float(v) if v not in ("", None) else np.nan)
+            except ValueError:
+                raise ValueError(f"corrupt {path}: row {i + 1}, column {k!r} holds {v!r}") from None
+        out[k] = np.array(values)
+    return out
 
 
 # -- grouping ---------------------------------------------------------------------------------

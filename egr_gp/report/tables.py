@@ -27,6 +27,7 @@ TABLE_FIELDS = [
     "reference",
     "p_welch",
     "p_mannwhitney",
+    "partial",
 ]
 
 
@@ -66,6 +67,7 @@ def final_table(
                     "reference": label(ref) if ref is not None and group != ref else "",
                     "p_welch": p_t,
                     "p_mannwhitney": p_u,
+                    "partial": "; ".join(f"seed {r.seed}: {r.partial}" for r in runs if r.partial),
                     **_value_shares(runs),
                 }
             )
@@ -114,7 +116,9 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
     shares = share_columns(rows)
     head = "| facet | group | seeds | final score (95 % CI) | eval | vs | p (Welch) | p (MWU) |"
     head += "".join(f" share of G from POIs worth {k.removeprefix(SHARE_PREFIX)} |" for k in shares)
-    lines = [head, "|" + "---|" * (8 + len(shares))]
+    partial = any(r.get("partial") for r in rows)
+    head += " unfinished runs kept |" if partial else ""
+    lines = [head, "|" + "---|" * (8 + len(shares) + partial)]
     for r in rows:
         ci = (
             f"{r['final_mean']:.3f} [{r['final_ci_lo']:.3f}, {r['final_ci_hi']:.3f}]"
@@ -126,6 +130,7 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
             f"{_fmt(r['eval_mean'])} | {r['reference'] or '-'} | {_pfmt(r['p_welch'])} | "
             f"{_pfmt(r['p_mannwhitney'])} |"
             + "".join(f" {r.get(k, math.nan):.2f} |" for k in shares)
+            + (f" {r.get('partial') or '-'} |" if partial else "")
         )
     return "\n".join(lines)
 

@@ -59,6 +59,10 @@ def validate_shaping_config(cfg: ShapingConfig) -> None:
         raise ValueError(
             f"reward.std_transform must be one of {STD_TRANSFORMS}, got {cfg.std_transform!r}"
         )
+    if len(cfg.std_range) != 2:
+        raise ValueError(
+            f"reward.std_range must be [lo, hi] (two numbers), got {list(cfg.std_range)}"
+        )
     lo, hi = cfg.std_range
     if not 0 <= lo <= hi:
         raise ValueError(
@@ -105,7 +109,14 @@ def algorithm1(
 
     Returns:
         :class:`Shaped`.
+
+    Raises:
+        ValueError: if an estimate is NaN (a NaN compares False everywhere, so the loop would
+            silently skip it).
     """
+    for name, x in (("g", g), ("g_minus", g_minus), ("g_plus", g_plus), ("sigma", sigma)):
+        if x is not None and bool(torch.isnan(x).any()):
+            raise ValueError(f"algorithm1: {name} holds NaN; a reward model returned NaN estimates")
     k = g_plus.shape[-1]
     n = torch.arange(1, k + 1, dtype=g_plus.dtype, device=g_plus.device)
     d = g.unsqueeze(-1) - g_minus

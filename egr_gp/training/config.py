@@ -18,6 +18,9 @@ out-of-range values before any training, with one line naming the field.
 from __future__ import annotations
 
 import dataclasses
+import math
+import os
+import secrets
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -33,6 +36,15 @@ from egr_gp.shaping.features import FEATURE_MAPS, FeatureConfig
 # `${egr_ceil_div:18,${env.layout.coupling}}`: experiment/coupling_sweep scales the POI count.
 if not OmegaConf.has_resolver("egr_ceil_div"):
     OmegaConf.register_new_resolver("egr_ceil_div", lambda a, b: -(-int(a) // int(b)))
+# `${egr_unique:}` in the default run directory: the process id and a random suffix (cached, so
+# one run resolves one name), so that runs started in the same microsecond never share it
+if not OmegaConf.has_resolver("egr_unique"):
+    OmegaConf.register_new_resolver(
+        "egr_unique", lambda: f"{os.getpid()}{secrets.token_hex(2)}", use_cache=True
+    )
+
+# the initial log std of the Gaussian policies: beyond these, sampling under- or overflows
+INIT_LOG_STD_RANGE = (-20.0, 5.0)
 
 # Keys that were renamed: a run that still uses the old one is stopped with the new name.
 RENAMED_KEYS = {"model.policy": "model.memory_policy"}
@@ -135,8 +147,45 @@ class Config:
     resume: Any = False
 
 
+def unknown_fields(obj: Any, prefix: str = "") -> list[str]:
+    """Keys a config holds beyond its dataclass fields (``+trainer.foo=1`` gets through Hydra's
+    composition and ``OmegaConf.to_object`` as an extra attribute), dotted, recursively."""
+    if not dataclasses.is_dataclass(obj):
+        return []
+    names = {f.name for f in dataclasses.fields(obj)}
+    out = [f"{prefix}{k}" for k in vars(obj) if k not in names and not k.startswith("_")]
+    for name in names:
+        out += unknown_fields(getattr(obj, name), f"{prefix}{name}.")
+    return out
+
+
+def non_finite_fields(obj: Any, prefix: str = "") -> list[tuple[str, Any]]:
+    """``(dotted field, value)`` of every float (or list of floats) that is NaN or infinite."""
+    if dataclasses.is_dataclass(obj):
+        dot = f"{prefix}." if prefix else ""
+        out = []
+        for f in dataclasses.fields(obj):
+            out += non_finite_fields(getattr(obj, f.name), f"{dot}{f.name}")
+        return out
+    if isinstance(obj, float):
+        return [] if math.isfinite(obj) else [(prefix, obj)]
+    if isinstance(obj, (list, tuple)):
+        bad = [x for x in obj if isinstance(x, float) and not math.isfinite(x)]
+        return [(prefix, list(obj))] if bad else []
+    return []
+
+
 def validate_config(cfg: Config) -> None:
-    """Raise a ValueError naming the first out-of-range field."""
+    """Raise a ValueError naming the first out-of-range field: unknown keys, non-finite
+    numbers, then each section's ranges."""
+    extra = unknown_fields(cfg)
+    if extra:
+        raise ValueError(
+            f"unknown config key(s) {', '.join(extra)}: the schema has no such field "
+            "(egr-train --cfg job shows every key)"
+        )
+    for name, value in non_finite_fields(cfg):
+        raise ValueError(f"{name} must be finite, got {value!r}")
     validate_env_config(cfg.env)
     r = cfg.reward
     if r.kind not in REWARD_RULES:
@@ -177,6 +226,12 @@ def validate_config(cfg: Config) -> None:
         raise ValueError(f"trainer.map_resolution must be >= 2, got {t.map_resolution!r}")
     if not t.lr > 0:
         raise ValueError(f"trainer.lr must be > 0, got {t.lr!r}")
+    lo, hi = INIT_LOG_STD_RANGE
+    if not lo <= t.init_log_std <= hi:
+        raise ValueError(
+            f"trainer.init_log_std must be in [{lo:g}, {hi:g}] (a std of e^{hi:g} already covers "
+            f"the action range [-1, 1] many times over), got {t.init_log_std!r}"
+        )
     if not 0 <= t.gamma <= 1:
         raise ValueError(f"trainer.gamma must be in [0, 1], got {t.gamma!r}")
     if not t.entropy_coef >= 0:

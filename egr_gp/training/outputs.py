@@ -7,13 +7,13 @@ Shapes: T steps, N rovers, P POIs, A agents, R grid points per axis.
 from __future__ import annotations
 
 import csv
-import os
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from egr_gp.training import metrics as M
+from egr_gp.training.checkpoint import atomic_torch_save
 
 
 class MetricsLog:
@@ -109,7 +109,5 @@ def append_posterior_maps(out_dir: Path, iteration: int, maps: Any, env) -> Path
         radius=env.radius[0],
         snapshots=sorted(snaps, key=lambda s: s["iteration"]),
     )
-    tmp = path.with_suffix(".tmp")
-    torch.save(saved, tmp)
-    os.replace(tmp, path)
+    atomic_torch_save(saved, path)
     return path

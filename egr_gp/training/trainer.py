@@ -301,15 +301,21 @@ class Trainer:
     def load_checkpoint(self, path: str | Path) -> None:
         """Continue from a checkpoint; raises :class:`CheckpointError` with a clear message."""
         state = checkpoint.load(path, self.cfg)
-        self.policy.load_state_dict(state["policy"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        if self.model is not None:
-            self.model.load_state_dict(state["model"])
-        self.sampler.set_state(state["rng"]["sampler"])
-        self.env.generator.set_state(state["rng"]["env"])
-        torch.set_rng_state(state["rng"]["torch"])
-        self.iteration_index, self.elapsed = int(state["iteration"]), float(state["elapsed"])
-        self.rows = list(state["rows"])
+        try:
+            self.policy.load_state_dict(state["policy"])
+            self.optimizer.load_state_dict(state["optimizer"])
+            if self.model is not None:
+                self.model.load_state_dict(state["model"])
+            self.sampler.set_state(state["rng"]["sampler"])
+            self.env.generator.set_state(state["rng"]["env"])
+            torch.set_rng_state(state["rng"]["torch"])
+            self.iteration_index, self.elapsed = int(state["iteration"]), float(state["elapsed"])
+            self.rows = list(state["rows"])
+        except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as e:
+            first = (str(e).strip().splitlines() or [""])[0][:200]
+            raise CheckpointError(
+                f"{path} does not fit this run ({type(e).__name__}: {first})"
+            ) from None
         rewrite_metrics(self.out, self.rows)  # drop rows a killed run wrote after its checkpoint
 
 

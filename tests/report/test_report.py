@@ -202,7 +202,8 @@ def test_egr_report_on_a_small_real_sweep(tmp_path):
 
 def test_egr_report_without_runs_is_an_error(tmp_path, capsys):
     assert report.main([str(tmp_path), "--out", str(tmp_path / "r")]) == 2
-    assert "no runs" in capsys.readouterr().err
+    assert "no usable runs" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()  # nothing written
 
 
 def test_reversed_claim_needs_a_real_excursion(tmp_path):

@@ -60,3 +60,16 @@ def test_no_improving_n_returns_d():
 def test_bad_shaping_config(change, match):
     with pytest.raises(ValueError, match=match):
         validate_shaping_config(ShapingConfig(**change))
+
+
+@pytest.mark.parametrize("where", ["g", "g_minus", "g_plus", "sigma"])
+def test_nan_estimates_are_refused_not_skipped(where):
+    args = {
+        "g": torch.tensor([1.0]),
+        "g_minus": torch.tensor([[0.5]]),
+        "g_plus": torch.tensor([[[1.0, 2.0]]]),
+        "sigma": torch.tensor([[[0.5, 0.5]]]),
+    }
+    args[where] = args[where].clone().fill_(float("nan"))
+    with pytest.raises(ValueError, match=f"{where} holds NaN"):
+        algorithm1(args["g"], args["g_minus"], args["g_plus"], args["sigma"], 0.1)

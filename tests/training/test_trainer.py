@@ -203,7 +203,7 @@ def test_corrupt_foreign_and_mismatched_checkpoints_give_clear_errors(tmp_path):
     from egr_gp.training.trainer import CheckpointError
 
     other = _compose([*TINY, "reward=d", "resume=true"])
-    with pytest.raises(CheckpointError, match="different reward config .*reward.kind"):
+    with pytest.raises(CheckpointError, match=r"different config \(fields reward.kind\)"):
         cli.run(other, tmp_path)
     ckpt.write_bytes(b"not a checkpoint at all")
     with pytest.raises(CheckpointError, match="not a readable egr-gp checkpoint"):

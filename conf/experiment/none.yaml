@@ -1,0 +1,2 @@
+# @package _global_
+# No experiment preset: the groups and fields as chosen.

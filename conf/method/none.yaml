@@ -1,0 +1,2 @@
+# @package _global_
+# No method preset: the reward and model groups as chosen.

@@ -1,0 +1,92 @@
+"""Hostile inputs to the domain API: empty batches, no POIs, absurd couplings, half precision,
+and layout files holding infinities. Each returns shapes, zeros or a ValueError naming the
+culprit, never another exception."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+import torch
+
+from egr_gp.domain import rewards as R
+from egr_gp.domain.layouts import FileLayoutConfig, draw_layout
+
+GEN = torch.Generator().manual_seed(0)
+
+
+@pytest.mark.parametrize("b, p", [(0, 3), (4, 0), (0, 0)])
+def test_empty_batches_and_no_pois_give_shaped_empty_or_zero_results(b, p):
+    pos = torch.rand(b, 5, 2, generator=GEN) * 10
+    pois = torch.rand(b, p, 2, generator=GEN) * 10
+    traj = torch.rand(b, 4, 5, 2, generator=GEN) * 10
+    assert R.step_dpp_rewards(pos, pois, 1.0, 3.0, 2, 3).shape == (b, 5, 3)
+    assert R.dpp_rewards(traj, pois, 1.0, 3.0, 2, 3).shape == (b, 5, 3)
+    assert R.step_difference_rewards(pos, pois, 1.0, 3.0, 2).shape == (b, 5)
+    cf = R.counterfactual_poi_scores(pos, pois, 1.0, 3.0, 2, max_partners=3)
+    assert cf.base.shape == (b, p) and cf.removed.shape == (b, 5, p)
+    assert cf.added.shape == (b, 5, 3, p)
+    if b:  # no POI, no reward: zeros, not an error
+        assert (R.step_dpp_rewards(pos, pois, 1.0, 3.0, 2, 3) == 0).all()
+        assert (R.system_reward(pos, pois, 1.0, 3.0, 2) == 0).all()
+
+
+@pytest.mark.parametrize("coupling", [10**19, 1e19, 2**63 - 1, torch.tensor([1e30])])
+def test_a_huge_coupling_scores_zero_without_overflow(coupling):
+    pois = torch.tensor([[[5.0, 5.0]]])
+    pos = torch.full((1, 6, 2), 5.0)  # every rover on the POI
+    assert R.system_reward(pos, pois, 1.0, 3.0, coupling).item() == 0.0
+    assert (R.step_difference_rewards(pos, pois, 1.0, 3.0, coupling) == 0).all()
+    assert (R.step_dpp_rewards(pos, pois, 1.0, 3.0, coupling, 4) == 0).all()
+    assert (R.dpp_rewards(torch.stack([pos, pos], 1), pois, 1.0, 3.0, coupling, 4) == 0).all()
+
+
+def test_half_precision_inputs_are_computed_in_float32():
+    # values this large overflow float16 (max 65504): D and D++ became inf - inf = NaN
+    pos = torch.tensor([[[5.0, 5.0], [5.5, 5.0], [20.0, 20.0]]])
+    pois = torch.tensor([[[5.0, 5.2]]])
+    values = torch.tensor([[60000.0]])
+    ref_d = R.step_difference_rewards(pos.double(), pois.double(), values.double(), 3.0, 2)
+    ref_dpp = R.step_dpp_rewards(pos.double(), pois.double(), values.double(), 3.0, 2, 2)
+    d = R.step_difference_rewards(pos.half(), pois.half(), values.half(), 3.0, 2)
+    dpp = R.step_dpp_rewards(pos.half(), pois.half(), values.half(), 3.0, 2, 2)
+    assert d.dtype == dpp.dtype == torch.float32
+    assert torch.isfinite(d).all() and torch.isfinite(dpp).all()
+    torch.testing.assert_close(d.double(), ref_d, rtol=2e-3, atol=0.0)
+    torch.testing.assert_close(dpp.double(), ref_dpp, rtol=2e-3, atol=0.0)
+
+
+@pytest.mark.parametrize(
+    "row, field",
+    [
+        ("{x: 5, y: 5, radius: .inf}", "pois[0].radius"),
+        ("{x: 5, y: 5, value: .nan}", "pois[0].value"),
+        ("{x: .inf, y: 5}", "pois[0].x"),
+        ("{x: abc, y: 5}", "pois[0].x"),
+        ("{x: 5, y: 5, coupling: 2.5}", "pois[0].coupling"),
+    ],
+)
+def test_layout_files_with_non_finite_or_bad_fields_name_the_file_and_field(tmp_path, row, field):
+    path = tmp_path / "world.yaml"
+    path.write_text(f"pois:\n  - {row}\n")
+    with pytest.raises(ValueError, match=re.escape(f"layout file {path}: {field}")):
+        draw_layout(
+            FileLayoutConfig(path=str(path)),
+            batch_size=1,
+            n_rovers=3,
+            world=(30.0, 30.0),
+            generator=torch.Generator().manual_seed(0),
+        )
+
+
+def test_layout_file_rover_starts_are_checked(tmp_path):
+    path = tmp_path / "world.yaml"
+    path.write_text("pois: [{x: 5, y: 5}]\nrovers: [[1, 1], [2, .inf]]\n")
+    with pytest.raises(ValueError, match=r"rovers\[1\].y must be a finite number"):
+        draw_layout(
+            FileLayoutConfig(path=str(path)),
+            batch_size=1,
+            n_rovers=2,
+            world=(30.0, 30.0),
+            generator=torch.Generator().manual_seed(0),
+        )
