@@ -2,6 +2,10 @@
 
 * ``agent_steps_per_s_B{1,64,1024}``: agent-steps per second of ``RoverEnv.step`` (sensors and G
   included) with N = 10 rovers and P = 18 POIs (the paper's uniform setup, coupling 3).
+* ``numpy_ref_agent_steps_per_s`` and ``B1_over_numpy_ref``: the vectorised numpy single-world
+  step of ``benchmarks/rover_numpy_ref.py`` (``--impl vec``, N = 10, P = 18, coupling 3; its G is
+  the simpler binary cover), timed interleaved with the B = 1 step in this run, and the ratio.
+  ``agent_steps_per_s_B1_dense``: B = 1 with every POI observed at every step (our worst case).
 * ``dpp_over_step_B1024_c3``: time of the all-rovers, all-n per-step D++ (``step_dpp_rewards``,
   n = 1 .. N-1, argument checks included) relative to one ``step`` at B = 1024, both timed in
   the same run, interleaved. Random rovers observe few POIs, and both the step and D++ skip
@@ -15,11 +19,14 @@ Each figure is the median over repeats. Usage: ``python benchmarks/env_throughpu
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import platform
 import statistics
 import time
+from pathlib import Path
 
+import numpy as np
 import torch
 
 from egr_gp.domain import rewards
@@ -73,6 +80,48 @@ def step_time(batch: int, episodes: int, scenario: str = "c3") -> float:
     return median_time(one_step, episodes, EPISODE, setup=env.reset)
 
 
+def numpy_reference():
+    """The vendored numpy reference module (``benchmarks/rover_numpy_ref.py``)."""
+    path = Path(__file__).with_name("rover_numpy_ref.py")
+    spec = importlib.util.spec_from_file_location("rover_numpy_ref", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def single_world_vs_numpy(repeats: int) -> dict[str, float]:
+    """B = 1 step against the numpy reference's vectorised step, interleaved (same load)."""
+    ref = numpy_reference()
+    rng = np.random.default_rng(0)
+    rpos = rng.uniform(0, 30.0, (N_ROVERS, 2))
+    ppos = rng.uniform(0, 30.0, (N_POIS, 2))
+    pval = rng.uniform(1, 10, N_POIS)
+    acts_np = rng.uniform(-1, 1, (EPISODE, N_ROVERS, 2))
+    envs = {"c3": make_env(1, "c3"), "dense": make_env(1, "dense")}
+    gen = torch.Generator().manual_seed(0)
+    actions = [2 * torch.rand(1, N_ROVERS, 2, generator=gen) - 1 for _ in range(EPISODE)]
+    times: dict[str, list[float]] = {"c3": [], "dense": [], "numpy": []}
+    for _ in range(repeats + 1):  # the first round warms up
+        for name, env in envs.items():
+            env.reset()
+            t0 = time.perf_counter()
+            for a in actions:
+                env.step(a)
+            times[name].append((time.perf_counter() - t0) / EPISODE)
+        t0 = time.perf_counter()
+        for t in range(EPISODE):
+            ref.step_vec(rpos, ppos, pval, acts_np[t], 30.0, 4.0, 3)
+        times["numpy"].append((time.perf_counter() - t0) / EPISODE)
+    med = {k: statistics.median(v[1:]) for k, v in times.items()}
+    return {
+        "step_us_B1": round(med["c3"] * 1e6, 1),
+        "agent_steps_per_s_B1": round(N_ROVERS / med["c3"]),
+        "agent_steps_per_s_B1_dense": round(N_ROVERS / med["dense"]),
+        "numpy_ref_agent_steps_per_s": round(N_ROVERS / med["numpy"]),
+        "B1_over_numpy_ref": round(med["numpy"] / med["c3"], 2),
+    }
+
+
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--quick", action="store_true", help="fewer repeats (a smoke run)")
@@ -87,7 +136,8 @@ def main() -> None:
         "n_pois": N_POIS,
     }
     episodes = 5 if args.quick else 15
-    for batch, scale in ((1, 8), (64, 2), (1024, 1)):
+    out.update(single_world_vs_numpy(episodes * 4))
+    for batch, scale in ((64, 2), (1024, 1)):
         t = step_time(batch, episodes * scale)
         out[f"step_us_B{batch}"] = round(t * 1e6, 1)
         out[f"agent_steps_per_s_B{batch}"] = round(batch * N_ROVERS / t)

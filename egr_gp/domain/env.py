@@ -61,6 +61,10 @@ class RoverEnvConfig:
     layout: Any = field(default_factory=layouts.UniformLayoutConfig)
 
 
+# above this many (world, POI) rows the CPU step sorts only the observed POIs' distances
+SPARSE_ROWS = 256
+
+
 class StepResult(NamedTuple):
     """What :meth:`RoverEnv.step` returns.
 
@@ -120,6 +124,16 @@ class RoverEnv:
             [config.world_width, config.world_height], dtype=dtype, device=device
         )
         self._lo = torch.zeros(2, dtype=dtype, device=device)
+        # StepResult.done, [B], for "not yet" and "done" (made once, not every step)
+        self._done = torch.zeros(2, batch_size, dtype=torch.bool, device=device)
+        self._done[1] = True
+        # settings the step reads, as plain attributes (cheaper than config lookups)
+        self._steps, self._max_step = config.episode_length, config.max_step
+        self._min_dist, self._density = config.min_dist, config.sensor_density
+        self._heading_frame = config.sensor_frame == "heading"
+        self._mean_closest = config.score == "mean_closest"
+        self._zero = torch.zeros((), dtype=dtype, device=device)
+        self._cpu = self.device.type == "cpu"  # where a host check costs nothing
 
     # -- episode --------------------------------------------------------------------------------
 
@@ -160,52 +174,68 @@ class RoverEnv:
         self.positions = self.trajectory[:, 0]
         self.heading = torch.zeros(b, n, dtype=self.dtype, device=self.device)
         obs, scores = self._observe()
-        self.best_scores = scores if cfg.include_start else torch.zeros_like(scores)
+        self.best_scores = scores.clone() if cfg.include_start else torch.zeros_like(scores)
         return obs
 
-    @torch.no_grad()
     def step(self, actions: Tensor) -> StepResult:
         """Move every rover of every world by its action.
 
         Args:
-            actions: ``[B, N, 2]`` ``(dx, dy)``; clipped per axis to ``[-1, 1]`` and scaled by
-                ``max_step``; the new positions are clamped to the world.
+            actions: ``[B, N, 2]`` ``(dx, dy)``; clipped per axis to ``[-1, 1]`` (so +-inf are
+                the extremes) and scaled by ``max_step``; the new positions are clamped to the
+                world. A NaN action is an error, raised at the episode's last step (or by
+                :meth:`check_finite_actions`): it makes the trajectory NaN from that step on.
 
         Returns:
             :class:`StepResult` ``(obs [B, N, 8], reward [B], objective [B], done [B])``.
         """
-        if self.t >= self.config.episode_length:
+        # The hot path: at small B its cost is the number of tensor operations and of Python
+        # attribute lookups, so everything a step needs is precomputed in _set_layout / reset,
+        # and nothing here waits for the device (no host sync).
+        t = self.t + 1
+        if t > self._steps:
             raise RuntimeError("the episode is over (done); call reset() before step()")
         if actions.shape != self.positions.shape:
             raise ValueError(
                 f"actions must have shape [B, N, 2] = {tuple(self.positions.shape)}, "
                 f"got {tuple(actions.shape)}"
             )
-        if not torch.isfinite(actions).all():
-            raise ValueError("actions must be finite (no NaN or inf)")
-        move = actions.to(self.dtype).clamp(-1.0, 1.0)
-        if self.config.max_step != 1.0:
-            move = move * self.config.max_step
-        self.t += 1
-        new = self.trajectory[:, self.t]
+        if actions.requires_grad:
+            actions = actions.detach()
+        if actions.dtype != self.dtype:
+            actions = actions.to(self.dtype)
+        move = actions.clamp(-1.0, 1.0)
+        if self._max_step != 1.0:
+            move = move * self._max_step
+        new = self.trajectory[:, t]
         torch.clamp(self.positions + move, self._lo, self._hi, out=new)
-        if self.heading_frame:
+        if self._heading_frame:
             moved = new - self.positions
             turned = torch.atan2(moved[..., 1], moved[..., 0])
             self.heading = torch.where(moved.abs().sum(-1) > 0, turned, self.heading)
-        self.positions = new
+        self.positions, self.t = new, t
         obs, scores = self._observe()
-        self.best_scores = torch.maximum(self.best_scores, scores)
-        done = torch.full(
-            (self.batch_size,), self.t >= self.config.episode_length, device=self.device
-        )
-        return StepResult(obs, scores.sum(-1), self.best_scores.sum(-1), done)
+        best = torch.maximum(self.best_scores, scores, out=self.best_scores)
+        if t == self._steps:
+            self.check_finite_actions()
+            return StepResult(obs, scores.sum(-1), best.sum(-1), self._done[1])
+        return StepResult(obs, scores.sum(-1), best.sum(-1), self._done[0])
+
+    def check_finite_actions(self) -> None:
+        """Raise a ValueError if an action of this episode so far was NaN (the environment
+        checks this once per episode, at its last step, so that a step never waits for the
+        device: a NaN action makes every later position NaN, so the trajectory tells)."""
+        if not bool(torch.isfinite(self.trajectory[:, : self.t + 1]).all()):
+            raise ValueError(
+                "actions must not be NaN: this episode received a NaN action (its positions are "
+                "NaN from then on)"
+            )
 
     # -- rewards of the current episode -----------------------------------------------------------
 
     @property
     def heading_frame(self) -> bool:
-        return self.config.sensor_frame == "heading"
+        return self._heading_frame
 
     def episode_objective(self) -> Tensor:
         """``[B]`` episode objective of the trajectory so far (``G_episode`` once done)."""
@@ -242,40 +272,69 @@ class RoverEnv:
         # the test, so the hot path needs no padding.
         self._radius_eff = torch.where(observable, self.radius, float("-inf")).to(self.dtype)
         self._numer = self.values * self.coupling.to(self.dtype)  # V c, as V / mean = V c / sum
+        # row selection pays off only on the CPU with many (world, POI) rows (measured)
+        self._sparse_scores = self.device.type == "cpu" and self.batch_size * p > SPARSE_ROWS
+        self._radius_row = self._radius_eff.unsqueeze(-2)  # [B, 1, P]
+        self._n_pois = p
+        # few worlds: the sensors' op-lean layout (sensors.sense), which takes these weights
+        small = self.batch_size * n * 2 <= sensors.SMALL_STEP
+        self._sign_weights = sensors.SIGN_WEIGHTS.to(self.dtype).to(self.device) if small else None
+        shape = torch.Size((self.batch_size, n, p + n))
+        self._buffers = None if small else sensors.SenseBuffers(shape, self.dtype, self.device)
+        # the c closest of each POI: a partial sort to the largest coupling that can be met
+        max_c = layout.max_coupling
+        if max_c is None:
+            max_c = int(layout.coupling.max()) if p else 1
+        self._closest = max(min(max_c, n), 1)
 
     def _observe(self) -> tuple[Tensor, Tensor]:
         """Sensors ``[B, N, 8]`` and POI scores ``[B, P]`` at the current positions."""
-        cfg = self.config
-        targets = torch.cat([self.pois, self.positions], dim=-2)  # [B, P+N, 2]
+        targets = torch.cat([self.pois, self.positions], dim=-2)  # [B, P + N, 2]
         obs, dist = sensors.sense(
             self.positions,
             targets,
             self._weights,
             self._offsets,
-            cfg.min_dist,
-            cfg.sensor_density,
-            self.heading if self.heading_frame else None,
+            self._min_dist,
+            self._density,
+            self.heading if self._heading_frame else None,
             lut=self._lut,
+            sign_weights=self._sign_weights,
+            buffers=self._buffers,
         )
-        d = dist[..., : self.layout.n_pois].transpose(-1, -2)  # [B, P, N]
-        return obs, self._scores(d)
+        return obs, self._scores(dist[..., : self._n_pois])  # [B, N, P]
 
     def _scores(self, d: Tensor) -> Tensor:
-        """POI scores from ``[B, P, N]`` distances; same result as :func:`rewards.poi_scores`.
+        """POI scores from the rover-POI distances ``[B, N, P]`` (the sensors' layout); the same
+        result as :func:`rewards.poi_scores`.
 
         A POI is observed iff at least ``c`` rovers are strictly inside its radius, which a count
-        decides without sorting. Rewards are sparse (most POIs unobserved at most steps), so only
-        the observed POIs' distance lists are sorted; in the worst case (every POI observed) this
-        is one full sort, as in :func:`rewards.poi_scores`.
+        decides without sorting. On the CPU with many worlds, rewards are sparse (most POIs
+        unobserved at most steps), so only the observed POIs' distance lists are gathered and
+        sorted. With few worlds, or on an accelerator (where selecting rows would sync with the
+        host), every list is partially sorted and the unobserved ones masked: fewer tensor
+        operations, no sync.
         """
-        min_dist = self.config.min_dist
-        observed = (d < self._radius_eff.unsqueeze(-1)).sum(-1) >= self.coupling  # [B, P]
+        min_dist = self._min_dist
+        observed = (d < self._radius_row).sum(-2) >= self.coupling  # [B, P]
+        if not self._sparse_scores:
+            if self._cpu and not bool(observed.any()):  # most steps observe nothing
+                return torch.zeros_like(observed, dtype=d.dtype)
+            d = d.transpose(-1, -2)  # [B, P, N]
+            if self._mean_closest:
+                closest = torch.topk(d, self._closest, dim=-1, largest=False).values
+                closest = closest.clamp_(min=min_dist).cumsum(-1)
+                value = self._numer / closest.gather(-1, self._kth).squeeze(-1)  # kth < k
+            else:
+                value = self.values / d.amin(-1).clamp_(min=min_dist).square()
+            return torch.where(observed, value, self._zero)
         scores = torch.zeros(observed.shape, dtype=d.dtype, device=d.device)
         rows = observed.view(-1).nonzero().squeeze(-1)
         if rows.numel() == 0:
             return scores
-        d_obs = d.reshape(-1, d.shape[-1]).index_select(0, rows)  # [R, N]
-        if self.config.score == "mean_closest":
+        # the observed (world, POI) pairs' distance lists [R, N], without transposing all of d
+        d_obs = d[rows // self._n_pois, :, rows % self._n_pois]
+        if self._mean_closest:
             closest = torch.sort(d_obs, dim=-1).values.clamp_(min=min_dist)
             sums = closest.cumsum(-1).gather(-1, self._kth.view(-1, 1).index_select(0, rows))
             value = self._numer.reshape(-1).index_select(0, rows) / sums.squeeze(-1)

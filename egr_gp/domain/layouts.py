@@ -41,6 +41,8 @@ class Layout:
         radius: ``[B, P]`` observation radii.
         coupling: ``[B, P]`` long, rovers needed at once.
         rover_start: ``[B, N, 2]`` start positions.
+        max_coupling: the largest coupling, kept on the host (None: unknown), so that the hot
+            paths need not read it from the device.
     """
 
     pois: Tensor
@@ -48,6 +50,7 @@ class Layout:
     radius: Tensor
     coupling: Tensor
     rover_start: Tensor
+    max_coupling: int | None = None
 
     @property
     def n_pois(self) -> int:
@@ -148,7 +151,8 @@ def draw_layout(
                 device=device, dtype=t.dtype if t.dtype == torch.long else dtype
             )
             for t in (lay.pois, lay.values, lay.radius, lay.coupling, lay.rover_start)
-        )
+        ),
+        max_coupling=int(lay.coupling.max()) if lay.coupling.numel() else 0,
     )
 
 

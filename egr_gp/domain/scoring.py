@@ -88,13 +88,35 @@ def counterfactual_scores(
     *,
     removed: bool = False,
     max_partners: int = 0,
+    max_coupling: int | None = None,
+    dense: bool | None = None,
 ) -> CounterfactualScores:
     """Base, removal and addition scores, POI-major (see :func:`counterfactual_dense`).
 
     A POI with no rover strictly inside its radius scores 0 in every counterfactual (removing a
     rover or copying one adds nobody inside). Rewards are sparse, so when most POIs are inactive
     only the active ones are computed and the rest filled with zeros; the result is the same.
+
+    Args:
+        max_coupling: the largest coupling, if the caller knows it (saves reading it from the
+            device).
+        dense: compute every POI (no row selection, so no host sync: what accelerators want);
+            None: dense off the CPU, sparse on it.
     """
+    if dense is None:
+        dense = d.device.type != "cpu"
+    if dense:
+        return counterfactual_dense(
+            d,
+            values,
+            radius,
+            coupling,
+            min_dist,
+            score,
+            removed=removed,
+            max_partners=max_partners,
+            max_coupling=max_coupling,
+        )
     n_rovers = d.shape[-1]
     lead = d.shape[:-1]  # [..., P]
     rows_d = d.reshape(-1, n_rovers)
@@ -102,7 +124,15 @@ def counterfactual_scores(
     active = (rows_d < rows_radius.unsqueeze(-1)).any(-1).nonzero().squeeze(-1)
     if active.numel() > rows_d.shape[0] // 2:
         return counterfactual_dense(
-            d, values, radius, coupling, min_dist, score, removed=removed, max_partners=max_partners
+            d,
+            values,
+            radius,
+            coupling,
+            min_dist,
+            score,
+            removed=removed,
+            max_partners=max_partners,
+            max_coupling=max_coupling,
         )
     sub = counterfactual_dense(
         rows_d.index_select(0, active),
@@ -113,6 +143,7 @@ def counterfactual_scores(
         score,
         removed=removed,
         max_partners=max_partners,
+        max_coupling=max_coupling,
     )
 
     def fill(x: Tensor, dim: int) -> Tensor:  # rows of ``x`` along ``dim`` back among all rows
@@ -140,6 +171,7 @@ def counterfactual_dense(
     *,
     removed: bool = False,
     max_partners: int = 0,
+    max_coupling: int | None = None,
 ) -> CounterfactualScores:
     """Base, removal and addition scores, POI-major, in one pass over sorted distances.
 
@@ -148,6 +180,7 @@ def counterfactual_dense(
         values, radius: ``[..., P]``; coupling: ``[..., P]`` long.
         removed: compute ``removed`` ``[..., P, N]`` (rover ``j`` removed).
         max_partners: compute ``added`` as an :class:`AddedScores` when > 0.
+        max_coupling: ``coupling.max()`` if known (else it is read, a host sync).
 
     Returns:
         :class:`CounterfactualScores` in POI-major layout (note: not the public rover-major one),
@@ -198,7 +231,9 @@ def counterfactual_dense(
             val_b = first_val.unsqueeze(-1).expand_as(d)
         val_b = torch.where(d < radius.unsqueeze(-1), val_b, 0.0)
         tail = torch.where(unchanged, base.unsqueeze(-1), val_b)  # [..., P, N]
-        n_head = min(max_partners, max(int(c.max()) - 2, 0)) if c.numel() else 0
+        if max_coupling is None:
+            max_coupling = int(c.max()) if c.numel() else 0
+        n_head = min(max_partners, max(max_coupling - 2, 0))
         head = tail.new_empty((0, *tail.shape))
         if n_head:
             # Case c > r + n + 1: the c-th closest is s[c-1-n]; sum = C[c-n] + n d_j.

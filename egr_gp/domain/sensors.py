@@ -111,6 +111,12 @@ QUADRANT_LUT = torch.tensor(
 )
 
 
+SIGN_WEIGHTS = torch.tensor([3.0, 1.0])  # code = 3 sign(dx) + sign(dy) + offset
+# up to this many position entries (B N 2) the sensors use the op-lean layout (measured: B = 1
+# is bound by the number of tensor ops, B = 64 and up by memory)
+SMALL_STEP = 256
+
+
 def channel_offsets(n_pois: int, n_rovers: int, device: torch.device | str) -> Tensor:
     """``[P + N]`` float code offsets: 4 for POIs, 13 for rovers (see QUADRANT_LUT)."""
     return torch.cat([torch.full((n_pois,), 4.0), torch.full((n_rovers,), 13.0)]).to(device)
@@ -129,6 +135,22 @@ def quadrant(dx: Tensor, dy: Tensor) -> Tensor:
     return QUADRANT_LUT.to(code.device)[code]
 
 
+class SenseBuffers:
+    """Work tensors ``[B, N, P + N]`` reused by :func:`sense` from step to step.
+
+    With many worlds the sensors are memory-bound, and writing into tensors that already exist
+    halves their cost (measured: 1.4 vs 3.3 ms at B = 1024) compared with allocating fresh ones.
+    ``sense`` returns ``dist`` as one of these buffers: it is overwritten by the next call.
+    """
+
+    def __init__(self, shape: torch.Size, dtype: torch.dtype, device: torch.device) -> None:
+        self.dx, self.dy, self.dist, self.dens = (
+            torch.empty(shape, dtype=dtype, device=device) for _ in range(4)
+        )
+        self.index = torch.empty(shape, dtype=torch.long, device=device)
+        self.lut = QUADRANT_LUT.to(device).expand(*shape[:-1], QUADRANT_LUT.shape[0])
+
+
 def sense(
     positions: Tensor,
     targets: Tensor,
@@ -139,6 +161,8 @@ def sense(
     heading: Tensor | None = None,
     *,
     lut: Tensor | None = None,
+    sign_weights: Tensor | None = None,
+    buffers: SenseBuffers | None = None,
 ) -> tuple[Tensor, Tensor]:
     """Sensor kernel without argument checks (the environment's hot path).
 
@@ -149,22 +173,47 @@ def sense(
         offsets: ``[P + N]`` from :func:`channel_offsets`.
         heading: None or ``[..., N]`` radians.
         lut: :data:`QUADRANT_LUT` already on the right device (saves a copy per call).
+        sign_weights: :data:`SIGN_WEIGHTS` in the positions' dtype and device: given, the
+            op-lean layout for few worlds is used; None chooses by size.
+        buffers: :class:`SenseBuffers` of the right shape: the layout for many worlds writes
+            into them (``dist`` is then one of them).
 
     Returns:
         ``(obs [..., N, 8], dist [..., N, P + N])``; the raw distances are returned so that callers
         (the environment's G) need not recompute them.
     """
-    # x and y planes separately: contiguous [..., N, P + N] results, cheaper than one
-    # [..., N, P + N, 2].
-    dx = targets[..., 0].unsqueeze(-2) - positions[..., 0].unsqueeze(-1)
-    dy = targets[..., 1].unsqueeze(-2) - positions[..., 1].unsqueeze(-1)
-    dist = torch.addcmul(dx * dx, dy, dy).sqrt_()
-    if heading is not None:
-        cos, sin = torch.cos(heading).unsqueeze(-1), torch.sin(heading).unsqueeze(-1)
-        dx, dy = dx * cos + dy * sin, dy * cos - dx * sin
-    clamped = dist.clamp(min=min_dist)
-    dens = weights / (clamped if density == "inverse" else clamped.square())
-    code = torch.add(torch.sign(dy) + offsets, torch.sign(dx), alpha=3)
-    channel = torch.take(QUADRANT_LUT if lut is None else lut, code.long())
+    if sign_weights is None and buffers is None and positions.numel() <= SMALL_STEP:
+        sign_weights = SIGN_WEIGHTS.to(positions)
+    lut = QUADRANT_LUT.to(positions.device) if lut is None else lut
+    if sign_weights is not None and heading is None:
+        # few worlds: the step is bound by the number of tensor ops, so one [..., N, P + N, 2]
+        # difference gives the norm (hypot: one op) and the sign code (one matmul)
+        diff = targets.unsqueeze(-3) - positions.unsqueeze(-2)
+        dist = torch.hypot(diff[..., 0], diff[..., 1])
+        code = torch.sign(diff) @ sign_weights + offsets  # 3 sign(dx) + sign(dy) + offset
+        channel = torch.take(lut, code.long())
+        dens = dist.clamp(min=min_dist)
+    else:
+        # many worlds: memory-bound, so contiguous x and y planes, work tensors written in
+        # place, sqrt of a fused multiply-add (twice as fast as hypot here) and a gather from the
+        # broadcast table (faster than take)
+        shape = (*positions.shape[:-1], targets.shape[-2])
+        buf = buffers or SenseBuffers(torch.Size(shape), positions.dtype, positions.device)
+        tx = targets[..., 0].contiguous().unsqueeze(-2)
+        ty = targets[..., 1].contiguous().unsqueeze(-2)
+        dx = torch.sub(tx, positions[..., 0].unsqueeze(-1), out=buf.dx)
+        dy = torch.sub(ty, positions[..., 1].unsqueeze(-1), out=buf.dy)
+        dist = torch.mul(dx, dx, out=buf.dist).addcmul_(dy, dy).sqrt_()
+        if heading is not None:
+            cos, sin = torch.cos(heading).unsqueeze(-1), torch.sin(heading).unsqueeze(-1)
+            dx, dy = dx * cos + dy * sin, dy * cos - dx * sin
+        # dx, dy are not needed past here: their signs overwrite them, 3 sign(dx) + sign(dy)
+        code = dy.sign_().add_(offsets).add_(dx.sign_(), alpha=3)
+        channel = torch.gather(buf.lut, -1, buf.index.copy_(code))
+        dens = torch.clamp(dist, min=min_dist, out=buf.dens)
+    if density == "inverse":
+        dens = torch.div(weights, dens, out=dens)
+    else:
+        dens = torch.div(weights, dens.square_(), out=dens)
     obs = torch.zeros(*dens.shape[:-1], N_SENSORS, dtype=dens.dtype, device=dens.device)
     return obs.scatter_add_(-1, channel, dens), dist

@@ -143,6 +143,7 @@ class TrueCounterfactuals:
             self.score,
             removed=minus,
             max_partners=self.max_partners if plus else 0,
+            max_coupling=lay.max_coupling,
         )
         # kernels are POI-major; per rover: removed [B, T, N, P], added [B, T, N, K, P]
         removed = None if cf.removed is None else cf.removed.movedim(-2, -1)

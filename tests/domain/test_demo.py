@@ -52,5 +52,7 @@ def test_env_benchmark_prints_one_json_line():
         "agent_steps_per_s_B64",
         "agent_steps_per_s_B1024",
         "dpp_over_step_B1024_c3",
+        "numpy_ref_agent_steps_per_s",
+        "B1_over_numpy_ref",
     ):
         assert figures[key] > 0

@@ -173,8 +173,22 @@ def test_bad_actions():
     env.reset(seed=0)
     with pytest.raises(ValueError, match=r"actions must have shape \[B, N, 2\]"):
         env.step(torch.zeros(2, 9, 2))
-    with pytest.raises(ValueError, match="actions must be finite"):
-        env.step(torch.full((2, 10, 2), float("nan")))
+    # NaN is found without a host sync per step: at the episode's last step (or on request)
+    env = RoverEnv(batch_size=2, episode_length=3)
+    env.reset(seed=0)
+    env.step(torch.zeros(2, 10, 2))
+    env.check_finite_actions()  # fine so far
+    env.step(torch.full((2, 10, 2), float("nan")))
+    with pytest.raises(ValueError, match="actions must not be NaN"):
+        env.check_finite_actions()
+    with pytest.raises(ValueError, match="actions must not be NaN"):
+        env.step(torch.zeros(2, 10, 2))  # the last step
+    # +-inf are clipped to the action bounds like any other value
+    env.reset()
+    start = env.positions.clone()
+    out = env.step(torch.full((2, 10, 2), float("inf")))
+    torch.testing.assert_close(env.positions, (start + 1).clamp(0, 30))
+    assert torch.isfinite(out.obs).all()
 
 
 @pytest.mark.parametrize(
