@@ -26,10 +26,10 @@ def run(seed: int, batch_size: int, episode_length: int, coupling: int, out: Pat
     )
     env = RoverEnv(cfg, batch_size=batch_size)
     env.reset(seed=seed)
-    gen = torch.Generator().manual_seed(seed)
+    gen = torch.Generator(device="cpu").manual_seed(seed)
     done = False
     while not done:
-        actions = 2 * torch.rand(batch_size, cfg.n_rovers, 2, generator=gen) - 1
+        actions = 2 * torch.rand(batch_size, cfg.n_rovers, 2, generator=gen, device="cpu") - 1
         done = bool(env.step(actions).done.all())
     objective = env.episode_objective()
     d = env.difference_rewards()[0]

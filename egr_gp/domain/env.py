@@ -117,7 +117,8 @@ class RoverEnv:
         self.n_rovers = config.n_rovers
         self.dtype = dtype
         self.device = torch.device(device)
-        self.generator = torch.Generator()
+        # layouts are drawn on the host (same seed, same world on every device), then moved
+        self.generator = torch.Generator(device="cpu")
         self.layout: Layout | None = None
         self.t = 0
         self._hi = torch.tensor(

@@ -270,22 +270,28 @@ def load_layout_file(path: str | Path) -> dict[str, Any]:
 
 def _uniform(cfg: UniformLayoutConfig, draws: int, n_rovers: int, world, gen) -> Layout:
     width, height = world
-    lo = torch.tensor([cfg.margin, cfg.margin], dtype=torch.float64)
-    span = torch.tensor([width - 2 * cfg.margin, height - 2 * cfg.margin], dtype=torch.float64)
-    pois = lo + span * torch.rand(draws, cfg.n_pois, 2, generator=gen, dtype=torch.float64)
+    lo = torch.tensor([cfg.margin, cfg.margin], dtype=torch.float64, device="cpu")
+    span = torch.tensor(
+        [width - 2 * cfg.margin, height - 2 * cfg.margin], dtype=torch.float64, device="cpu"
+    )
+    pois = lo + span * torch.rand(
+        draws, cfg.n_pois, 2, generator=gen, dtype=torch.float64, device="cpu"
+    )
     radius = _in_range(cfg.radius_range, (draws, cfg.n_pois), gen)
     values = _in_range(cfg.value_range, (draws, cfg.n_pois), gen)
-    wh = torch.tensor([width, height], dtype=torch.float64)
-    start = wh * torch.rand(draws, n_rovers, 2, generator=gen, dtype=torch.float64)
-    coupling = torch.full((draws, cfg.n_pois), cfg.coupling, dtype=torch.long)
+    wh = torch.tensor([width, height], dtype=torch.float64, device="cpu")
+    start = wh * torch.rand(draws, n_rovers, 2, generator=gen, dtype=torch.float64, device="cpu")
+    coupling = torch.full((draws, cfg.n_pois), cfg.coupling, dtype=torch.long, device="cpu")
     return Layout(pois, values, radius, coupling, start)
 
 
 def _concentric(cfg: ConcentricLayoutConfig, draws: int, n_rovers: int, world) -> Layout:
-    centre = torch.tensor([world[0] / 2, world[1] / 2], dtype=torch.float64)
+    centre = torch.tensor([world[0] / 2, world[1] / 2], dtype=torch.float64, device="cpu")
 
     def ring(count: int, radius: float, phase: float) -> Tensor:
-        angle = phase + 2 * math.pi * torch.arange(count, dtype=torch.float64) / max(count, 1)
+        angle = phase + 2 * math.pi * torch.arange(count, dtype=torch.float64, device="cpu") / max(
+            count, 1
+        )
         return centre + radius * torch.stack([torch.cos(angle), torch.sin(angle)], dim=-1)
 
     outer_phase = math.pi / max(cfg.n_outer, 1) if cfg.n_outer else 0.0
@@ -297,17 +303,17 @@ def _concentric(cfg: ConcentricLayoutConfig, draws: int, n_rovers: int, world) -
     )
     values = torch.cat(
         [
-            torch.full((cfg.n_inner,), cfg.inner_value, dtype=torch.float64),
-            torch.full((cfg.n_outer,), cfg.outer_value, dtype=torch.float64),
+            torch.full((cfg.n_inner,), cfg.inner_value, dtype=torch.float64, device="cpu"),
+            torch.full((cfg.n_outer,), cfg.outer_value, dtype=torch.float64, device="cpu"),
         ]
     )
     coupling = torch.cat(
         [
-            torch.full((cfg.n_inner,), cfg.inner_coupling, dtype=torch.long),
-            torch.full((cfg.n_outer,), cfg.outer_coupling, dtype=torch.long),
+            torch.full((cfg.n_inner,), cfg.inner_coupling, dtype=torch.long, device="cpu"),
+            torch.full((cfg.n_outer,), cfg.outer_coupling, dtype=torch.long, device="cpu"),
         ]
     )
-    radius = torch.full((pois.shape[0],), cfg.obs_radius, dtype=torch.float64)
+    radius = torch.full((pois.shape[0],), cfg.obs_radius, dtype=torch.float64, device="cpu")
     start = ring(n_rovers, cfg.start_spread, 0.0)
     return Layout(
         *(t.unsqueeze(0).expand(draws, *t.shape) for t in (pois, values, radius, coupling, start))
@@ -357,9 +363,12 @@ def _from_file(cfg: FileLayoutConfig, draws: int, n_rovers: int, world, gen) -> 
         values.append(v)
         radius.append(r)
         coupling.append(c)
-    pois_t = torch.tensor(pois, dtype=torch.float64).expand(draws, -1, -1)
-    per = [torch.tensor(a, dtype=torch.float64).expand(draws, -1) for a in (values, radius)]
-    coupling_t = torch.tensor(coupling, dtype=torch.long).expand(draws, -1)
+    pois_t = torch.tensor(pois, dtype=torch.float64, device="cpu").expand(draws, -1, -1)
+    per = [
+        torch.tensor(a, dtype=torch.float64, device="cpu").expand(draws, -1)
+        for a in (values, radius)
+    ]
+    coupling_t = torch.tensor(coupling, dtype=torch.long, device="cpu").expand(draws, -1)
     if data.get("rovers") is not None:
         rovers = data["rovers"]
         if not isinstance(rovers, list) or len(rovers) != n_rovers:
@@ -373,19 +382,26 @@ def _from_file(cfg: FileLayoutConfig, draws: int, n_rovers: int, world, gen) -> 
             where = f"layout file {cfg.path}: rovers[{j}]"
             _require(isinstance(p, (list, tuple)) and len(p) == 2, where, "an [x, y] pair", p)
             starts.append([_number(p[0], f"{where}.x"), _number(p[1], f"{where}.y")])
-        start = torch.tensor(starts, dtype=torch.float64)
-        if bool(((start < 0) | (start > torch.tensor([width, height], dtype=torch.float64))).any()):
+        start = torch.tensor(starts, dtype=torch.float64, device="cpu")
+        if bool(
+            (
+                (start < 0)
+                | (start > torch.tensor([width, height], dtype=torch.float64, device="cpu"))
+            ).any()
+        ):
             raise ValueError(f"layout file {cfg.path}: every rover start must lie inside the world")
         start = start.expand(draws, -1, -1)
     else:
-        wh = torch.tensor([width, height], dtype=torch.float64)
-        start = wh * torch.rand(draws, n_rovers, 2, generator=gen, dtype=torch.float64)
+        wh = torch.tensor([width, height], dtype=torch.float64, device="cpu")
+        start = wh * torch.rand(
+            draws, n_rovers, 2, generator=gen, dtype=torch.float64, device="cpu"
+        )
     return Layout(pois_t, per[0], per[1], coupling_t, start)
 
 
 def _in_range(bounds, shape, gen) -> Tensor:
     lo, hi = float(bounds[0]), float(bounds[1])
-    return lo + (hi - lo) * torch.rand(*shape, generator=gen, dtype=torch.float64)
+    return lo + (hi - lo) * torch.rand(*shape, generator=gen, dtype=torch.float64, device="cpu")
 
 
 def _range(bounds, name: str, *, positive: bool) -> None:

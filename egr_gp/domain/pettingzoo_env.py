@@ -8,8 +8,10 @@ chosen by ``reward``:
 * ``"increment"``: the increase of the running episode objective, which sums to ``G_episode``.
 
 Episodes end by truncation after ``episode_length`` moves (there is no terminal state). This wraps
-:class:`egr_gp.env.RoverEnv` with ``batch_size=1``; training code should use the batched
-environment directly.
+:class:`egr_gp.domain.env.RoverEnv` with ``batch_size=1``; training code should use the batched
+environment directly. ``render_mode="rgb_array"`` makes :meth:`RoverParallelEnv.render` return the
+world and the trajectory so far as an ``[H, W, 3]`` uint8 array (drawn by
+:func:`egr_gp.domain.plotting.world_rgb_array`).
 """
 
 from __future__ import annotations
@@ -35,18 +37,28 @@ class RoverParallelEnv(ParallelEnv):
         reward: ``"global"`` or ``"increment"`` (see the module docstring).
     """
 
-    metadata = {"name": "egr_gp_rovers_v0", "render_modes": []}
+    metadata = {"name": "egr_gp_rovers_v0", "render_modes": ["rgb_array"]}
 
     def __init__(
-        self, config: RoverEnvConfig | None = None, *, reward: str = "global", **overrides: Any
+        self,
+        config: RoverEnvConfig | None = None,
+        *,
+        reward: str = "global",
+        render_mode: str | None = None,
+        **overrides: Any,
     ):
         if reward not in REWARD_KINDS:
             raise ValueError(f"reward must be one of {REWARD_KINDS}, got {reward!r}")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}, "
+                f"got {render_mode!r}"
+            )
         self.env = RoverEnv(config, batch_size=1, **overrides)
         self.reward_kind = reward
         self.possible_agents = [f"rover_{i}" for i in range(self.env.n_rovers)]
         self.agents: list[str] = []
-        self.render_mode = None
+        self.render_mode = render_mode
         self._objective = 0.0
 
     @functools.cache  # noqa: B019 - one space object per agent, as the API asks
@@ -91,6 +103,29 @@ class RoverParallelEnv(ParallelEnv):
     def state(self) -> np.ndarray:
         """Global state: the rover positions, flattened ``[2 N]``."""
         return self.env.positions[0].reshape(-1).numpy().copy()
+
+    def render(self, mode: str | None = None) -> np.ndarray | None:
+        """The world, its POIs and the rovers' trajectory so far as an ``[H, W, 3]`` uint8 array
+        (``render_mode`` or ``mode`` ``"rgb_array"``); None without a render mode."""
+        mode = mode or self.render_mode
+        if mode is None:
+            return None
+        if mode != "rgb_array":
+            raise ValueError(f"render mode must be 'rgb_array', got {mode!r}")
+        from egr_gp.domain.plotting import world_rgb_array
+
+        env, cfg = self.env, self.env.config
+        if env.layout is None:
+            raise RuntimeError("call reset() before render()")
+        return world_rgb_array(
+            env.pois[0],
+            env.values[0],
+            env.radius[0],
+            env.coupling[0],
+            env.trajectory[0, : env.t + 1],
+            world=(cfg.world_width, cfg.world_height),
+            title=f"t = {env.t}, G_episode = {float(env.episode_objective()[0]):.3f}",
+        )
 
     def close(self) -> None:
         pass

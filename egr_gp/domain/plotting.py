@@ -1,20 +1,21 @@
 """Pictures of rover worlds: POIs with their observation radius, and rover trajectories.
 
-Uses matplotlib's Agg backend implicitly (no display needed); every function draws into a given
-``Axes`` or writes a PNG, and returns what it drew on.
+Every function draws into a given ``Axes`` or writes a PNG (or an RGB array), and returns what it
+drew. No backend is forced: matplotlib picks one (Agg when there is no display; scripts and CI set
+``MPLBACKEND=Agg``), so notebooks show the figures inline.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import torch  # noqa: E402
-from matplotlib.axes import Axes  # noqa: E402
-from matplotlib.patches import Circle  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle
 
 
 def draw_world(
@@ -87,6 +88,17 @@ def save_world_png(path: str | Path, *args, **kwargs) -> Path:
     return path
 
 
+def world_rgb_array(*args, size: int = 400, **kwargs) -> np.ndarray:
+    """Draw one world (arguments as :func:`draw_world`) into an ``[H, W, 3]`` uint8 array, off
+    screen (its own Agg canvas, whatever the active backend)."""
+    fig = Figure(figsize=(size / 100, size / 100), dpi=100)
+    canvas = FigureCanvasAgg(fig)
+    draw_world(fig.add_subplot(), *args, **kwargs)
+    fig.tight_layout()
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+
+
 def save_learning_curve(path: str | Path, rows: list[dict], *, title: str | None = None) -> Path:
     """Mean episode objective (with a +-1 std band over the batch) per iteration, as PNG.
 
@@ -98,8 +110,8 @@ def save_learning_curve(path: str | Path, rows: list[dict], *, title: str | None
     fig, ax = plt.subplots(figsize=(6, 3.8), dpi=110)
     if rows:
         it = [r["iteration"] for r in rows]
-        mean = torch.tensor([r["objective_mean"] for r in rows])
-        std = torch.tensor([r["objective_std"] for r in rows])
+        mean = torch.tensor([r["objective_mean"] for r in rows], device="cpu")
+        std = torch.tensor([r["objective_std"] for r in rows], device="cpu")
         ax.plot(it, mean, color="tab:blue", lw=1.5, label="mean over the batch")
         ax.fill_between(it, mean - std, mean + std, color="tab:blue", alpha=0.2, label="+-1 std")
         ax.legend(fontsize=8)

@@ -119,7 +119,9 @@ SMALL_STEP = 256
 
 def channel_offsets(n_pois: int, n_rovers: int, device: torch.device | str) -> Tensor:
     """``[P + N]`` float code offsets: 4 for POIs, 13 for rovers (see QUADRANT_LUT)."""
-    return torch.cat([torch.full((n_pois,), 4.0), torch.full((n_rovers,), 13.0)]).to(device)
+    return torch.cat(
+        [torch.full((n_pois,), 4.0, device=device), torch.full((n_rovers,), 13.0, device=device)]
+    )
 
 
 def quadrant(dx: Tensor, dy: Tensor) -> Tensor:

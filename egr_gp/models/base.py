@@ -24,17 +24,21 @@ class RewardModel(ABC):
         dim: D, the feature dimension.
         has_uncertainty: whether ``predict``'s std is meaningful (GPs) or identically 0.
         n_seen: observations ingested per agent so far.
+        n_fits: hyperparameter fits so far (by ``fit()`` or the model's own schedule).
+        device: where the model's tensors live (inputs are moved there).
     """
 
     has_uncertainty: bool = True
 
-    def __init__(self, n_agents: int, dim: int) -> None:
+    def __init__(self, n_agents: int, dim: int, device: torch.device | str = "cpu") -> None:
         if isinstance(n_agents, bool) or not isinstance(n_agents, int) or n_agents < 1:
             raise ValueError(f"n_agents must be an integer >= 1, got {n_agents!r}")
         if isinstance(dim, bool) or not isinstance(dim, int) or dim < 1:
             raise ValueError(f"dim must be an integer >= 1, got {dim!r}")
         self.n_agents, self.dim = n_agents, dim
+        self.device = torch.device(device)
         self.n_seen = 0
+        self.n_fits = 0
 
     @abstractmethod
     def observe(self, x: Tensor, y: Tensor) -> None:
@@ -70,7 +74,7 @@ class RewardModel(ABC):
 
     def prior_std(self) -> Tensor:
         """``[A]`` prior std of the reward (reward units): the std far from any data."""
-        return torch.zeros(self.n_agents, dtype=torch.float64)
+        return torch.zeros(self.n_agents, dtype=torch.float64, device=self.device)
 
     @property
     def reward_scale(self) -> float:
@@ -86,6 +90,7 @@ class RewardModel(ABC):
     def _check_x(self, x: Tensor, name: str = "x") -> Tensor:
         if not isinstance(x, Tensor):
             x = torch.as_tensor(x)
+        x = x.to(self.device)
         if x.ndim != 3 or x.shape[0] != self.n_agents or x.shape[2] != self.dim:
             raise ValueError(
                 f"{name} must have shape [A, S, D] = [{self.n_agents}, S, {self.dim}], "
@@ -99,6 +104,7 @@ class RewardModel(ABC):
         x = self._check_x(x)
         if not isinstance(y, Tensor):
             y = torch.as_tensor(y)
+        y = y.to(self.device)
         if y.shape != x.shape[:2]:
             raise ValueError(
                 f"y must have shape [A, S] = {tuple(x.shape[:2])}, got {tuple(y.shape)}"

@@ -83,10 +83,18 @@ class ExactGPRewardModel(RewardModel):
         n_agents: A.
         dim: D, the feature dimension (features in [0, 1]).
         config: :class:`ExactGPConfig`.
+        device: where the memory, the factor and the GP module live.
     """
 
-    def __init__(self, n_agents: int, dim: int, config: ExactGPConfig | None = None) -> None:
-        super().__init__(n_agents, dim)
+    def __init__(
+        self,
+        n_agents: int,
+        dim: int,
+        config: ExactGPConfig | None = None,
+        *,
+        device: torch.device | str = "cpu",
+    ) -> None:
+        super().__init__(n_agents, dim, device)
         self.config = cfg = config or ExactGPConfig()
         validate_exact_config(cfg)
         self.gp = make_gp(
@@ -97,11 +105,11 @@ class ExactGPRewardModel(RewardModel):
             noise_init=cfg.noise_init,
             outputscale_init=cfg.outputscale_init,
             lengthscale_init=cfg.lengthscale_init,
-        )
-        self.x = torch.zeros(n_agents, 0, dim, dtype=torch.float64)
-        self.y = torch.zeros(n_agents, 0, dtype=torch.float64)
+        ).to(self.device)
+        self.x = torch.zeros(n_agents, 0, dim, dtype=torch.float64, device=self.device)
+        self.y = torch.zeros(n_agents, 0, dtype=torch.float64, device=self.device)
         self.y_scale = float(cfg.reward_scale or 1.0)
-        self.generator = torch.Generator().manual_seed(cfg.seed)
+        self.generator = torch.Generator(device=self.device).manual_seed(cfg.seed)
         self._cache: tuple[Tensor, Tensor] | None = None
         self._observe_calls = 0
 
@@ -138,12 +146,13 @@ class ExactGPRewardModel(RewardModel):
             x, y, n = x[:, free:], y[:, free:], n - free
         if n == 0:
             return
-        t = self.n_seen + free + torch.arange(n, dtype=torch.float64)  # global index of each point
-        u = torch.rand(self.n_agents, n, generator=self.generator, dtype=torch.float64)
+        dev = self.device
+        t = self.n_seen + free + torch.arange(n, dtype=torch.float64, device=dev)  # global index
+        u = torch.rand(self.n_agents, n, generator=self.generator, dtype=torch.float64, device=dev)
         slot = (u * (t + 1)).long()  # uniform in [0, t]
         accepted = slot < cap
-        point = torch.arange(n).expand(self.n_agents, n)
-        winner = torch.full((self.n_agents, cap), -1, dtype=torch.long)
+        point = torch.arange(n, device=dev).expand(self.n_agents, n)
+        winner = torch.full((self.n_agents, cap), -1, dtype=torch.long, device=dev)
         winner.scatter_reduce_(1, slot.clamp(max=cap - 1), torch.where(accepted, point, -1), "amax")
         replace = winner >= 0
         src = winner.clamp(min=0)
@@ -155,6 +164,7 @@ class ExactGPRewardModel(RewardModel):
     # -- hyperparameters ------------------------------------------------------------------------
 
     def fit(self) -> None:
+        self.n_fits += 1
         if self.n_held == 0:
             return
         cfg = self.config
@@ -164,7 +174,8 @@ class ExactGPRewardModel(RewardModel):
                 self.y_scale = scale
         x, y = self.x, self.y / self.y_scale
         if self.n_held > cfg.fit_points:
-            idx = torch.randperm(self.n_held, generator=self.generator)[: cfg.fit_points]
+            idx = torch.randperm(self.n_held, generator=self.generator, device=self.device)
+            idx = idx[: cfg.fit_points]
             x, y = x[:, idx], y[:, idx]
         if cfg.fit_steps:
             fit_exact_mll(self.gp, x, y, steps=cfg.fit_steps, lr=cfg.fit_lr)
@@ -187,7 +198,7 @@ class ExactGPRewardModel(RewardModel):
         x = self._check_x(x).to(torch.float64)
         prior_var = outputscale(self.gp)[:, None]  # [A, 1]
         if self.n_held == 0:
-            mean = torch.zeros(x.shape[:2], dtype=torch.float64)
+            mean = torch.zeros(x.shape[:2], dtype=torch.float64, device=self.device)
             return mean, (prior_var.sqrt() * self.y_scale).expand_as(mean).clone()
         lower, alpha = self._factor()
         means, stds = [], []
@@ -226,7 +237,7 @@ class ExactGPRewardModel(RewardModel):
 
     def load_state_dict(self, state: dict) -> None:
         self.gp.load_state_dict(state["gp"])
-        self.x, self.y = state["x"], state["y"]
+        self.x, self.y = state["x"].to(self.device), state["y"].to(self.device)
         self.y_scale, self.n_seen = float(state["y_scale"]), int(state["n_seen"])
         self._observe_calls = int(state["observe_calls"])
         self.generator.set_state(state["generator"])

@@ -41,15 +41,21 @@ class StackedMLP(nn.Module):
         n_agents: A; sizes: layer widths ``[D, H, ..., 1]``.
     """
 
-    def __init__(self, n_agents: int, sizes: list[int], generator: torch.Generator) -> None:
+    def __init__(
+        self,
+        n_agents: int,
+        sizes: list[int],
+        generator: torch.Generator,
+        device: torch.device | str = "cpu",
+    ) -> None:
         super().__init__()
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
         for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True):
             bound = 1 / math.sqrt(fan_in)
-            w = (torch.rand(n_agents, fan_in, fan_out, generator=generator) * 2 - 1) * bound
-            self.weights.append(nn.Parameter(w))
-            self.biases.append(nn.Parameter(torch.zeros(n_agents, 1, fan_out)))
+            draw = torch.rand(n_agents, fan_in, fan_out, generator=generator, device="cpu")
+            self.weights.append(nn.Parameter(((draw * 2 - 1) * bound).to(device)))
+            self.biases.append(nn.Parameter(torch.zeros(n_agents, 1, fan_out, device=device)))
 
     def forward(self, x: Tensor) -> Tensor:
         """x: ``[A, S, D]`` -> ``[A, S]``."""
@@ -67,8 +73,15 @@ class NeuralRewardModel(RewardModel):
 
     has_uncertainty = False
 
-    def __init__(self, n_agents: int, dim: int, config: NeuralConfig | None = None) -> None:
-        super().__init__(n_agents, dim)
+    def __init__(
+        self,
+        n_agents: int,
+        dim: int,
+        config: NeuralConfig | None = None,
+        *,
+        device: torch.device | str = "cpu",
+    ) -> None:
+        super().__init__(n_agents, dim, device)
         self.config = cfg = config or NeuralConfig()
         if cfg.hidden < 1 or cfg.layers < 1 or cfg.batch_size < 1 or cfg.steps_per_observe < 0:
             raise ValueError(
@@ -76,8 +89,16 @@ class NeuralRewardModel(RewardModel):
             )
         if not cfg.lr > 0:
             raise ValueError(f"model.lr must be > 0, got {cfg.lr!r}")
-        self.generator = torch.Generator().manual_seed(cfg.seed)
-        self.net = StackedMLP(n_agents, [dim] + [cfg.hidden] * cfg.layers + [1], self.generator)
+        # initial weights from a host generator (the same network on every device); the
+        # minibatch draws continue its stream on the CPU, or use one of the model's device
+        init = torch.Generator(device="cpu").manual_seed(cfg.seed)
+        sizes = [dim] + [cfg.hidden] * cfg.layers + [1]
+        self.net = StackedMLP(n_agents, sizes, init, self.device)
+        self.generator = (
+            init
+            if self.device.type == "cpu"
+            else torch.Generator(device=self.device).manual_seed(cfg.seed + 1)
+        )
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=cfg.lr)
 
     def observe(self, x: Tensor, y: Tensor) -> None:
@@ -91,7 +112,8 @@ class NeuralRewardModel(RewardModel):
             )
         x, y = x.float(), y.float()
         for _ in range(self.config.steps_per_observe):
-            idx = torch.randint(0, n, (min(self.config.batch_size, n),), generator=self.generator)
+            size = (min(self.config.batch_size, n),)
+            idx = torch.randint(0, n, size, generator=self.generator, device=self.device)
             loss = (self.net(x[:, idx]) - y[:, idx]).square().mean(-1).sum()
             self.optimizer.zero_grad()
             loss.backward()

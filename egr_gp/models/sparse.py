@@ -67,6 +67,7 @@ class SparseGPRewardModel(RewardModel):
     Args:
         n_agents: A; dim: D; config: :class:`SparseGPConfig`.
         inducing: optional ``[M, D]`` or ``[A, M, D]`` inducing inputs replacing the Sobol set.
+        device: where the statistics and the GP module live.
     """
 
     def __init__(
@@ -76,8 +77,9 @@ class SparseGPRewardModel(RewardModel):
         config: SparseGPConfig | None = None,
         *,
         inducing: Tensor | None = None,
+        device: torch.device | str = "cpu",
     ) -> None:
-        super().__init__(n_agents, dim)
+        super().__init__(n_agents, dim, device)
         self.config = cfg = config or SparseGPConfig()
         validate_sparse_config(cfg)
         # The reservoir and the hyperparameters live in an exact model over the reservoir.
@@ -93,12 +95,13 @@ class SparseGPRewardModel(RewardModel):
                 capacity=cfg.fit_capacity,
                 memory_policy="reservoir",
             ),
+            device=self.device,
         )
         self.gp = self.memory.gp
         if inducing is None:
             sobol = torch.quasirandom.SobolEngine(dim, scramble=True, seed=cfg.seed)
             inducing = sobol.draw(cfg.n_inducing, dtype=torch.float64)
-        inducing = torch.as_tensor(inducing, dtype=torch.float64)
+        inducing = torch.as_tensor(inducing, dtype=torch.float64).to(self.device)
         if inducing.ndim == 2:
             inducing = inducing.expand(n_agents, *inducing.shape)
         if inducing.shape[0] != n_agents or inducing.shape[2] != dim:
@@ -107,8 +110,8 @@ class SparseGPRewardModel(RewardModel):
             )
         self.inducing = inducing.contiguous()
         m = self.inducing.shape[1]
-        self.S = torch.zeros(n_agents, m, m, dtype=torch.float64)
-        self.r = torch.zeros(n_agents, m, dtype=torch.float64)
+        self.S = torch.zeros(n_agents, m, m, dtype=torch.float64, device=self.device)
+        self.r = torch.zeros(n_agents, m, dtype=torch.float64, device=self.device)
         self._cache: tuple[Tensor, Tensor] | None = None
         self._observe_calls = 0
 
@@ -142,6 +145,7 @@ class SparseGPRewardModel(RewardModel):
             self.fit()
 
     def fit(self) -> None:
+        self.n_fits += 1
         if self.memory.n_held == 0:
             return
         self.memory.fit()
@@ -195,7 +199,7 @@ class SparseGPRewardModel(RewardModel):
 
     def load_state_dict(self, state: dict) -> None:
         self.memory.load_state_dict(state["memory"])
-        self.S, self.r, self.inducing = state["S"], state["r"], state["inducing"]
+        self.S, self.r, self.inducing = (state[k].to(self.device) for k in ("S", "r", "inducing"))
         self.n_seen, self._observe_calls = int(state["n_seen"]), int(state["observe_calls"])
         self._cache = None
 

@@ -26,8 +26,20 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from tqdm import tqdm
 
 LAUNCHERS = ("local", "slurm")
+EXAMPLES = """examples:
+  egr-reproduce                                  # the quick profile: every sweep at toy size
+  egr-reproduce --profile paper                  # 10 seeds of everything (about 2 hours here)
+  egr-reproduce --profile paper --only uniform,concentric
+  egr-reproduce --profile paper --launcher slurm # each run a SLURM job (submitit)
+  egr-reproduce --profile paper --dry-run        # print the egr-train -m commands only
+  egr-reproduce --profile my_profile.yaml --root multirun/mine --results results/mine
+
+Rerunning continues unfinished runs from their checkpoints. Progress (runs done / total and an
+ETA, per sweep and overall) is shown on stderr; each sweep's output goes to <root>/<sweep>.log.
+"""
 
 
 def load_profile(name_or_path: str) -> dict[str, Any]:
@@ -138,7 +150,12 @@ def sweep_command(
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="egr-reproduce", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="egr-reproduce",
+        description=__doc__.split("\n")[0],
+        epilog=EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("--profile", default="quick", help="quick, paper, or a profile YAML path")
     parser.add_argument("--root", help="where the sweeps go (default multirun/reproduce/<profile>)")
     parser.add_argument("--results", help="where egr-report writes (default results/<profile>)")
@@ -175,6 +192,10 @@ def main(argv: list[str] | None = None) -> int:
         root.mkdir(parents=True, exist_ok=True)
     timing_path = root / "timings.json"
     timings = json.loads(timing_path.read_text()) if timing_path.exists() else {}
+    totals = {name: sweep_size(profile["sweeps"][name]) for name in names}
+    overall = _bar(
+        sum(totals.values()), "all sweeps", 0, sum(finished_runs(root / n) for n in names)
+    )
     for name in names:
         cmd = sweep_command(root, name, profile["sweeps"][name], n_jobs, args.launcher)
         print(f"[egr-reproduce] {name}: {' '.join(cmd[3:])}", flush=True)
@@ -183,19 +204,78 @@ def main(argv: list[str] | None = None) -> int:
         start = time.perf_counter()
         log = root / f"{name}.log"
         with open(log, "w") as f:
-            rc = subprocess.call(cmd, stdout=f, stderr=subprocess.STDOUT)
+            proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT)
+            rc = _follow(proc, root / name, totals[name], name, overall)
         wall = time.perf_counter() - start
         timings[name] = {"wall_s": round(wall, 1), "returncode": rc}
         timing_path.write_text(json.dumps(timings, indent=2))
         print(f"[egr-reproduce] {name}: {wall:.0f} s, exit {rc} (log {log})", flush=True)
         if rc != 0:
+            overall.close()
             print(f"egr-reproduce: error: sweep {name} failed; see {log}", file=sys.stderr)
             return 1
+    overall.close()
     if args.dry_run or args.no_report:
         return 0
     from egr_gp.report import cli
 
     return cli.main([str(root), "--out", args.results or f"results/{label}"])
+
+
+def sweep_size(sweep: dict[str, Any]) -> int:
+    """Runs in a sweep: the product of the lengths of its comma-separated override values (Hydra's
+    sweep syntax, commas outside brackets) times its seeds."""
+    size = sweep["seeds"]
+    for item in sweep["overrides"]:
+        value = item.split("=", 1)[1]
+        depth, commas = 0, 0
+        for ch in value:
+            depth += ch in "[({"
+            depth -= ch in "])}"
+            commas += ch == "," and depth == 0
+        size *= commas + 1
+    return size
+
+
+def finished_runs(sweep_dir: Path) -> int:
+    """Runs of a sweep that have finished (a run writes eval_trajectory.pt last)."""
+    return sum(1 for _ in sweep_dir.glob("*/eval_trajectory.pt")) if sweep_dir.exists() else 0
+
+
+def _bar(total: int, desc: str, position: int, initial: int = 0, disable: bool = False) -> tqdm:
+    return tqdm(
+        disable=disable,
+        total=total,
+        initial=initial,
+        desc=desc,
+        position=position,
+        unit="run",
+        leave=position == 0,
+        dynamic_ncols=True,
+        mininterval=1 if sys.stderr.isatty() else 30,
+    )
+
+
+def _follow(proc: subprocess.Popen, sweep_dir: Path, total: int, name: str, overall: tqdm) -> int:
+    """Wait for a sweep's process, showing runs done / total and an ETA for the sweep and for
+    everything (tqdm on stderr) while the sweep's own output goes to its log file."""
+    done = finished_runs(sweep_dir)
+    bar = _bar(total, name, 1, done)
+    while proc.poll() is None:
+        time.sleep(POLL_SECONDS)
+        now = finished_runs(sweep_dir)
+        if now > done:
+            bar.update(now - done)
+            overall.update(now - done)
+            done = now
+    now = finished_runs(sweep_dir)
+    bar.update(max(now - done, 0))
+    overall.update(max(now - done, 0))
+    bar.close()
+    return proc.returncode
+
+
+POLL_SECONDS = 2.0
 
 
 def _read_profile(name_or_path: str) -> dict[str, Any]:

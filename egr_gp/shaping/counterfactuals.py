@@ -62,12 +62,14 @@ class Counterfactuals(NamedTuple):
         g_minus: ``[B, T, N]`` ``G(z_{-i})``, or None when not asked for.
         g_plus: ``[B, T, N, K]`` ``G(z_{+n})`` (optimistic for a GP), or None.
         std: ``[B, T, N, K]`` the posterior std at ``z_{+n}``, or None (no uncertainty).
+        estimated: whether a learned model made them (then a NaN is possible and checked).
     """
 
     g: Tensor
     g_minus: Tensor | None
     g_plus: Tensor | None
     std: Tensor | None
+    estimated: bool = False
 
 
 class CounterfactualSource(Protocol):
@@ -241,6 +243,7 @@ class ModelCounterfactuals:
             g_minus.reshape(b, steps, n),
             g_plus.reshape(b, steps, n, k),
             None if std is None else std.reshape(b, steps, n, k),
+            estimated=True,
         )
 
 

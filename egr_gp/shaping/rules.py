@@ -53,6 +53,7 @@ def stepping_stones(cf: Counterfactuals, n_rovers: int, threshold: float):
         cf.g_plus.reshape(b * steps, n, k),
         None if cf.std is None else cf.std.reshape(b * steps, n, k),
         threshold,
+        check=cf.estimated,  # the functional form is never NaN (and a check syncs a device)
     )
     stats = {"partners_mean": float(out.partners.float().mean())}
     if cf.std is not None:

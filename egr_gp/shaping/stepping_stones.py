@@ -95,7 +95,13 @@ class Shaped(NamedTuple):
 
 
 def algorithm1(
-    g: Tensor, g_minus: Tensor, g_plus: Tensor, sigma: Tensor | None = None, threshold: float = 0.0
+    g: Tensor,
+    g_minus: Tensor,
+    g_plus: Tensor,
+    sigma: Tensor | None = None,
+    threshold: float = 0.0,
+    *,
+    check: bool = True,
 ) -> Shaped:
     """Algorithm 1 for all worlds and agents at once.
 
@@ -106,6 +112,7 @@ def algorithm1(
         sigma: ``[B, A, K]`` raw posterior std at ``z_{+n}`` for the threshold break, or None
             (models without uncertainty: no break).
         threshold: break when ``sigma(n) < threshold``.
+        check: refuse NaN estimates (one host sync per call on an accelerator).
 
     Returns:
         :class:`Shaped`.
@@ -115,7 +122,7 @@ def algorithm1(
             silently skip it).
     """
     for name, x in (("g", g), ("g_minus", g_minus), ("g_plus", g_plus), ("sigma", sigma)):
-        if x is not None and bool(torch.isnan(x).any()):
+        if check and x is not None and bool(torch.isnan(x).any()):
             raise ValueError(f"algorithm1: {name} holds NaN; a reward model returned NaN estimates")
     k = g_plus.shape[-1]
     n = torch.arange(1, k + 1, dtype=g_plus.dtype, device=g_plus.device)

@@ -65,14 +65,15 @@ def posterior_maps(
         raise ValueError(f"resolution must be >= 2, got {resolution!r}")
     cfg = env.config
     n = cfg.n_rovers
-    xs = torch.linspace(0.0, cfg.world_width, resolution)
-    ys = torch.linspace(0.0, cfg.world_height, resolution)
+    dev = env.pois.device
+    xs = torch.linspace(0.0, cfg.world_width, resolution, device=dev)
+    ys = torch.linspace(0.0, cfg.world_height, resolution, device=dev)
     gy, gx = torch.meshgrid(ys, xs, indexing="ij")
     grid = torch.stack([gx.reshape(-1), gy.reshape(-1)], dim=-1)  # [R * R, 2]
     g = grid.shape[0]
     # world (i, p): rover i at grid point p, every other rover far away
-    positions = torch.full((n, g, n, 2), _FAR)
-    agents = torch.arange(n)
+    positions = torch.full((n, g, n, 2), _FAR, device=dev)
+    agents = torch.arange(n, device=dev)
     positions[agents, :, agents] = grid
     positions = positions.reshape(n * g, n, 2)
     # heading-frame sensors are read with heading 0

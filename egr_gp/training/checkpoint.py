@@ -87,15 +87,17 @@ def atomic_torch_save(obj: Any, path: Path) -> None:
         os.close(fd)
 
 
-def load(path: str | Path, cfg: Any) -> dict[str, Any]:
-    """Read a checkpoint and check that it continues ``cfg``; raises :class:`CheckpointError`."""
+def load(path: str | Path, cfg: Any, map_location: Any = None) -> dict[str, Any]:
+    """Read a checkpoint and check that it continues ``cfg``; raises :class:`CheckpointError`.
+
+    ``map_location``: the device its tensors are loaded to (the run's device)."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"no checkpoint to resume at {path}")
     if path.stat().st_size == 0:
         raise CheckpointError(f"{path} is empty (0 bytes): not a readable egr-gp checkpoint")
     try:
-        state = torch.load(path, weights_only=True)
+        state = torch.load(path, weights_only=True, map_location=map_location)
     except Exception as e:  # noqa: BLE001 - any unpickling failure means "not ours or corrupt"
         first = (str(e).strip().splitlines() or [""])[0][:200]
         raise CheckpointError(

@@ -24,6 +24,7 @@ import secrets
 from dataclasses import dataclass, field
 from typing import Any
 
+import torch
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, OmegaConf
 
@@ -102,6 +103,8 @@ class TrainerConfig:
             grid of the world, alone with 0 .. coupling-1 imagined partners, at these fractions
             of training (0: after the first update) into ``posterior_maps.pt``; [] for none.
         map_resolution: grid points per axis of those maps.
+        device: where the worlds, policies and reward models live: ``cpu`` (default), ``cuda``,
+            ``cuda:1``, ...; a device this machine lacks stops the run before training.
     """
 
     iterations: int = 200
@@ -119,6 +122,7 @@ class TrainerConfig:
     progress: bool = True
     posterior_maps: list[float] = field(default_factory=lambda: [0.0, 0.1, 0.5, 1.0])
     map_resolution: int = 31
+    device: str = "cpu"
 
     def map_iterations(self) -> list[int]:
         """The 1-based iterations after which posterior maps are saved."""
@@ -238,8 +242,37 @@ def validate_config(cfg: Config) -> None:
         raise ValueError(f"trainer.entropy_coef must be >= 0, got {t.entropy_coef!r}")
     if t.threads is not None and t.threads < 1:
         raise ValueError(f"trainer.threads must be >= 1 or null, got {t.threads!r}")
+    validate_device(t.device)
     if not (isinstance(cfg.resume, bool) or isinstance(cfg.resume, str)):
         raise ValueError(f"resume must be true, false or a run directory, got {cfg.resume!r}")
+
+
+def validate_device(spec: str, field_name: str = "trainer.device") -> torch.device:
+    """The torch device ``spec`` names, or a ValueError saying why this machine cannot use it."""
+    try:
+        device = torch.device(spec)
+    except (RuntimeError, TypeError) as e:
+        raise ValueError(
+            f"{field_name} must name a torch device such as cpu, cuda or cuda:0, got {spec!r} "
+            f"({str(e).splitlines()[0]})"
+        ) from None
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(
+                f"{field_name}={spec}: this machine has no CUDA device "
+                "(torch.cuda.is_available() is False); use trainer.device=cpu"
+            )
+        if device.index is not None and device.index >= torch.cuda.device_count():
+            raise ValueError(
+                f"{field_name}={spec}: this machine has {torch.cuda.device_count()} CUDA "
+                f"device(s), so the index must be below that"
+            )
+    elif device.type == "mps":
+        if not torch.backends.mps.is_available():
+            raise ValueError(f"{field_name}={spec}: MPS is not available on this machine")
+    elif device.type != "cpu":
+        raise ValueError(f"{field_name} must be cpu, cuda[:index] or mps, got {spec!r}")
+    return device
 
 
 def _register() -> None:

@@ -41,8 +41,33 @@ class MetricsLog:
             if key != M.ITERATION:
                 self.writer.add_scalar(f"charts/{key}", value, row[M.ITERATION])
 
+    def add_hparams(self, config: dict[str, Any], rows: list[dict[str, float]]) -> None:
+        """The run's settings (flattened ``section.field``) with its final metrics, so that the
+        TensorBoard HParams tab compares the runs of a sweep by their config."""
+        if not rows:
+            return
+        k = max(1, -(-len(rows) // 10))  # the final score: the last 10 % of iterations
+        final = sum(r[M.OBJECTIVE] for r in rows[-k:]) / k
+        metrics = {"hparam/final_objective": final, "hparam/last_objective": rows[-1][M.OBJECTIVE]}
+        self.writer.add_hparams(hparam_values(config), metrics, run_name=".")
+
     def close(self) -> None:
         self.writer.close()
+
+
+def hparam_values(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """A nested config as flat ``a.b`` keys with the scalar types TensorBoard accepts (lists
+    and None as text)."""
+    out: dict[str, Any] = {}
+    for key, value in config.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(hparam_values(value, f"{name}."))
+        elif isinstance(value, (bool, int, float, str)):
+            out[name] = value
+        else:
+            out[name] = str(value)
+    return out
 
 
 def rewrite_metrics(out_dir: Path, rows: list[dict[str, float]]) -> None:
@@ -69,13 +94,13 @@ def save_evaluation(
     from egr_gp.domain.plotting import save_learning_curve, save_world_png
 
     path = out_dir / "eval_trajectory.pt"
-    torch.save(
+    torch.save(  # on the host, so that the file loads on any machine
         {
-            "trajectory": env.trajectory[0],
-            "pois": env.pois[0],
-            "values": env.values[0],
-            "radius": env.radius[0],
-            "coupling": env.coupling[0],
+            "trajectory": env.trajectory[0].cpu(),
+            "pois": env.pois[0].cpu(),
+            "values": env.values[0].cpu(),
+            "radius": env.radius[0].cpu(),
+            "coupling": env.coupling[0].cpu(),
             "objective": objective,
         },
         path,
@@ -100,13 +125,14 @@ def append_posterior_maps(out_dir: Path, iteration: int, maps: Any, env) -> Path
     path = out_dir / "posterior_maps.pt"
     saved = torch.load(path, weights_only=True) if path.exists() else {"snapshots": []}
     snaps = [s for s in saved["snapshots"] if s["iteration"] != iteration]
-    snaps.append({"iteration": iteration, "mean": maps.mean.half(), "std": maps.std.half()})
+    mean, std = maps.mean.half().cpu(), maps.std.half().cpu()
+    snaps.append({"iteration": iteration, "mean": mean, "std": std})
     saved.update(
-        xs=maps.xs,
-        ys=maps.ys,
-        pois=env.pois[0],
-        values=env.values[0],
-        radius=env.radius[0],
+        xs=maps.xs.cpu(),
+        ys=maps.ys.cpu(),
+        pois=env.pois[0].cpu(),
+        values=env.values[0].cpu(),
+        radius=env.radius[0].cpu(),
         snapshots=sorted(snaps, key=lambda s: s["iteration"]),
     )
     atomic_torch_save(saved, path)

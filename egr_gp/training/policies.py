@@ -22,7 +22,8 @@ class PolicyEnsemble(nn.Module):
 
     Args:
         n_agents: N; hidden, layers: MLP width and depth; init_log_std: initial log std.
-        generator: seeds the initial weights.
+        generator: seeds the initial weights (a CPU generator).
+        device: where the parameters live.
     """
 
     def __init__(
@@ -35,16 +36,20 @@ class PolicyEnsemble(nn.Module):
         layers: int = 2,
         init_log_std: float = -0.5,
         generator: torch.Generator | None = None,
+        device: torch.device | str = "cpu",
     ) -> None:
         super().__init__()
         sizes = [obs_dim] + [hidden] * layers + [act_dim]
         self.weights, self.biases = nn.ParameterList(), nn.ParameterList()
+        # initial weights are drawn on the host (the same policies on every device), then moved
         for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True):
             bound = 1 / math.sqrt(fan_in)
-            w = (torch.rand(n_agents, fan_in, fan_out, generator=generator) * 2 - 1) * bound
-            self.weights.append(nn.Parameter(w))
-            self.biases.append(nn.Parameter(torch.zeros(n_agents, 1, fan_out)))
-        self.log_std = nn.Parameter(torch.full((n_agents, act_dim), float(init_log_std)))
+            draw = torch.rand(n_agents, fan_in, fan_out, generator=generator, device="cpu")
+            self.weights.append(nn.Parameter(((draw * 2 - 1) * bound).to(device)))
+            self.biases.append(nn.Parameter(torch.zeros(n_agents, 1, fan_out, device=device)))
+        self.log_std = nn.Parameter(
+            torch.full((n_agents, act_dim), float(init_log_std), device=device)
+        )
 
     def forward(self, obs: Tensor) -> Tensor:
         """Mean action. obs: ``[B, N, 8]`` -> ``[B, N, 2]`` in ``[-1, 1]``."""
@@ -57,7 +62,7 @@ class PolicyEnsemble(nn.Module):
         """Sample actions. Returns ``(actions [B, N, 2], log_prob [B, N], entropy [N])``."""
         mean = self(obs)
         std = self.log_std.exp()
-        noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
+        noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device)
         actions = (mean + std * noise).detach()
         # log_prob of the detached sample under the current parameters (gradient flows via mean/std)
         log_prob = (

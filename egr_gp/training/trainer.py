@@ -24,6 +24,7 @@ Shapes: B worlds, T steps, N = A rovers, P POIs, K partners, D features.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,7 +40,7 @@ from egr_gp.shaping import REWARD_RULES, ModelCounterfactuals, Rollout, TrueCoun
 from egr_gp.shaping.features import feature_dim
 from egr_gp.training import checkpoint
 from egr_gp.training import metrics as M
-from egr_gp.training.config import Config
+from egr_gp.training.config import Config, validate_device
 from egr_gp.training.outputs import (
     MetricsLog,
     append_posterior_maps,
@@ -49,15 +50,17 @@ from egr_gp.training.outputs import (
 from egr_gp.training.policies import PolicyEnsemble
 
 CheckpointError = checkpoint.CheckpointError
+log = logging.getLogger(__name__)  # Hydra's job log (<run dir>/<job>.log) receives these
 
 
-def _neural_model(cfg: Config, n: int, dim: int, seed: int) -> RewardModel:
-    return NeuralRewardModel(n, dim, dataclasses.replace(cfg.reward.neural, seed=seed))
+def _neural_model(cfg: Config, n: int, dim: int, seed: int, device) -> RewardModel:
+    config = dataclasses.replace(cfg.reward.neural, seed=seed)
+    return NeuralRewardModel(n, dim, config, device=device)
 
 
-def _gp_model(cfg: Config, n: int, dim: int, seed: int) -> RewardModel:
+def _gp_model(cfg: Config, n: int, dim: int, seed: int, device) -> RewardModel:
     model_class = GP_MODELS[cfg.model.kind].model
-    return model_class(n, dim, dataclasses.replace(cfg.model, seed=seed))
+    return model_class(n, dim, dataclasses.replace(cfg.model, seed=seed), device=device)
 
 
 # a rule's ``model`` and ``source`` fields name these (egr_gp.shaping.rules)
@@ -97,21 +100,28 @@ class Trainer:
         if t.threads is not None:
             torch.set_num_threads(t.threads)
         torch.manual_seed(t.seed)
-        self.env = RoverEnv(cfg.env, batch_size=t.batch_size)
+        self.device = validate_device(t.device)
+        self.env = RoverEnv(cfg.env, batch_size=t.batch_size, device=self.device)
         self.env.reset(seed=t.seed)
         self.n = cfg.env.n_rovers
         self.k = cfg.reward.max_partners or max(self.n - 1, 1)
         self.world = (cfg.env.world_width, cfg.env.world_height)
-        gen = torch.Generator().manual_seed(t.seed + 1)
+        gen = torch.Generator(device="cpu").manual_seed(t.seed + 1)
         self.policy = PolicyEnsemble(
-            self.n, hidden=t.hidden, layers=t.layers, init_log_std=t.init_log_std, generator=gen
+            self.n,
+            hidden=t.hidden,
+            layers=t.layers,
+            init_log_std=t.init_log_std,
+            generator=gen,
+            device=self.device,
         )
         self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=t.lr)
-        self.sampler = torch.Generator().manual_seed(t.seed + 2)
+        self.sampler = torch.Generator(device=self.device).manual_seed(t.seed + 2)
         self.rule = REWARD_RULES[cfg.reward.kind]
         self.source = self._make_source()
         self.model = self.source.model
         self._map_at = set(t.map_iterations()) if self.rule.uses_gp else set()
+        self._cuda = self.device.type == "cuda"
         self.iteration_index = 0
         self.rows: list[dict[str, float]] = []
         self.elapsed = 0.0
@@ -125,7 +135,8 @@ class Trainer:
 
     def _model_source(self) -> ModelCounterfactuals:
         r, seed = self.cfg.reward, self.cfg.trainer.seed
-        model = _MODELS[self.rule.model](self.cfg, self.n, feature_dim(r.features.kind), seed)
+        dim = feature_dim(r.features.kind)
+        model = _MODELS[self.rule.model](self.cfg, self.n, dim, seed, self.device)
         return ModelCounterfactuals(
             model,
             r.shaping(),
@@ -140,7 +151,19 @@ class Trainer:
     def run(self) -> list[dict[str, float]]:
         """Train from the current iteration to ``trainer.iterations``; returns the metric rows."""
         t = self.cfg.trainer
-        log = MetricsLog(self.out, self.iteration_index)
+        metrics = MetricsLog(self.out, self.iteration_index)
+        log.info(
+            "run %s: reward=%s%s, %d rovers, B=%d, iterations %d..%d, seed %d, device %s",
+            self.out,
+            self.cfg.reward.kind,
+            f" ({self.cfg.model.kind} GP)" if self.rule.uses_gp else "",
+            self.n,
+            t.batch_size,
+            self.iteration_index,
+            t.iterations,
+            t.seed,
+            self.device,
+        )
         bar = tqdm(
             range(self.iteration_index, t.iterations),
             initial=self.iteration_index,
@@ -151,21 +174,35 @@ class Trainer:
         try:
             for it in bar:
                 start = time.perf_counter()
+                fits = self.model.n_fits if self.model is not None else 0
                 row = self.iteration()
                 self.elapsed += time.perf_counter() - start
                 row = {M.ITERATION: it, **row, M.WALL_TIME: round(self.elapsed, 4)}
                 self.rows.append(row)
                 self.iteration_index = it + 1
-                log.append(row)
+                metrics.append(row)
+                if self.model is not None and self.model.n_fits > fits:
+                    stats = {k: v for k, v in row.items() if k.startswith(M.MODEL_PREFIX)}
+                    log.info("iteration %d: reward model refit: %s", it + 1, _fmt(stats))
                 if self.iteration_index in self._map_at:
                     self.save_posterior_maps()
                 bar.set_postfix(objective=f"{row[M.OBJECTIVE]:.3f}")
                 done = self.iteration_index == t.iterations
                 if self.iteration_index % t.checkpoint_every == 0 or done:
                     self.save_checkpoint()
+            metrics.add_hparams(checkpoint.plain(dataclasses.asdict(self.cfg)), self.rows)
         finally:
-            log.close()
-        self.evaluate()
+            metrics.close()
+        path = self.evaluate()
+        last = self.rows[-1] if self.rows else {}
+        log.info(
+            "run %s done: %d iterations in %.1f s, last objective %.4f, evaluation in %s",
+            self.out,
+            len(self.rows),
+            self.elapsed,
+            last.get(M.OBJECTIVE, float("nan")),
+            path,
+        )
         return self.rows
 
     def iteration(self) -> dict[str, float]:
@@ -247,7 +284,7 @@ class Trainer:
     @torch.no_grad()
     def evaluate(self) -> Path:
         """One episode with the policies' mean actions; saves its trajectory and the plots."""
-        env = RoverEnv(self.cfg.env, batch_size=1)
+        env = RoverEnv(self.cfg.env, batch_size=1, device=self.device)
         obs = env.reset(seed=self.cfg.trainer.seed)
         for _ in range(self.cfg.env.episode_length):
             out = env.step(self.policy(obs))
@@ -290,17 +327,21 @@ class Trainer:
                 "sampler": self.sampler.get_state(),
                 "env": self.env.generator.get_state(),
                 "torch": torch.get_rng_state(),
+                **({"cuda": torch.cuda.get_rng_state(self.device)} if self._cuda else {}),
             },
             "rows": self.rows,
         }
 
     def save_checkpoint(self) -> Path:
         """Write ``checkpoints/last.pt`` atomically."""
-        return checkpoint.save(self.out / "checkpoints" / "last.pt", self.state())
+        path = checkpoint.save(self.out / "checkpoints" / "last.pt", self.state())
+        log.info("iteration %d: checkpoint %s", self.iteration_index, path)
+        return path
 
     def load_checkpoint(self, path: str | Path) -> None:
         """Continue from a checkpoint; raises :class:`CheckpointError` with a clear message."""
-        state = checkpoint.load(path, self.cfg)
+        # on the host: RNG states must stay there; modules and models copy to their device
+        state = checkpoint.load(path, self.cfg, map_location="cpu")
         try:
             self.policy.load_state_dict(state["policy"])
             self.optimizer.load_state_dict(state["optimizer"])
@@ -309,6 +350,8 @@ class Trainer:
             self.sampler.set_state(state["rng"]["sampler"])
             self.env.generator.set_state(state["rng"]["env"])
             torch.set_rng_state(state["rng"]["torch"])
+            if self._cuda:
+                torch.cuda.set_rng_state(state["rng"]["cuda"], self.device)
             self.iteration_index, self.elapsed = int(state["iteration"]), float(state["elapsed"])
             self.rows = list(state["rows"])
         except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as e:
@@ -317,6 +360,11 @@ class Trainer:
                 f"{path} does not fit this run ({type(e).__name__}: {first})"
             ) from None
         rewrite_metrics(self.out, self.rows)  # drop rows a killed run wrote after its checkpoint
+        log.info("resumed %s at iteration %d", path, self.iteration_index)
 
 
 _SOURCES = {"true": Trainer._true_source, "model": Trainer._model_source}
+
+
+def _fmt(stats: dict[str, float]) -> str:
+    return ", ".join(f"{k.removeprefix(M.MODEL_PREFIX)}={v:.4g}" for k, v in stats.items())

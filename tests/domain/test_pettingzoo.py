@@ -46,3 +46,19 @@ def test_bad_reward_kind_and_unknown_agent():
     pz.reset(seed=0)
     with pytest.raises(ValueError, match="unknown or finished agents"):
         pz.step({"rover_99": np.zeros(2)})
+
+
+def test_rgb_array_render_draws_the_world_and_the_trajectory():
+    pz = RoverParallelEnv(episode_length=5, render_mode="rgb_array", n_rovers=3)
+    pz.reset(seed=1)
+    first = pz.render()
+    assert first.dtype == np.uint8 and first.ndim == 3 and first.shape[2] == 3
+    assert first.shape[0] > 100 and first.std() > 0  # a picture, not a blank canvas
+    for _ in range(3):
+        pz.step({a: np.ones(2, dtype=np.float32) for a in pz.agents})
+    later = pz.render()
+    assert later.shape == first.shape and not np.array_equal(later, first)  # rovers moved
+    assert RoverParallelEnv(n_rovers=3).render() is None  # no render mode, no picture
+    with pytest.raises(ValueError, match="render_mode must be None or one of"):
+        RoverParallelEnv(render_mode="human")
+    parallel_api_test(RoverParallelEnv(episode_length=10, render_mode="rgb_array"), num_cycles=20)

@@ -268,3 +268,25 @@ def test_experiment_presets_do_not_override_the_reward_choice():
     for reward in ("g", "dpp", "egr"):
         config = OmegaConf.to_object(_compose([f"reward={reward}", "experiment=demo"]))
         assert config.reward.kind == reward and config.env.n_rovers == 6
+
+
+def test_the_run_logs_through_logging_and_writes_tensorboard_hparams(tmp_path):
+    run = tmp_path / "run"
+    proc = _egr_train(*TINY, "trainer.checkpoint_every=1", f"hydra.run.dir={run}")
+    _, err = proc.communicate(timeout=240)
+    assert proc.returncode == 0, err
+    text = (run / "cli.log").read_text()  # Hydra's job log receives the trainer's records
+    assert f"run {run}: reward=egr (sparse GP)" in text
+    assert "reward model refit" in text  # model.fit_every=1
+    assert "iteration 1: checkpoint" in text and f"run {run} done: 2 iterations" in text
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from tensorboard.plugins.hparams import plugin_data_pb2
+
+    acc = EventAccumulator(str(run / "tb"))
+    acc.Reload()
+    content = acc.PluginTagToContent("hparams")["_hparams_/session_start_info"]
+    hparams = plugin_data_pb2.HParamsPluginData.FromString(content).session_start_info.hparams
+    assert hparams["reward.kind"].string_value == "egr"
+    assert hparams["trainer.batch_size"].number_value == 4
+    scalars = acc.Tags()["scalars"]
+    assert "hparam/final_objective" in scalars and "charts/objective_mean" in scalars
