@@ -63,6 +63,28 @@ class RewardModel(ABC):
             ``(mean [A, Q], std [A, Q])``, in reward units.
         """
 
+    def posterior_block(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """Joint posterior of q points per batch entry and agent, differentiable in ``x``
+        (what BoTorch's acquisition optimisers need; ``predict`` is the fast path without).
+
+        Args:
+            x: ``[b, A, q, D]`` (BoTorch's batched-model layout: agents second to last).
+
+        Returns:
+            ``(mean [b, A, q], covariance [b, A, q, q])`` in reward units. This default, for
+            models without a joint posterior, has a diagonal covariance of ``predict``'s std.
+        """
+        b, a, q, d = x.shape
+        mean, std = self.predict(x.permute(1, 0, 2, 3).reshape(a, b * q, d))
+        mean = mean.reshape(a, b, q).transpose(0, 1)
+        var = std.square().reshape(a, b, q).transpose(0, 1)
+        return mean, torch.diag_embed(var)
+
+    def noise_variance(self) -> Tensor:
+        """``[A]`` observation-noise variance of the reward (reward units); 0 without a model
+        of the noise."""
+        return torch.zeros(self.n_agents, dtype=torch.float64, device=self.device)
+
     @abstractmethod
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to continue exactly (tensors, numbers, containers of them: the

@@ -24,6 +24,7 @@ Shapes: A agents, S observations, Q queries, D features, W = capacity.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import gpytorch
@@ -45,6 +46,7 @@ from egr_gp.models.gp import (
 )
 
 MEMORY_POLICIES = ("window", "reservoir")
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -177,8 +179,10 @@ class ExactGPRewardModel(RewardModel):
             idx = torch.randperm(self.n_held, generator=self.generator, device=self.device)
             idx = idx[: cfg.fit_points]
             x, y = x[:, idx], y[:, idx]
-        if cfg.fit_steps:
-            fit_exact_mll(self.gp, x, y, steps=cfg.fit_steps, lr=cfg.fit_lr)
+        if cfg.fit_steps and not fit_exact_mll(
+            self.gp, x, y, steps=cfg.fit_steps, lr=cfg.fit_lr, optimizer=cfg.fit_optimizer
+        ):
+            log.warning("exact GP: the hyperparameter fit failed; the previous ones are kept")
         self._cache = None
 
     # -- posterior ----------------------------------------------------------------------------
@@ -210,6 +214,23 @@ class ExactGPRewardModel(RewardModel):
             stds.append(var.sqrt())
         mean = torch.cat(means, dim=1).squeeze(-1) * self.y_scale
         return mean, torch.cat(stds, dim=1) * self.y_scale
+
+    def posterior_block(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """Joint posterior ``(mean [b, A, q], covariance [b, A, q, q])`` at ``x [b, A, q, D]``,
+        differentiable in ``x`` (the factor of the held data is a constant here)."""
+        x = x.to(torch.float64)
+        s2 = self.y_scale**2
+        k_qq = kernel_matrix(self.gp, x, x)  # [b, A, q, q]
+        if self.n_held == 0:
+            return x.new_zeros(x.shape[:-1]), k_qq * s2
+        lower, alpha = self._factor()
+        k_star = kernel_matrix(self.gp, x, self.x)  # [b, A, q, W]
+        mean = (k_star @ alpha.unsqueeze(-1)).squeeze(-1) * self.y_scale
+        v = torch.linalg.solve_triangular(lower, k_star.transpose(-1, -2), upper=False)
+        return mean, (k_qq - v.transpose(-1, -2) @ v) * s2
+
+    def noise_variance(self) -> Tensor:
+        return noise(self.gp).detach() * self.y_scale**2
 
     def gpytorch_posterior(self, x: Tensor) -> tuple[Tensor, Tensor]:
         """The same posterior through GPyTorch's own ``ExactGP`` prediction (slow; a reference).

@@ -5,8 +5,9 @@
   ``likelihood`` hold the hyperparameters, and its own (slow, straightforward) posterior is the
   reference the fast cached paths are tested against.
 * :func:`make_kernel`: ``ScaleKernel`` over RBF (default), Matern 5/2 or RQ, with ARD lengthscales.
-* :func:`fit_exact_mll`: Adam on the exact marginal likelihood with a dense Cholesky (not CG,
-  which inflates small variances above ~800 points, gpytorch #728).
+* :func:`fit_exact_mll`: GPyTorch's exact marginal likelihood fitted by BoTorch's
+  ``fit_gpytorch_mll`` (L-BFGS-B by default; dense Cholesky below 800 points, not the CG that
+  inflates small variances above it, gpytorch #728).
 * :func:`robust_cholesky`: Cholesky with escalating jitter (NotPSD never ends a run).
 * :class:`GPHyperConfig`: the kernel, likelihood and fitting settings both GP models share, with
   the refit schedule (:func:`fit_due`) and their range checks (:func:`validate_gp_config`).
@@ -19,13 +20,22 @@ Shapes: A agents, S points, Q queries, D feature dimensions.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
+from functools import partial
 
 import gpytorch
 import torch
+from botorch.exceptions.errors import ModelFittingError
+from botorch.exceptions.warnings import OptimizationWarning
+from botorch.fit import fit_gpytorch_mll
+from botorch.models.gpytorch import BatchedMultiOutputGPyTorchModel
+from botorch.optim.fit import fit_gpytorch_mll_torch
+from gpytorch.mlls import ExactMarginalLogLikelihood
 from torch import Tensor
 
 KERNELS = ("rbf", "matern52", "rq")
+FIT_OPTIMIZERS = ("lbfgs", "adam")
 
 
 @dataclass
@@ -41,7 +51,9 @@ class GPHyperConfig:
             scale (features are in [0, 1]); ``outputscale_init = 1`` puts the prior std at the
             reward scale.
         noise_floor: lower bound of the noise variance (unit scale), against NotPSD.
-        fit_steps, fit_lr: optimiser iterations and learning rate of ``fit()``.
+        fit_steps: optimiser iterations of ``fit()``.
+        fit_optimizer: ``lbfgs`` (SciPy's L-BFGS-B through BoTorch, the default) or ``adam``
+            (``fit_lr`` its learning rate): see :func:`fit_exact_mll`.
         fit_points: at most this many held points (a random subset) enter the objective. 256
             points and 30 steps keep a refit of 10 agents near 1 s on one core.
         fit_every: refit after this many ``observe`` calls (the trainer observes once per
@@ -60,6 +72,7 @@ class GPHyperConfig:
     noise_init: float = 0.01
     noise_floor: float = 1e-4
     fit_steps: int = 30
+    fit_optimizer: str = "lbfgs"
     fit_lr: float = 0.05
     fit_points: int = 256
     fit_every: int = 10
@@ -100,6 +113,10 @@ def validate_gp_config(cfg: GPHyperConfig, *, prefix: str = "model") -> None:
     """Raise a ValueError naming the first out-of-range field of the shared GP settings."""
     if cfg.kernel not in KERNELS:
         raise ValueError(f"{prefix}.kernel must be one of {KERNELS}, got {cfg.kernel!r}")
+    if cfg.fit_optimizer not in FIT_OPTIMIZERS:
+        raise ValueError(
+            f"{prefix}.fit_optimizer must be one of {FIT_OPTIMIZERS}, got {cfg.fit_optimizer!r}"
+        )
     for name in ("fit_points",):
         if getattr(cfg, name) < 1:
             raise ValueError(f"{prefix}.{name} must be >= 1, got {getattr(cfg, name)!r}")
@@ -129,8 +146,11 @@ def make_kernel(name: str, n_agents: int, dim: int) -> gpytorch.kernels.ScaleKer
     return gpytorch.kernels.ScaleKernel(base, batch_shape=batch)
 
 
-class BatchedExactGP(gpytorch.models.ExactGP):
-    """Zero-mean exact GP, one independent GP per agent (``batch_shape=[A]``).
+class BatchedExactGP(gpytorch.models.ExactGP, BatchedMultiOutputGPyTorchModel):
+    """Zero-mean exact GP, one independent GP per agent (``batch_shape=[A]``): a GPyTorch
+    ``ExactGP`` and a BoTorch batched GPyTorch model, as BoTorch's own GPs are, so that BoTorch's
+    fitting utilities (:func:`fit_exact_mll`) take it as it is and fit each agent's
+    hyperparameters independently (BoTorch's batched L-BFGS-B over the ``[A]`` batch).
 
     Args:
         train_x: ``[A, n, D]``; train_y: ``[A, n]``.
@@ -142,6 +162,10 @@ class BatchedExactGP(gpytorch.models.ExactGP):
         super().__init__(train_x, train_y, likelihood)
         self.mean_module = gpytorch.means.ZeroMean(batch_shape=covar_module.batch_shape)
         self.covar_module = covar_module
+        # BoTorch's bookkeeping of a batched model with one output: the agents are the batch,
+        # which its fitting treats as independent problems
+        self._num_outputs = 1
+        self._input_batch_shape = self._aug_batch_shape = covar_module.batch_shape
 
     def forward(self, x: Tensor) -> gpytorch.distributions.MultivariateNormal:
         return gpytorch.distributions.MultivariateNormal(self.mean_module(x), self.covar_module(x))
@@ -213,36 +237,44 @@ def fit_exact_mll(
     y: Tensor,
     *,
     steps: int,
-    lr: float,
-    weights: Tensor | None = None,
-) -> float:
-    """Maximise each agent's exact marginal likelihood with Adam; returns the final mean -MLL/n.
+    lr: float = 0.05,
+    optimizer: str = "lbfgs",
+) -> bool:
+    """Maximise each agent's exact marginal likelihood, independently of the other agents:
+    GPyTorch's ``ExactMarginalLogLikelihood`` (dense Cholesky below 800 points) fitted by
+    BoTorch's ``fit_gpytorch_mll``, with its rollback and retries on numerical failure.
 
     Args:
-        gp: the model whose kernel and likelihood are fitted in place.
-        x: ``[A, n, D]``; y: ``[A, n]`` (unit reward scale).
-        steps, lr: Adam iterations and learning rate.
-        weights: optional ``[A, n]`` replication counts: a point standing for k observations
-            gets noise ``sigma^2 / k`` (merged duplicates).
+        gp: the model whose kernel and likelihood are fitted in place (its train data become
+            ``x``, ``y``).
+        x: ``[A, S, D]``; y: ``[A, S]`` (unit reward scale).
+        steps: iterations of the optimiser.
+        lr: Adam's learning rate (``optimizer="adam"``).
+        optimizer: ``lbfgs`` (BoTorch's default: L-BFGS-B, one independent problem per agent)
+            or ``adam`` (BoTorch's torch loop; elementwise, so also independent per agent).
+            Measured in ``benchmarks/reward_model_cost.py`` (README, "Reward-model cost").
+
+    Returns:
+        Whether the fit succeeded; on failure the previous hyperparameters are kept.
     """
-    gp.train()
-    params = list(gp.covar_module.parameters()) + list(gp.likelihood.parameters())
-    opt = torch.optim.Adam(params, lr=lr)
-    n = x.shape[-2]
-    loss_value = float("nan")
-    for _ in range(steps):
-        opt.zero_grad()
-        k = kernel_matrix(gp, x, x)
-        diag = noise(gp)[:, None].expand(-1, n)
-        if weights is not None:
-            diag = diag / weights
-        lower = robust_cholesky(k + torch.diag_embed(diag))
-        alpha = torch.cholesky_solve(y.unsqueeze(-1), lower).squeeze(-1)
-        log_det = 2 * lower.diagonal(dim1=-2, dim2=-1).log().sum(-1)
-        nll = 0.5 * ((y * alpha).sum(-1) + log_det) / n  # constant term dropped
-        loss = nll.sum()
-        loss.backward()
-        opt.step()
-        loss_value = float(nll.detach().mean())
+    gp.set_train_data(x, y, strict=False)
+    mll = ExactMarginalLogLikelihood(gp.likelihood, gp)
+    if optimizer == "adam":
+        kwargs = {
+            "optimizer": fit_gpytorch_mll_torch,
+            "optimizer_kwargs": {
+                "step_limit": steps,
+                "optimizer": partial(torch.optim.Adam, lr=lr),
+            },
+        }
+    else:
+        kwargs = {"optimizer_kwargs": {"options": {"maxiter": steps}}}
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", OptimizationWarning)
+            fit_gpytorch_mll(mll, **kwargs)
+    except ModelFittingError:
+        gp.eval()
+        return False
     gp.eval()
-    return loss_value
+    return True

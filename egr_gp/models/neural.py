@@ -137,6 +137,13 @@ class NeuralRewardModel(RewardModel):
         self.generator.set_state(state["generator"])
         self.n_seen = int(state["n_seen"])
 
+    def posterior_block(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """Mean ``[b, A, q]`` (differentiable in ``x``) and a zero covariance ``[b, A, q, q]``."""
+        b, a, q, d = x.shape
+        mean = self.net(x.to(torch.float32).permute(1, 0, 2, 3).reshape(a, b * q, d))
+        mean = mean.reshape(a, b, q).transpose(0, 1).to(x.dtype)
+        return mean, mean.new_zeros(b, a, q, q)
+
     @torch.no_grad()
     def predict(self, x: Tensor) -> tuple[Tensor, Tensor]:
         x = self._check_x(x).float()

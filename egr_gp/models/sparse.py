@@ -187,6 +187,21 @@ class SparseGPRewardModel(RewardModel):
             stds.append(prior_std * ratio.sqrt())
         return torch.cat(means, dim=1), torch.cat(stds, dim=1)
 
+    def posterior_block(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """Joint posterior ``(mean [b, A, q], covariance [b, A, q, q])`` at ``x [b, A, q, D]``,
+        differentiable in ``x``: ``s2 (C_qq - c^T (Cmm^-1 - Q^-1) c)``."""
+        x = x.to(torch.float64)
+        delta, w = self._factors()
+        s2 = outputscale(self.gp) * self.y_scale**2  # [A]
+        c = self.gp.covar_module.base_kernel(self.inducing, x).to_dense()  # [b, A, M, q]
+        c_qq = self.gp.covar_module.base_kernel(x, x).to_dense()  # [b, A, q, q]
+        mean = (w.unsqueeze(-2) @ c).squeeze(-2)
+        cov = c_qq - c.transpose(-1, -2) @ delta @ c
+        return mean, cov * s2[:, None, None]
+
+    def noise_variance(self) -> Tensor:
+        return self.memory.noise_variance()
+
     def state_dict(self) -> dict:
         return {
             "memory": self.memory.state_dict(),

@@ -193,9 +193,8 @@ def main(argv: list[str] | None = None) -> int:
     timing_path = root / "timings.json"
     timings = json.loads(timing_path.read_text()) if timing_path.exists() else {}
     totals = {name: sweep_size(profile["sweeps"][name]) for name in names}
-    overall = _bar(
-        sum(totals.values()), "all sweeps", 0, sum(finished_runs(root / n) for n in names)
-    )
+    already = sum(finished_runs(root / n) for n in names)
+    overall = _bar(sum(totals.values()), "all sweeps", 0, already, disable=args.dry_run)
     for name in names:
         cmd = sweep_command(root, name, profile["sweeps"][name], n_jobs, args.launcher)
         print(f"[egr-reproduce] {name}: {' '.join(cmd[3:])}", flush=True)

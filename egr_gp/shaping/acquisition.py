@@ -1,15 +1,26 @@
-"""UCB-style optimism on BoTorch's posterior and acquisition API.
+"""UCB-style optimism on BoTorch's model and acquisition API.
 
-:class:`RewardModelAdapter` exposes any :class:`~egr_gp.models.base.RewardModel` (batched over A
-agents) as a single-output BoTorch ``Model``; :class:`OptimisticUCB` is an
-``AnalyticAcquisitionFunction`` returning ``mean + alpha * transform(std)``, where the transform
-is the paper's clip to ``[lo, hi]`` (default ``[0.4, 1.2]``) or its alternative, normalisation:
-``lo + (hi - lo) * std / prior_std``. BoTorch's own ``UpperConfidenceBound`` is
-``mean + sqrt(beta) * std`` (so the paper's alpha is ``sqrt(beta)``), has no clipping, and on a
-batched model wants one-point query batches; this class evaluates all ``[A, m]`` queries in one
-posterior call.
+* :class:`RewardModelAdapter` is any :class:`~egr_gp.models.base.RewardModel` (A agents) as a
+  BoTorch ``Model`` with ``batch_shape = [A]``, following the convention of a batched
+  ``SingleTaskGP``: ``posterior(X)`` takes ``X`` of shape ``[..., A, q, D]`` (a plain ``[q, D]``
+  is broadcast to every agent; any other agent dimension is refused) and returns a
+  ``GPyTorchPosterior`` over ``[..., A, q]`` with each agent's full ``q x q`` covariance,
+  differentiable in ``X``; ``observation_noise`` adds the model's noise (or the given one),
+  ``posterior_transform`` is applied. With ``agent=i`` it is agent ``i``'s model alone
+  (``batch_shape = []``, ``X`` of shape ``[..., q, D]``).
+* :class:`OptimisticUCB` is an ``AnalyticAcquisitionFunction``: ``mean + alpha * transform(std)``,
+  the transform being the paper's clip to ``[lo, hi]`` (default ``[0.4, 1.2]``) or its
+  alternative, ``lo + (hi - lo) * std / prior_std``. BoTorch's ``UpperConfidenceBound`` is
+  ``mean + sqrt(beta) * std``: the paper's alpha is ``sqrt(beta)``, and the two agree without
+  clipping (tested).
+* :func:`agent_acquisition` is one agent's optimistic UCB, ready for
+  ``botorch.optim.optimize_acqf`` over the feature box ``[0, 1]^D``.
 
-Shapes: A agents, m queries, D features.
+Training evaluates tens of thousands of counterfactual queries per iteration; it reads the
+model's fast ``predict`` (the same mean and std as the posterior at ``q = 1``, without gradients)
+and applies the same transform, :meth:`OptimisticUCB.optimistic`.
+
+Shapes: A agents, q points per query batch, D features.
 """
 
 from __future__ import annotations
@@ -20,20 +31,39 @@ from botorch.models.model import Model
 from botorch.posteriors.gpytorch import GPyTorchPosterior
 from botorch.utils.transforms import t_batch_mode_transform
 from gpytorch.distributions import MultivariateNormal
-from linear_operator.operators import DiagLinearOperator
 from torch import Tensor
 
 STD_TRANSFORMS = ("clip", "normalize")
 
-__all__ = ["STD_TRANSFORMS", "OptimisticUCB", "RewardModelAdapter", "transform_std"]
+__all__ = [
+    "STD_TRANSFORMS",
+    "OptimisticUCB",
+    "RewardModelAdapter",
+    "agent_acquisition",
+    "optimistic_value",
+    "transform_std",
+]
+
+# added to the posterior covariance's diagonal, relative to each agent's prior variance, so that
+# MultivariateNormal accepts a model with no uncertainty (the neural baseline) or a point at the
+# data (invisible in the std: 1e-5 of the prior std)
+_JITTER = 1e-10
 
 
 class RewardModelAdapter(Model):
-    """A reward model seen as a BoTorch model: ``posterior(X [A, m, q, D])``."""
+    """A reward model as a BoTorch ``Model`` (see the module docstring).
 
-    def __init__(self, reward_model) -> None:
+    Args:
+        reward_model: the A agents' model.
+        agent: None for all agents (``batch_shape = [A]``), or one agent's index.
+    """
+
+    def __init__(self, reward_model, agent: int | None = None) -> None:
         super().__init__()
-        self.reward_model = reward_model
+        a = reward_model.n_agents
+        if agent is not None and not 0 <= agent < a:
+            raise ValueError(f"agent must be in [0, {a}), got {agent!r}")
+        self.reward_model, self.agent = reward_model, agent
 
     @property
     def num_outputs(self) -> int:
@@ -41,21 +71,55 @@ class RewardModelAdapter(Model):
 
     @property
     def batch_shape(self) -> torch.Size:
-        return torch.Size([self.reward_model.n_agents])
+        return (
+            torch.Size([]) if self.agent is not None else torch.Size([self.reward_model.n_agents])
+        )
 
     def posterior(
         self,
         X: Tensor,
-        output_indices=None,
-        observation_noise=False,
+        output_indices: list[int] | None = None,
+        observation_noise: bool | Tensor = False,
         posterior_transform=None,
-        **kw,
-    ):
-        a, d = self.reward_model.n_agents, self.reward_model.dim
-        mean, std = self.reward_model.predict(X.reshape(a, -1, d))
-        shape = X.shape[:-1]
-        var = std.square().reshape(shape).clamp_min(1e-18)
-        return GPyTorchPosterior(MultivariateNormal(mean.reshape(shape), DiagLinearOperator(var)))
+        **kwargs,
+    ) -> GPyTorchPosterior:
+        """``X [..., A, q, D]`` (or ``[..., q, D]`` for one agent) -> a posterior over
+        ``[..., A, q]`` (or ``[..., q]``)."""
+        if output_indices not in (None, [0]):
+            raise ValueError(f"the reward models have one output; output_indices {output_indices}")
+        if kwargs:
+            raise ValueError(f"unsupported posterior arguments {sorted(kwargs)}")
+        model = self.reward_model
+        a, d = model.n_agents, model.dim
+        if X.ndim < 2 or X.shape[-1] != d:
+            raise ValueError(f"X must have shape [..., q, D] with D = {d}, got {tuple(X.shape)}")
+        if self.agent is not None:
+            X = X.unsqueeze(-3).expand(*X.shape[:-2], a, *X.shape[-2:])
+        elif X.ndim == 2:
+            X = X.expand(a, *X.shape)
+        elif X.shape[-3] != a:
+            raise ValueError(
+                f"X must have shape [..., A, q, D] with A = {a} agents (BoTorch's batched-model "
+                f"convention), got {tuple(X.shape)}"
+            )
+        batch, q = X.shape[:-3], X.shape[-2]
+        mean, cov = model.posterior_block(X.reshape(-1, a, q, d))  # [b, A, q], [b, A, q, q]
+        eye = torch.eye(q, dtype=cov.dtype, device=cov.device)
+        # a sparse posterior is PSD only up to rounding: symmetric, no negative variance, and a
+        # jitter relative to the prior variance keep MultivariateNormal's Cholesky working
+        cov = 0.5 * (cov + cov.transpose(-1, -2))
+        var = cov.diagonal(dim1=-2, dim2=-1)
+        cov = cov - torch.diag_embed(var - var.clamp_min(0.0))
+        if observation_noise is True:
+            cov = cov + model.noise_variance()[:, None, None] * eye
+        elif isinstance(observation_noise, Tensor):
+            cov = cov + observation_noise.reshape(-1, a, q).to(cov).unsqueeze(-1) * eye
+        cov = cov + (_JITTER * (model.prior_std().square() + 1e-30))[:, None, None] * eye
+        mean, cov = mean.reshape(*batch, a, q), cov.reshape(*batch, a, q, q)
+        if self.agent is not None:
+            mean, cov = mean[..., self.agent, :], cov[..., self.agent, :, :]
+        posterior = GPyTorchPosterior(MultivariateNormal(mean, cov))
+        return posterior_transform(posterior) if posterior_transform is not None else posterior
 
 
 def transform_std(
@@ -71,16 +135,34 @@ def transform_std(
     raise ValueError(f"std_transform must be one of {STD_TRANSFORMS}, got {kind!r}")
 
 
+def optimistic_value(
+    mean: Tensor,
+    std: Tensor,
+    alpha: float,
+    std_transform: str = "clip",
+    std_range: tuple[float, float] = (0.4, 1.2),
+    prior_std: Tensor | float | None = None,
+    std_unit: float = 1.0,
+) -> Tensor:
+    """``mean + alpha * u * transform(std / u)`` elementwise (see :class:`OptimisticUCB`)."""
+    prior = None if prior_std is None else prior_std / std_unit
+    return mean + alpha * std_unit * transform_std(std / std_unit, std_transform, *std_range, prior)
+
+
 class OptimisticUCB(AnalyticAcquisitionFunction):
-    """``mean + alpha * transform(std)`` for every agent and query.
+    """``mean + alpha * transform(std)`` (eqs. 12-13's optimistic value).
 
     Args:
         model: a BoTorch model, typically :class:`RewardModelAdapter`.
         alpha: optimism (>= 0; 0 is the plain posterior mean).
         std_transform: ``clip`` or ``normalize``; std_range: ``(lo, hi)``.
-        prior_std: ``[A, 1]`` prior std, for ``normalize``.
+        prior_std: the prior std (``[A, 1]`` for the agent-batched adapter, a number or
+            ``[1]`` for one agent), for ``normalize``.
         std_unit: the std is transformed in these units (``transform(std / u) * u``); 1 keeps the
             paper's absolute clip range.
+
+    ``forward(X [b, 1, D])`` -> ``[b]`` for one agent's model; for the agent-batched adapter
+    ``X [b, A, 1, D]`` -> ``[b, A]``.
     """
 
     def __init__(
@@ -89,34 +171,65 @@ class OptimisticUCB(AnalyticAcquisitionFunction):
         alpha: float,
         std_transform: str = "clip",
         std_range: tuple[float, float] = (0.4, 1.2),
-        prior_std: Tensor | None = None,
+        prior_std: Tensor | float | None = None,
         std_unit: float = 1.0,
     ) -> None:
         super().__init__(model=model)
         if not alpha >= 0:
             raise ValueError(f"alpha must be >= 0, got {alpha!r}")
-        self.alpha, self.std_transform, self.std_range = (
-            float(alpha),
-            std_transform,
-            tuple(std_range),
-        )
+        self.alpha, self.std_transform = float(alpha), std_transform
+        self.std_range = tuple(std_range)
         self.prior_std = prior_std
         self.std_unit = float(std_unit)
         transform_std(torch.zeros(1), std_transform, *self.std_range, 1.0)  # validates the kind
 
-    def mean_and_std(self, X: Tensor) -> tuple[Tensor, Tensor]:
-        """Posterior mean and std ``[A, m]`` at ``X [A, m, 1, D]``."""
-        mean, sigma = self._mean_and_sigma(X, min_var=0.0)
-        return mean.squeeze(-1), sigma.squeeze(-1)
-
     def optimistic(self, mean: Tensor, std: Tensor) -> Tensor:
-        u = self.std_unit
-        prior = None if self.prior_std is None else self.prior_std / u
-        return mean + self.alpha * u * transform_std(
-            std / u, self.std_transform, *self.std_range, prior
+        """The optimistic value from a posterior mean and std of the same shape."""
+        return optimistic_value(
+            mean,
+            std,
+            self.alpha,
+            self.std_transform,
+            self.std_range,
+            self.prior_std,
+            self.std_unit,
         )
 
-    @t_batch_mode_transform(expected_q=1)
+    @t_batch_mode_transform(expected_q=1, assert_output_shape=False)
     def forward(self, X: Tensor) -> Tensor:
-        """``X [A, m, 1, D]`` -> ``[A, m]`` optimistic values."""
-        return self.optimistic(*self.mean_and_std(X))
+        posterior = self.model.posterior(X)
+        mean = posterior.mean.squeeze(-1).squeeze(-1)  # [b] or [b, A]
+        std = posterior.variance.clamp_min(0.0).sqrt().squeeze(-1).squeeze(-1)
+        return self.optimistic(mean, std)
+
+
+def agent_acquisition(
+    model,
+    agent: int,
+    *,
+    alpha: float = 1.0,
+    std_range: tuple[float, float] = (0.4, 1.2),
+    std_transform: str = "clip",
+    std_unit: float = 1.0,
+) -> OptimisticUCB:
+    """Agent ``agent``'s optimistic UCB over its feature space, a BoTorch acquisition function.
+
+    Args:
+        model: a :class:`~egr_gp.models.base.RewardModel`.
+        agent: which agent.
+        alpha, std_range, std_transform, std_unit: as in :class:`OptimisticUCB` (the ``reward``
+            settings of a run).
+
+    Returns:
+        An :class:`OptimisticUCB` on ``X [b, 1, D]``, to maximise with
+        ``optimize_acqf(acq, bounds=torch.stack([zeros(D), ones(D)]), q=1, ...)``: where the
+        agent's optimism peaks.
+    """
+    return OptimisticUCB(
+        RewardModelAdapter(model, agent),
+        alpha,
+        std_transform,
+        std_range,
+        model.prior_std()[agent],
+        std_unit=std_unit,
+    )

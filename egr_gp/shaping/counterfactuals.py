@@ -29,7 +29,7 @@ from torch import Tensor
 from egr_gp.domain import scoring
 from egr_gp.domain.layouts import Layout
 from egr_gp.models.base import RewardModel
-from egr_gp.shaping.acquisition import OptimisticUCB, RewardModelAdapter
+from egr_gp.shaping.acquisition import optimistic_value
 from egr_gp.shaping.features import FeatureConfig, counterfactual_features
 from egr_gp.shaping.stepping_stones import ShapingConfig
 
@@ -274,26 +274,27 @@ def model_estimates(
     _, x_minus, x_plus = counterfactual_features(
         features, positions, obs, k, world=world, min_dist=min_dist
     )
-    # agent-first query batch: [A, B (1 + K), 1, D]
+    # agent-first queries [A, B (1 + K), D]: the fast path (no gradients, chunked), whose mean
+    # and std are those of the BoTorch posterior at q = 1 (tested)
     queries = (
-        torch.cat([x_minus.unsqueeze(2), x_plus], dim=2)
-        .transpose(0, 1)
-        .reshape(a, b * (k + 1), 1, -1)
+        torch.cat([x_minus.unsqueeze(2), x_plus], dim=2).transpose(0, 1).reshape(a, b * (k + 1), -1)
     )
-    acq = OptimisticUCB(
-        RewardModelAdapter(model),
-        shaping.alpha,
-        shaping.std_transform,
-        tuple(shaping.std_range),
-        model.prior_std()[:, None],
-        std_unit=model.reward_scale if shaping.std_units == "reward_scale" else 1.0,
-    )
-    mean, std = acq.mean_and_std(queries.to(torch.float64))
+    with torch.no_grad():
+        mean, std = model.predict(queries.to(torch.float64))
     mean = mean.reshape(a, b, k + 1).transpose(0, 1)
     std = std.reshape(a, b, k + 1).transpose(0, 1)
     if not model.has_uncertainty:
         return mean[..., 0], mean[..., 1:], None
-    return mean[..., 0], acq.optimistic(mean[..., 1:], std[..., 1:]), std[..., 1:]
+    optimistic = optimistic_value(
+        mean[..., 1:],
+        std[..., 1:],
+        shaping.alpha,
+        shaping.std_transform,
+        tuple(shaping.std_range),
+        model.prior_std()[None, :, None],
+        model.reward_scale if shaping.std_units == "reward_scale" else 1.0,
+    )
+    return mean[..., 0], optimistic, std[..., 1:]
 
 
 class OracleRewardModel:

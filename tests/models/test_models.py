@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from botorch.acquisition.analytic import UpperConfidenceBound
 
 from egr_gp.models import (
     ExactGPConfig,
@@ -16,7 +15,6 @@ from egr_gp.models import (
     SparseGPRewardModel,
 )
 from egr_gp.models.gp import noise, outputscale
-from egr_gp.shaping.acquisition import OptimisticUCB, RewardModelAdapter
 
 A, D = 3, 2
 
@@ -82,22 +80,6 @@ def test_std_shrinks_at_data_and_returns_to_prior_far_away():
     far = torch.full((A, 5, D), 8.0, dtype=torch.float64)
     _, std_far = model.predict(far)
     torch.testing.assert_close(std_far, prior.expand_as(std_far).double(), atol=1e-6, rtol=0)
-    acq = OptimisticUCB(RewardModelAdapter(model), alpha=2.0)
-    q = torch.rand(A, 30, 1, D, dtype=torch.float64)
-    mean, _ = model.predict(q.squeeze(-2))
-    assert (acq(q) >= mean).all()
-
-
-def test_optimistic_ucb_matches_botorch_ucb_without_clipping():
-    model = ExactGPRewardModel(A, D)
-    model.observe(*_data(30))
-    q = torch.rand(A, 8, 1, D, dtype=torch.float64)
-    ours = OptimisticUCB(RewardModelAdapter(model), alpha=1.5, std_range=(0.0, 1e9))(q)
-    theirs = UpperConfidenceBound(RewardModelAdapter(model), beta=1.5**2)(q)
-    torch.testing.assert_close(ours, theirs)
-    mean, std = model.predict(q.squeeze(-2))
-    clipped = OptimisticUCB(RewardModelAdapter(model), alpha=1.5)(q)
-    torch.testing.assert_close(clipped, mean + 1.5 * std.clamp(0.4, 1.2))
 
 
 @pytest.mark.parametrize("policy", ["window", "reservoir"])

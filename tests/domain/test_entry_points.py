@@ -1,4 +1,4 @@
-"""End-to-end smoke tests of the entry points: the demo and the benchmark script."""
+"""End-to-end smoke tests of the entry points: the demo and the benchmark scripts."""
 
 from __future__ import annotations
 
