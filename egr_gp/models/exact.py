@@ -257,7 +257,7 @@ class ExactGPRewardModel(RewardModel):
         }
 
     def load_state_dict(self, state: dict) -> None:
-        self.gp.load_state_dict(state["gp"])
+        self.gp.load_state_dict(state["gp"], keep_transforms=False)  # no transforms here
         self.x, self.y = state["x"].to(self.device), state["y"].to(self.device)
         self.y_scale, self.n_seen = float(state["y_scale"]), int(state["n_seen"])
         self._observe_calls = int(state["observe_calls"])
