@@ -4,17 +4,18 @@
   enter it.
 * :mod:`~egr_gp.shaping.acquisition`: UCB-style optimism on BoTorch's model API.
 * :mod:`~egr_gp.shaping.stepping_stones`: eqs. 11-13 and Algorithm 1.
-* :mod:`~egr_gp.shaping.counterfactuals`: the counterfactual sources (the functional form, a
-  learned model), the one seam every reward goes through.
+* :mod:`~egr_gp.shaping.counterfactuals`, :mod:`~egr_gp.shaping.model_counterfactuals`: the
+  counterfactual sources (the functional form, a learned model), the one seam every reward goes
+  through.
 * :mod:`~egr_gp.shaping.rules`: the table from reward kind to source and rule.
 """
 
-from egr_gp.shaping.counterfactuals import (
-    Counterfactuals,
+from egr_gp.shaping.counterfactuals import Counterfactuals, Rollout, TrueCounterfactuals
+from egr_gp.shaping.model_counterfactuals import (
     ModelCounterfactuals,
-    Rollout,
-    TrueCounterfactuals,
+    ModelEstimates,
     model_estimates,
+    model_posterior,
 )
 from egr_gp.shaping.rules import REWARD_KINDS, REWARD_RULES, RewardRule
 from egr_gp.shaping.stepping_stones import (
@@ -31,6 +32,7 @@ __all__ = [
     "STD_UNITS",
     "Counterfactuals",
     "ModelCounterfactuals",
+    "ModelEstimates",
     "RewardRule",
     "Rollout",
     "Shaped",
@@ -38,5 +40,6 @@ __all__ = [
     "TrueCounterfactuals",
     "algorithm1",
     "model_estimates",
+    "model_posterior",
     "validate_shaping_config",
 ]

@@ -7,10 +7,10 @@ rule (:mod:`egr_gp.shaping.rules`) then turns these into per-step rewards, whate
 * :class:`TrueCounterfactuals`: the functional form, from the joint state and the POIs (closed
   form, :mod:`egr_gp.domain.scoring`); per step or as increments of the running episode
   objective. This is what "D++ with the functional form" and D use.
-* :class:`ModelCounterfactuals`: a learned reward model's estimates at the counterfactual
-  features of each rover (:mod:`egr_gp.shaping.features`); for GPs ``G(z_{+n})`` is the
+* :class:`~egr_gp.shaping.model_counterfactuals.ModelCounterfactuals`: a learned reward
+  model's estimates at the counterfactual features of each rover; for GPs ``G(z_{+n})`` is the
   optimistic value ``mean + alpha * sigma'`` (eqs. 12-13). It also feeds the model
-  (:meth:`~ModelCounterfactuals.observe`, Algorithm 1's "update the posterior").
+  (Algorithm 1's "update the posterior").
 
 Both have ``observe(rollout) -> stats`` (a no-op for the true source) and
 ``__call__(rollout, minus=..., plus=...) -> Counterfactuals``.
@@ -29,9 +29,6 @@ from torch import Tensor
 from egr_gp.domain import scoring
 from egr_gp.domain.layouts import Layout
 from egr_gp.models.base import RewardModel
-from egr_gp.shaping.acquisition import optimistic_value
-from egr_gp.shaping.features import FeatureConfig, counterfactual_features
-from egr_gp.shaping.stepping_stones import ShapingConfig
 
 TIMINGS = ("instantaneous", "increment")
 
@@ -63,6 +60,8 @@ class Counterfactuals(NamedTuple):
         g_plus: ``[B, T, N, K]`` ``G(z_{+n})`` (optimistic for a GP), or None.
         std: ``[B, T, N, K]`` the posterior std at ``z_{+n}``, or None (no uncertainty).
         estimated: whether a learned model made them (then a NaN is possible and checked).
+        g_plus_mean: ``[B, T, N, K]`` the estimate of ``G(z_{+n})`` without optimism (the
+            posterior mean; ``g_plus`` itself for the functional form), or None.
     """
 
     g: Tensor
@@ -70,6 +69,7 @@ class Counterfactuals(NamedTuple):
     g_plus: Tensor | None
     std: Tensor | None
     estimated: bool = False
+    g_plus_mean: Tensor | None = None
 
 
 class CounterfactualSource(Protocol):
@@ -152,12 +152,9 @@ class TrueCounterfactuals:
         added = None if cf.added is None else cf.added.full().movedim(-3, -1)
         signal = _increments if increment else _instantaneous
         g = signal(cf.base, start)
-        return Counterfactuals(
-            g,
-            None if removed is None else signal(removed, start),
-            None if added is None else signal(added, start),
-            None,
-        )
+        g_plus = None if added is None else signal(added, start)
+        g_minus = None if removed is None else signal(removed, start)
+        return Counterfactuals(g, g_minus, g_plus, None, g_plus_mean=g_plus)
 
 
 def _instantaneous(per_poi: Tensor, start: int) -> Tensor:
@@ -178,123 +175,6 @@ def _increments(per_poi: Tensor, start: int) -> Tensor:
     )
     inc = best - prev
     return inc if start == 1 else inc.narrow(1, 1, inc.shape[1] - 1)
-
-
-class ModelCounterfactuals:
-    """A learned reward model's estimates of each rover's counterfactuals (eqs. 11-13).
-
-    Args:
-        model: the A = N agents' :class:`~egr_gp.models.base.RewardModel`.
-        shaping: optimism and std settings (:class:`~egr_gp.shaping.stepping_stones.ShapingConfig`).
-        features: the model's input (:class:`~egr_gp.shaping.features.FeatureConfig`).
-        max_partners: K.
-        world: ``(W, H)``; min_dist: the sensors' distance clamp.
-    """
-
-    def __init__(
-        self,
-        model: RewardModel,
-        shaping: ShapingConfig,
-        features: FeatureConfig,
-        *,
-        max_partners: int,
-        world: tuple[float, float],
-        min_dist: float = 1.0,
-    ) -> None:
-        self.model, self.shaping, self.features = model, shaping, features
-        self.max_partners, self.world, self.min_dist = max_partners, world, min_dist
-
-    def observe(self, rollout: Rollout) -> dict[str, float]:
-        """Every step's features with the broadcast G: Algorithm 1's "update the posterior",
-        once per batch of rollouts; the model refits on its own schedule. Returns the model's
-        stats as ``model_*`` metrics."""
-        b, steps = rollout.g.shape
-        n = rollout.positions.shape[-2]
-        x, _, _ = counterfactual_features(
-            self.features,
-            rollout.positions[:, 1:].reshape(b * steps, n, 2),
-            rollout.obs.reshape(b * steps, n, -1),
-            self.max_partners,
-            world=self.world,
-            min_dist=self.min_dist,
-        )
-        y = rollout.g.reshape(1, b * steps).expand(n, -1)
-        self.model.observe(x.transpose(0, 1).double(), y.double())
-        return {f"model_{k}": v for k, v in self.model.stats().items()}
-
-    def __call__(
-        self, rollout: Rollout, *, minus: bool = True, plus: bool = True
-    ) -> Counterfactuals:
-        b, steps = rollout.g.shape
-        n = rollout.positions.shape[-2]
-        g_minus, g_plus, std = model_estimates(
-            self.model,
-            self.shaping,
-            self.features,
-            rollout.positions[:, 1:].reshape(b * steps, n, 2),
-            rollout.obs.reshape(b * steps, n, -1),
-            world=self.world,
-            min_dist=self.min_dist,
-            max_partners=self.max_partners,
-        )
-        k = g_plus.shape[-1]
-        return Counterfactuals(
-            rollout.g.double(),
-            g_minus.reshape(b, steps, n),
-            g_plus.reshape(b, steps, n, k),
-            None if std is None else std.reshape(b, steps, n, k),
-            estimated=True,
-        )
-
-
-def model_estimates(
-    model: RewardModel,
-    shaping: ShapingConfig,
-    features: FeatureConfig,
-    positions: Tensor,
-    obs: Tensor | None,
-    *,
-    world: tuple[float, float],
-    min_dist: float = 1.0,
-    max_partners: int | None = None,
-) -> tuple[Tensor, Tensor, Tensor | None]:
-    """A learned model's counterfactual estimates of one joint state per world.
-
-    Args:
-        model: a :class:`~egr_gp.models.base.RewardModel` over ``features``.
-        positions: ``[B, A, 2]``; obs: ``[B, A, 8]``.
-        max_partners: K; None means ``shaping.max_partners`` or else A - 1.
-
-    Returns:
-        ``(g_minus [B, A], g_plus [B, A, K], sigma [B, A, K] or None)``: the posterior mean at
-        ``z_{-i}``, the optimistic value at ``z_{+n}``, and the raw std there.
-    """
-    b, a = positions.shape[:2]
-    k = max_partners or shaping.max_partners or max(a - 1, 1)
-    _, x_minus, x_plus = counterfactual_features(
-        features, positions, obs, k, world=world, min_dist=min_dist
-    )
-    # agent-first queries [A, B (1 + K), D]: the fast path (no gradients, chunked), whose mean
-    # and std are those of the BoTorch posterior at q = 1 (tested)
-    queries = (
-        torch.cat([x_minus.unsqueeze(2), x_plus], dim=2).transpose(0, 1).reshape(a, b * (k + 1), -1)
-    )
-    with torch.no_grad():
-        mean, std = model.predict(queries.to(torch.float64))
-    mean = mean.reshape(a, b, k + 1).transpose(0, 1)
-    std = std.reshape(a, b, k + 1).transpose(0, 1)
-    if not model.has_uncertainty:
-        return mean[..., 0], mean[..., 1:], None
-    optimistic = optimistic_value(
-        mean[..., 1:],
-        std[..., 1:],
-        shaping.alpha,
-        shaping.std_transform,
-        tuple(shaping.std_range),
-        model.prior_std()[None, :, None],
-        model.reward_scale if shaping.std_units == "reward_scale" else 1.0,
-    )
-    return mean[..., 0], optimistic, std[..., 1:]
 
 
 class OracleRewardModel:

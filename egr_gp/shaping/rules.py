@@ -24,27 +24,44 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from torch import Tensor
 
 from egr_gp.shaping.counterfactuals import TIMINGS, Counterfactuals
 from egr_gp.shaping.stepping_stones import algorithm1
 
-Shaper = Callable[[Counterfactuals, int, float], tuple[Tensor, dict[str, float]]]
+
+class Shaped(NamedTuple):
+    """What a rule returns.
+
+    Attributes:
+        reward: ``[B, T, N]`` float32 per-step rewards.
+        partners: ``[B, T, N]`` long, Algorithm 1's n (0: the difference reward was returned),
+            or None for rules without stepping stones.
+        stats: per-iteration metrics of the rule.
+    """
+
+    reward: Tensor
+    partners: Tensor | None
+    stats: dict[str, float]
 
 
-def broadcast_g(cf: Counterfactuals, n_rovers: int, threshold: float):
+Shaper = Callable[[Counterfactuals, int, float], Shaped]
+
+
+def broadcast_g(cf: Counterfactuals, n_rovers: int, threshold: float) -> Shaped:
     """Every rover gets the system reward: ``[B, T]`` -> ``[B, T, N]``."""
     b, steps = cf.g.shape
-    return cf.g.unsqueeze(-1).expand(b, steps, n_rovers), {}
+    return Shaped(cf.g.unsqueeze(-1).expand(b, steps, n_rovers), None, {})
 
 
-def difference(cf: Counterfactuals, n_rovers: int, threshold: float):
+def difference(cf: Counterfactuals, n_rovers: int, threshold: float) -> Shaped:
     """``D_i = G(z) - G(z_{-i})`` per step (eq. 1; eq. 11 when ``G(z_{-i})`` is estimated)."""
-    return (cf.g.unsqueeze(-1) - cf.g_minus).float(), {}
+    return Shaped((cf.g.unsqueeze(-1) - cf.g_minus).float(), None, {})
 
 
-def stepping_stones(cf: Counterfactuals, n_rovers: int, threshold: float):
+def stepping_stones(cf: Counterfactuals, n_rovers: int, threshold: float) -> Shaped:
     """Algorithm 1 on every rover-step; stats: the mean n chosen, and the mean std at z_{+n}."""
     b, steps, n, k = cf.g_plus.shape
     out = algorithm1(
@@ -58,7 +75,7 @@ def stepping_stones(cf: Counterfactuals, n_rovers: int, threshold: float):
     stats = {"partners_mean": float(out.partners.float().mean())}
     if cf.std is not None:
         stats["posterior_std_mean"] = float(cf.std.mean())
-    return out.reward.reshape(b, steps, n).float(), stats
+    return Shaped(out.reward.reshape(b, steps, n).float(), out.partners.reshape(b, steps, n), stats)
 
 
 @dataclass(frozen=True)
@@ -68,7 +85,7 @@ class RewardRule:
     Attributes:
         source: ``true`` (the functional form) or ``model`` (a learned reward model).
         minus, plus: whether the rule needs ``G(z_{-i})`` and ``G(z_{+n})``.
-        shape: ``(counterfactuals, n_rovers, threshold) -> (rewards [B, T, N], stats)``.
+        shape: ``(counterfactuals, n_rovers, threshold) ->`` :class:`Shaped`.
         model: for model sources, ``neural`` (``reward.neural``) or ``gp`` (the ``model``
             group: exact or sparse).
         timings: the ``reward.timing`` values it supports.

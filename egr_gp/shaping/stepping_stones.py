@@ -42,6 +42,12 @@ class ShapingConfig:
             ``reward_scale`` (the range is in units of the model's reward scale, the RMS of the
             rewards it holds, so that the floor ``alpha * lo`` stays proportionate when rewards
             are small).
+        estimated_g: learned models only: take ``G(z)`` from the model too, eq. 4's
+            ``G_hat(z) - G_hat(z_{-i})`` and ``(G_hat'(z_{+n}) - G_hat(z)) / n``, instead of the
+            broadcast ``G(z)`` of eqs. 11-12.
+        stones_near_pois: learned models only: stepping stones only where the rover's largest
+            POI-quadrant sensor density (sum of V / d in a quadrant) is at least this (sec. 4.2,
+            "near POIs"); 0 everywhere.
     """
 
     alpha: float = 1.0
@@ -50,6 +56,8 @@ class ShapingConfig:
     threshold: float = 0.0
     max_partners: int | None = None
     std_units: str = "absolute"
+    estimated_g: bool = False
+    stones_near_pois: float = 0.0
 
 
 def validate_shaping_config(cfg: ShapingConfig) -> None:
@@ -72,6 +80,8 @@ def validate_shaping_config(cfg: ShapingConfig) -> None:
         raise ValueError(f"reward.std_units must be one of {STD_UNITS}, got {cfg.std_units!r}")
     if not cfg.threshold >= 0:
         raise ValueError(f"reward.threshold must be >= 0, got {cfg.threshold!r}")
+    if not cfg.stones_near_pois >= 0:
+        raise ValueError(f"reward.stones_near_pois must be >= 0, got {cfg.stones_near_pois!r}")
     if cfg.max_partners is not None and cfg.max_partners < 1:
         raise ValueError(f"reward.max_partners must be >= 1 or null, got {cfg.max_partners!r}")
 

@@ -105,6 +105,9 @@ class TrainerConfig:
         map_resolution: grid points per axis of those maps.
         device: where the worlds, policies and reward models live: ``cpu`` (default), ``cuda``,
             ``cuda:1``, ...; a device this machine lacks stops the run before training.
+        diagnostics: every iteration, compare the run's counterfactual estimates, shaped
+            rewards and policy gradient with the functional form's on the same rollouts (the
+            ``diag_*`` metrics, :mod:`egr_gp.training.diagnostics`).
     """
 
     iterations: int = 200
@@ -123,6 +126,7 @@ class TrainerConfig:
     posterior_maps: list[float] = field(default_factory=lambda: [0.0, 0.1, 0.5, 1.0])
     map_resolution: int = 31
     device: str = "cpu"
+    diagnostics: bool = False
 
     def map_iterations(self) -> list[int]:
         """The 1-based iterations after which posterior maps are saved."""

@@ -5,7 +5,7 @@ Columns, in the order a row has them: ``iteration``; the batch's episode objecti
 the mean shaped reward and mean ``G(z_t)``; the policy loss and std; POIs observed per episode;
 where POI values differ, the objective earned from the POIs of each value; the shaping stats
 (Algorithm 1's mean n, the mean posterior std at ``z_{+n}``); the reward model's stats
-(``model_*``); the wall time.
+(``model_*``); with ``trainer.diagnostics``, the ``diag_*`` columns; the wall time.
 """
 
 from __future__ import annotations
@@ -24,6 +24,24 @@ PARTNERS = "partners_mean"
 POSTERIOR_STD = "posterior_std_mean"
 MODEL_PREFIX = "model_"
 WALL_TIME = "wall_time"
+
+# counterfactual-fidelity diagnostics (trainer.diagnostics; egr_gp.training.diagnostics)
+DIAG_GMINUS_RMSE = "diag_gminus_rmse"
+DIAG_GMINUS_RMSE_TRIVIAL = "diag_gminus_rmse_trivial"
+DIAG_GPLUS_RMSE = "diag_gplus_rmse"
+DIAG_STONE_AUC = "diag_stone_auc"
+DIAG_PARTNERS_AGREE = "diag_partners_agree"
+DIAG_REWARD_SPEARMAN = "diag_reward_spearman"
+DIAG_GRAD_COSINE = "diag_grad_cosine"
+DIAG_COLUMNS = (
+    DIAG_GMINUS_RMSE,
+    DIAG_GMINUS_RMSE_TRIVIAL,
+    DIAG_GPLUS_RMSE,
+    DIAG_STONE_AUC,
+    DIAG_PARTNERS_AGREE,
+    DIAG_REWARD_SPEARMAN,
+    DIAG_GRAD_COSINE,
+)
 
 # the objective earned from the POIs worth v: objective_value5, objective_value15 on the rings
 _VALUE_PREFIX = "objective_value"

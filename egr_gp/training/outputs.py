@@ -7,6 +7,7 @@ Shapes: T steps, N rovers, P POIs, A agents, R grid points per axis.
 from __future__ import annotations
 
 import csv
+import math
 from pathlib import Path
 from typing import Any
 
@@ -31,14 +32,16 @@ class MetricsLog:
         self.writer = SummaryWriter(str(out_dir / "tb"), purge_step=start or None)
 
     def append(self, row: dict[str, float]) -> None:
+        """One row: to the CSV (a metric without a value, NaN, is left blank) and to
+        TensorBoard (blank metrics skipped)."""
         new = not self.path.exists() or row[M.ITERATION] == 0
         with open(self.path, "w" if new else "a", newline="") as f:
             w = csv.DictWriter(f, fieldnames=list(row))
             if new:
                 w.writeheader()
-            w.writerow(row)
+            w.writerow({k: _blank_nan(v) for k, v in row.items()})
         for key, value in row.items():
-            if key != M.ITERATION:
+            if key != M.ITERATION and not (isinstance(value, float) and math.isnan(value)):
                 self.writer.add_scalar(f"charts/{key}", value, row[M.ITERATION])
 
     def add_hparams(self, config: dict[str, Any], rows: list[dict[str, float]]) -> None:
@@ -70,6 +73,10 @@ def hparam_values(config: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def _blank_nan(value):
+    return "" if isinstance(value, float) and math.isnan(value) else value
+
+
 def rewrite_metrics(out_dir: Path, rows: list[dict[str, float]]) -> None:
     """Replace ``metrics.csv`` by ``rows`` (a resumed run drops rows written after its
     checkpoint)."""
@@ -77,7 +84,7 @@ def rewrite_metrics(out_dir: Path, rows: list[dict[str, float]]) -> None:
         if rows:
             w = csv.DictWriter(f, fieldnames=list(rows[0]))
             w.writeheader()
-            w.writerows(rows)
+            w.writerows({k: _blank_nan(v) for k, v in r.items()} for r in rows)
 
 
 def save_evaluation(

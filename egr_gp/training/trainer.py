@@ -41,6 +41,7 @@ from egr_gp.shaping.features import feature_dim
 from egr_gp.training import checkpoint
 from egr_gp.training import metrics as M
 from egr_gp.training.config import Config, validate_device
+from egr_gp.training.diagnostics import counterfactual_diagnostics, per_rover_cosine
 from egr_gp.training.outputs import (
     MetricsLog,
     append_posterior_maps,
@@ -121,6 +122,11 @@ class Trainer:
         self.source = self._make_source()
         self.model = self.source.model
         self._map_at = set(t.map_iterations()) if self.rule.uses_gp else set()
+        # the diagnostics' functional form (same timing as the rule, so that dpp is a self-check)
+        self._diag_source = TrueCounterfactuals.for_env(
+            cfg.env, max_partners=self.k, timing=cfg.reward.timing
+        )
+        self._diag_reuses_cf = self.rule.source == "true" and self.rule.minus and self.rule.plus
         self._cuda = self.device.type == "cuda"
         self.iteration_index = 0
         self.rows: list[dict[str, float]] = []
@@ -210,19 +216,29 @@ class Trainer:
         batch = self.rollout()
         model_stats = self.source.observe(batch.rollout)
         cf = self.source(batch.rollout, minus=self.rule.minus, plus=self.rule.plus)
-        shaped, shaping_stats = self.rule.shape(cf, self.n, self.cfg.reward.threshold)
-        loss = self.policy_gradient(batch, shaped)
+        shaped = self.rule.shape(cf, self.n, self.cfg.reward.threshold)
+        diag, reference = {}, None
+        if self.cfg.trainer.diagnostics:  # the functional form's view of the same rollouts
+            true = cf if self._diag_reuses_cf else self._diag_source(batch.rollout)
+            reference = REWARD_RULES["dpp"].shape(true, self.n, 0.0)
+            diag = counterfactual_diagnostics(cf, shaped, true, reference)
+        loss, cosine = self.policy_gradient(
+            batch, shaped.reward, None if reference is None else reference.reward
+        )
+        if reference is not None:
+            diag[M.DIAG_GRAD_COSINE] = cosine
         objective = batch.objective
         return {
             M.OBJECTIVE: float(objective.mean()),
             M.OBJECTIVE_STD: float(objective.std()) if objective.numel() > 1 else 0.0,
-            M.SHAPED_REWARD: float(shaped.mean()),
+            M.SHAPED_REWARD: float(shaped.reward.mean()),
             M.G_MEAN: float(batch.rollout.g.mean()),
             M.LOSS: float(loss),
             M.POLICY_STD: float(self.policy.log_std.detach().exp().mean()),
             **self._poi_stats(batch.poi_best),
-            **shaping_stats,
+            **shaped.stats,
             **model_stats,
+            **diag,
         }
 
     def _poi_stats(self, poi_best: Tensor) -> dict[str, float]:
@@ -262,22 +278,39 @@ class Trainer:
             entropy,
         )
 
-    def policy_gradient(self, batch: Batch, shaped: Tensor) -> Tensor:
-        """REINFORCE step on ``shaped`` ``[B, T, N]``; returns the loss."""
+    def advantages(self, rewards: Tensor) -> Tensor:
+        """Discounted per-rover returns of ``rewards [B, T, N]`` minus the per-step, per-rover
+        mean over the batch, optionally normalised."""
         t = self.cfg.trainer
-        returns = torch.zeros_like(shaped)
-        running = torch.zeros_like(shaped[:, 0])
-        for step in range(shaped.shape[1] - 1, -1, -1):  # a loop over time, not over rovers
-            running = shaped[:, step] + t.gamma * running
+        returns = torch.zeros_like(rewards)
+        running = torch.zeros_like(rewards[:, 0])
+        for step in range(rewards.shape[1] - 1, -1, -1):  # a loop over time, not over rovers
+            running = rewards[:, step] + t.gamma * running
             returns[:, step] = running
         advantages = returns - returns.mean(0, keepdim=True)
         if t.normalize_advantages:
             advantages = advantages / (advantages.std() + 1e-8)
-        loss = -(batch.log_prob * advantages).mean() - t.entropy_coef * batch.entropy.mean()
+        return advantages
+
+    def policy_gradient(
+        self, batch: Batch, shaped: Tensor, reference: Tensor | None = None
+    ) -> tuple[Tensor, float]:
+        """REINFORCE step on ``shaped`` ``[B, T, N]``. Returns the loss and, given
+        ``reference`` rewards (the functional form's D++), the mean per-rover cosine between the
+        two policy gradients (nan otherwise)."""
+        pg_loss = -(batch.log_prob * self.advantages(shaped)).mean()
+        loss = pg_loss - self.cfg.trainer.entropy_coef * batch.entropy.mean()
+        cosine = float("nan")
+        if reference is not None:
+            params = list(self.policy.parameters())
+            ref_loss = -(batch.log_prob * self.advantages(reference)).mean()
+            g_ref = torch.autograd.grad(ref_loss, params, retain_graph=True)
+            g_pg = torch.autograd.grad(pg_loss, params, retain_graph=True)
+            cosine = per_rover_cosine(list(g_pg), list(g_ref))
         self.optimizer.zero_grad()
         loss.backward()
         self.optimizer.step()
-        return loss.detach()
+        return loss.detach(), cosine
 
     # -- outputs -------------------------------------------------------------------------------
 

@@ -99,7 +99,7 @@ def test_increment_timing_matches_the_episode_objective(tmp_path):
     trainer = Trainer(config, tmp_path)
     batch = trainer.rollout()
     cf = trainer.source(batch.rollout, minus=False, plus=False)
-    shaped, _ = trainer.rule.shape(cf, trainer.n, 0.0)
+    shaped = trainer.rule.shape(cf, trainer.n, 0.0).reward
     torch.testing.assert_close(shaped[..., 0].sum(1), batch.objective, atol=1e-5, rtol=1e-5)
 
 
