@@ -278,3 +278,78 @@ def fit_exact_mll(
         return False
     gp.eval()
     return True
+
+
+class CollapsedSGPR(gpytorch.models.ExactGP, BatchedMultiOutputGPyTorchModel):
+    """Titsias' collapsed variational bound as GPyTorch states it: an ``ExactGP`` whose kernel is
+    an ``InducingPointKernel`` over the given kernel, so that ``ExactMarginalLogLikelihood`` is
+    the SGPR bound (the trace term is the kernel's added loss). It shares ``covar_module`` and
+    ``likelihood`` with the sparse reward model's GP, so fitting it fits them in place.
+
+    Args:
+        x: ``[A, S, D]``; y: ``[A, S]``; gp: the :class:`BatchedExactGP` holding the kernel and
+            likelihood; inducing: ``[A, M, D]`` initial inducing inputs (learned).
+    """
+
+    def __init__(self, x: Tensor, y: Tensor, gp: BatchedExactGP, inducing: Tensor) -> None:
+        super().__init__(x, y, gp.likelihood)
+        batch = gp.covar_module.batch_shape
+        self.mean_module = gpytorch.means.ZeroMean(batch_shape=batch)
+        self.covar_module = gpytorch.kernels.InducingPointKernel(
+            gp.covar_module, inducing_points=inducing.clone(), likelihood=gp.likelihood
+        )
+        self._num_outputs = 1
+        self._input_batch_shape = self._aug_batch_shape = batch
+
+    def forward(self, x: Tensor) -> gpytorch.distributions.MultivariateNormal:
+        return gpytorch.distributions.MultivariateNormal(self.mean_module(x), self.covar_module(x))
+
+
+def fit_sgpr(
+    gp: BatchedExactGP,
+    inducing: Tensor,
+    x: Tensor,
+    y: Tensor,
+    *,
+    steps: int,
+    lr: float = 0.05,
+    optimizer: str = "lbfgs",
+    learn_inducing: bool = True,
+) -> tuple[bool, Tensor]:
+    """Fit the kernel, the noise and (with ``learn_inducing``) the inducing inputs of each agent
+    to Titsias' collapsed bound (:class:`CollapsedSGPR`), through BoTorch's ``fit_gpytorch_mll``,
+    independently per agent. The bound knows the inducing points, so it does not choose what they
+    cannot represent (lengthscales far below their spacing), which the exact marginal likelihood
+    of a reservoir did.
+
+    Returns:
+        ``(succeeded, inducing [A, M, D])``: the fitted inducing inputs (the given ones when the
+        fit failed or they are not learned).
+    """
+    model = CollapsedSGPR(x, y, gp, inducing)
+    model.covar_module.inducing_points.requires_grad_(learn_inducing)
+    mll = ExactMarginalLogLikelihood(gp.likelihood, model)
+    if optimizer == "adam":
+        kwargs = {
+            "optimizer": fit_gpytorch_mll_torch,
+            "optimizer_kwargs": {
+                "step_limit": steps,
+                "optimizer": partial(torch.optim.Adam, lr=lr),
+            },
+        }
+    else:
+        kwargs = {"optimizer_kwargs": {"options": {"maxiter": steps}}}
+    # BoTorch turns GPyTorch's fast computations off on import, which makes the bound build the
+    # dense S x S matrix; the low-rank (Woodbury) path is exact here and O(S M^2)
+    fast = gpytorch.settings.fast_computations(
+        covar_root_decomposition=False, log_prob=True, solves=True
+    )
+    try:
+        with fast, warnings.catch_warnings():
+            warnings.simplefilter("ignore", OptimizationWarning)
+            fit_gpytorch_mll(mll, **kwargs)
+    except ModelFittingError:
+        gp.eval()
+        return False, inducing
+    gp.eval()
+    return True, model.covar_module.inducing_points.detach().clone()

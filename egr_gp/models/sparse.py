@@ -1,24 +1,32 @@
-"""Sparse GP reward model: fixed inducing points and running sufficient statistics.
+"""Sparse GP reward model: inducing points, running sufficient statistics, and refits to the
+collapsed SGPR bound.
 
-For inducing inputs ``Z`` (M points, a scrambled Sobol set in the feature cube [0, 1]^D, the same
-for every agent and frozen) the DTC/VFE posterior needs only ``S = sum_x c(x) c(x)^T`` and
+For inducing inputs ``Z`` (M points per agent; a scrambled Sobol set in the feature cube
+[0, 1]^D at first) the DTC/VFE posterior needs only ``S = sum_x c(x) c(x)^T`` and
 ``r = sum_x c(x) y`` over all observations, with ``c(x) = k(Z, x) / outputscale``. So ``observe``
 costs ``O(M^2)`` per point and the memory is ``O(M^2)`` whatever was seen; each prediction costs
 two ``M x M`` Cholesky factors (cached between observations) and ``O(M^2)`` per query. With the
 inducing points at the data, the posterior is the exact GP's (tested).
 
-Hyperparameters are refit (``fit()``, or on the ``fit_every`` schedule of observe calls) on a
-bounded reservoir sample of the observations (``fit_capacity`` points per agent, exact marginal
-likelihood); since the statistics depend on the lengthscales, they are then rebuilt from that
-reservoir, each point weighted by ``n_seen / n_held`` so that the posterior keeps the confidence
-of everything seen. Between refits the statistics are exact for all data. (gpytorch's own SGPR has
-no online update, issue #784, and adds a diagonal correction to the predictive variance.)
+Refits (``fit()``, or on the ``fit_every`` schedule of observe calls) fit the kernel, the noise
+and the inducing inputs to Titsias' collapsed bound (GPyTorch's ``InducingPointKernel`` with its
+``ExactMarginalLogLikelihood``, through BoTorch's fitting; :func:`~egr_gp.models.gp.fit_sgpr`) on
+a bounded reservoir sample of the observations (``fit_capacity`` points per agent). The bound
+knows the inducing points: fitted instead by the exact likelihood of the reservoir
+(``fit_objective=exact``, the former behaviour, kept for ablation) the lengthscales fell to
+0.014-0.06 in the unit cube, far below the spacing of 64 fixed points, and the posterior was the
+prior almost everywhere. Since the statistics depend on the hyperparameters and on ``Z``, they are
+then rebuilt from the reservoir, each point weighted by ``n_seen / n_held`` so that the posterior
+keeps the confidence of everything seen; between refits they are exact for all data. (GPyTorch's
+own SGPR has no online update, issue #784, and adds a diagonal correction to the predictive
+variance.)
 
 Shapes: A agents, S observations, Q queries, D features, M inducing points.
 """
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, fields
 
 import torch
@@ -29,11 +37,18 @@ from egr_gp.models.exact import ExactGPConfig, ExactGPRewardModel
 from egr_gp.models.gp import (
     GPHyperConfig,
     fit_due,
+    fit_sgpr,
     noise,
     outputscale,
+    rms,
     robust_cholesky,
     validate_gp_config,
 )
+
+log = logging.getLogger(__name__)
+
+
+FIT_OBJECTIVES = ("sgpr", "exact")
 
 
 @dataclass
@@ -43,6 +58,13 @@ class SparseGPConfig(GPHyperConfig):
     Attributes:
         n_inducing: M, inducing points per agent (64 suits D <= 4, 128-256 D = 6-8).
         fit_capacity: reservoir points per agent kept for hyperparameter refits.
+        fit_points: points of the reservoir the refit's objective uses (the SGPR bound costs
+            ``O(S M^2)``, so by default all of it).
+        fit_objective: ``sgpr`` (the collapsed bound, which knows the inducing points) or
+            ``exact`` (the exact marginal likelihood of the reservoir, inducing points fixed: the
+            former behaviour, for ablation).
+        learn_inducing: with ``sgpr``, fit the inducing inputs too (else they stay where they
+            are: the Sobol set).
         query_chunk: queries per block in ``predict``.
         the rest: see :class:`~egr_gp.models.gp.GPHyperConfig`.
     """
@@ -50,12 +72,19 @@ class SparseGPConfig(GPHyperConfig):
     kind: str = "sparse"
     n_inducing: int = 64
     fit_capacity: int = 1000
+    fit_points: int = 1000
+    fit_objective: str = "sgpr"
+    learn_inducing: bool = True
     query_chunk: int = 1024  # cache-sized blocks: 3x faster than 16384 here
 
 
 def validate_sparse_config(cfg: SparseGPConfig) -> None:
     """Raise a ValueError naming the first out-of-range field."""
     validate_gp_config(cfg)
+    if cfg.fit_objective not in FIT_OBJECTIVES:
+        raise ValueError(
+            f"model.fit_objective must be one of {FIT_OBJECTIVES}, got {cfg.fit_objective!r}"
+        )
     for name in ("n_inducing", "fit_capacity", "query_chunk"):
         if getattr(cfg, name) < 1:
             raise ValueError(f"model.{name} must be >= 1, got {getattr(cfg, name)!r}")
@@ -146,9 +175,34 @@ class SparseGPRewardModel(RewardModel):
 
     def fit(self) -> None:
         self.n_fits += 1
-        if self.memory.n_held == 0:
+        mem, cfg = self.memory, self.config
+        if mem.n_held == 0:
             return
-        self.memory.fit()
+        if cfg.fit_objective == "exact":
+            mem.fit()
+        else:
+            if cfg.reward_scale is None:
+                scale = rms(mem.y)
+                if scale > 0:
+                    mem.y_scale = scale
+            x, y = mem.x, mem.y / mem.y_scale
+            if mem.n_held > cfg.fit_points:
+                idx = torch.randperm(mem.n_held, generator=mem.generator, device=self.device)
+                x, y = x[:, idx[: cfg.fit_points]], y[:, idx[: cfg.fit_points]]
+            if cfg.fit_steps:
+                ok, self.inducing = fit_sgpr(
+                    mem.gp,
+                    self.inducing,
+                    x,
+                    y,
+                    steps=cfg.fit_steps,
+                    lr=cfg.fit_lr,
+                    optimizer=cfg.fit_optimizer,
+                    learn_inducing=cfg.learn_inducing,
+                )
+                if not ok:
+                    log.warning("sparse GP: the SGPR fit failed; the previous fit is kept")
+            mem._cache = None
         with torch.no_grad():
             weight = self.n_seen / self.memory.n_held
             c = self._corr(self.memory.x)

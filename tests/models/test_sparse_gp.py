@@ -1,0 +1,72 @@
+"""The sparse GP stays informative: fitted to the collapsed SGPR bound it recovers a smooth signal
+under a ripple finer than its inducing points can hold, where the exact likelihood of its
+reservoir (the former fit) does not; its cost per iteration stays flat in the data seen."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from egr_gp.models import SparseGPConfig, SparseGPRewardModel
+from egr_gp.models.gp import outputscale
+
+
+def _ripple(n: int, gen: torch.Generator):
+    """y = 0.8 x2 + 0.5 sin(2 pi x1) + 0.6 sin(45 x0 + 17 x1) + 0.1 N(0, 1), and its smooth part."""
+    x = torch.rand(2, n, 3, generator=gen, dtype=torch.float64)
+    smooth = 0.8 * x[..., 2] + 0.5 * torch.sin(2 * math.pi * x[..., 1])
+    ripple = 0.6 * torch.sin(45 * x[..., 0] + 17 * x[..., 1])
+    noise = 0.1 * torch.randn(2, n, generator=gen, dtype=torch.float64)
+    return x, smooth + ripple + noise, smooth
+
+
+def _fit(config: SparseGPConfig):
+    gen = torch.Generator().manual_seed(0)
+    model = SparseGPRewardModel(2, 3, config)
+    data = [_ripple(400, gen) for _ in range(10)]  # 4000 points per agent, in 10 batches
+    for x, y, _ in data:
+        model.observe(x, y)
+    model.fit()
+    x_test, _, smooth_test = _ripple(600, gen)
+    mean, _ = model.predict(x_test)
+    y_all = torch.cat([y for _, y, _ in data], dim=1)
+    rmse = (mean - smooth_test).square().mean(-1).sqrt()
+    rmse_mean = (y_all.mean(-1, keepdim=True) - smooth_test).square().mean(-1).sqrt()
+    x_all = torch.cat([x for x, _, _ in data], dim=1)
+    _, std_at_data = model.predict(x_all)
+    prior = outputscale(model.gp).detach().sqrt() * model.reward_scale
+    return rmse / rmse_mean, std_at_data.mean(-1) / prior
+
+
+def test_the_collapsed_bound_keeps_the_sparse_gp_informative():
+    rmse_ratio, std_ratio = _fit(SparseGPConfig(n_inducing=64))
+    assert (rmse_ratio <= 0.25).all(), rmse_ratio  # at most a quarter of predicting the mean
+    assert (std_ratio <= 0.5).all(), std_ratio  # confident where the data are
+
+
+def test_the_former_fit_to_the_reservoirs_exact_likelihood_was_not():
+    """The same data and API with fit_objective=exact (fixed Sobol points): the lengthscales fall
+    below what 64 points can represent and the fit is no better than a constant."""
+    rmse_ratio, _ = _fit(SparseGPConfig(n_inducing=64, fit_objective="exact", fit_points=256))
+    assert (rmse_ratio > 0.5).all(), rmse_ratio
+
+
+@pytest.mark.parametrize("learn", [True, False])
+def test_refits_keep_the_statistics_bounded_and_the_inducing_points_where_asked(learn):
+    gen = torch.Generator().manual_seed(1)
+    model = SparseGPRewardModel(2, 3, SparseGPConfig(n_inducing=16, learn_inducing=learn))
+    start = model.inducing.clone()
+    for _ in range(3):
+        x, y, _ = _ripple(300, gen)
+        model.observe(x, y)
+        model.fit()
+    assert model.S.shape == (2, 16, 16) and model.memory.n_held == 900
+    assert (not torch.allclose(model.inducing, start)) == learn
+    state = model.state_dict()
+    other = SparseGPRewardModel(2, 3, SparseGPConfig(n_inducing=16, learn_inducing=learn))
+    other.load_state_dict(state)
+    xq = torch.rand(2, 5, 3, dtype=torch.float64)
+    for a, b in zip(model.predict(xq), other.predict(xq), strict=True):
+        torch.testing.assert_close(a, b)
