@@ -18,17 +18,15 @@ Shapes: B worlds, N rovers, P POIs.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import torch
-import yaml
 from torch import Tensor
 
 LAYOUT_KINDS = ("uniform", "concentric", "file")
+ROVER_STARTS = ("uniform", "perimeter")
 
 
 @dataclass
@@ -59,10 +57,12 @@ class Layout:
 
 @dataclass
 class UniformLayoutConfig:
-    """POIs and rovers placed uniformly at random.
+    """POIs placed uniformly at random; rovers at random too, or spread on the world's edge.
 
     ``radius_range`` and ``value_range`` are ``[low, high]``; equal bounds give a constant.
-    ``margin`` keeps POIs that far from the world's edges.
+    ``margin`` keeps POIs that far from the world's edges. ``rover_start``: ``uniform`` (anywhere,
+    the paper) or ``perimeter`` (evenly spaced along the world's edge from a random offset, so
+    that no two rovers start together and untrained rovers rarely meet at a POI).
     """
 
     kind: str = "uniform"
@@ -71,6 +71,7 @@ class UniformLayoutConfig:
     radius_range: list[float] = field(default_factory=lambda: [2.0, 5.0])
     value_range: list[float] = field(default_factory=lambda: [1.0, 1.0])
     margin: float = 0.0
+    rover_start: str = "uniform"
 
 
 @dataclass
@@ -144,7 +145,9 @@ def draw_layout(
     elif cfg.kind == "concentric":
         lay = _concentric(cfg, draws, n_rovers, world)
     else:
-        lay = _from_file(cfg, draws, n_rovers, world, generator)
+        from egr_gp.domain.layout_files import layout_from_file
+
+        lay = layout_from_file(cfg, draws, n_rovers, world, generator)
     return Layout(
         *(
             t.expand(batch_size, *t.shape[1:]).to(
@@ -190,79 +193,62 @@ def validate_layout_config(cfg: Any, *, n_rovers: int, world: tuple[float, float
     """Raise a ValueError naming the first field that is out of range."""
     width, height = world
     if cfg.kind == "uniform":
-        _require(cfg.n_pois >= 1, "layout.n_pois", ">= 1", cfg.n_pois)
-        _require(cfg.coupling >= 1, "layout.coupling", ">= 1", cfg.coupling)
+        require(cfg.n_pois >= 1, "layout.n_pois", ">= 1", cfg.n_pois)
+        require(cfg.coupling >= 1, "layout.coupling", ">= 1", cfg.coupling)
         _range(cfg.radius_range, "layout.radius_range", positive=True)
         _range(cfg.value_range, "layout.value_range", positive=False)
-        _require(
+        require(
             0 <= cfg.margin < min(width, height) / 2,
             "layout.margin",
             f"in [0, {min(width, height) / 2:g})",
             cfg.margin,
         )
+        require(
+            cfg.rover_start in ROVER_STARTS,
+            "layout.rover_start",
+            f"one of {ROVER_STARTS}",
+            cfg.rover_start,
+        )
     elif cfg.kind == "concentric":
-        _require(cfg.n_inner >= 0, "layout.n_inner", ">= 0", cfg.n_inner)
-        _require(cfg.n_outer >= 0, "layout.n_outer", ">= 0", cfg.n_outer)
-        _require(
+        require(cfg.n_inner >= 0, "layout.n_inner", ">= 0", cfg.n_inner)
+        require(cfg.n_outer >= 0, "layout.n_outer", ">= 0", cfg.n_outer)
+        require(
             cfg.n_inner + cfg.n_outer >= 1,
             "layout.n_inner + layout.n_outer",
             ">= 1",
             cfg.n_inner + cfg.n_outer,
         )
         half = min(width, height) / 2
-        _require(
+        require(
             0 < cfg.inner_ring_radius <= half,
             "layout.inner_ring_radius",
             f"in (0, {half:g}]",
             cfg.inner_ring_radius,
         )
-        _require(
+        require(
             cfg.inner_ring_radius < cfg.outer_ring_radius <= half,
             "layout.outer_ring_radius",
             f"in (inner_ring_radius={cfg.inner_ring_radius:g}, {half:g}]",
             cfg.outer_ring_radius,
         )
-        _require(cfg.inner_value >= 0, "layout.inner_value", ">= 0", cfg.inner_value)
-        _require(cfg.outer_value >= 0, "layout.outer_value", ">= 0", cfg.outer_value)
-        _require(cfg.inner_coupling >= 1, "layout.inner_coupling", ">= 1", cfg.inner_coupling)
-        _require(cfg.outer_coupling >= 1, "layout.outer_coupling", ">= 1", cfg.outer_coupling)
-        _require(cfg.obs_radius > 0, "layout.obs_radius", "> 0", cfg.obs_radius)
-        _require(
+        require(cfg.inner_value >= 0, "layout.inner_value", ">= 0", cfg.inner_value)
+        require(cfg.outer_value >= 0, "layout.outer_value", ">= 0", cfg.outer_value)
+        require(cfg.inner_coupling >= 1, "layout.inner_coupling", ">= 1", cfg.inner_coupling)
+        require(cfg.outer_coupling >= 1, "layout.outer_coupling", ">= 1", cfg.outer_coupling)
+        require(cfg.obs_radius > 0, "layout.obs_radius", "> 0", cfg.obs_radius)
+        require(
             0 <= cfg.start_spread < cfg.inner_ring_radius,
             "layout.start_spread",
             f"in [0, inner_ring_radius={cfg.inner_ring_radius:g})",
             cfg.start_spread,
         )
     elif cfg.kind == "file":
-        _require(bool(cfg.path), "layout.path", "a path to a YAML or JSON layout file", cfg.path)
-        _require(cfg.default_value >= 0, "layout.default_value", ">= 0", cfg.default_value)
-        _require(cfg.default_radius > 0, "layout.default_radius", "> 0", cfg.default_radius)
-        _require(cfg.default_coupling >= 1, "layout.default_coupling", ">= 1", cfg.default_coupling)
+        require(bool(cfg.path), "layout.path", "a path to a YAML or JSON layout file", cfg.path)
+        require(cfg.default_value >= 0, "layout.default_value", ">= 0", cfg.default_value)
+        require(cfg.default_radius > 0, "layout.default_radius", "> 0", cfg.default_radius)
+        require(cfg.default_coupling >= 1, "layout.default_coupling", ">= 1", cfg.default_coupling)
     else:
         raise ValueError(f"layout.kind must be one of {LAYOUT_KINDS}, got {cfg.kind!r}")
-
-
-def load_layout_file(path: str | Path) -> dict[str, Any]:
-    """Read a layout file (``.yaml``/``.yml`` or ``.json``) into a dict, with clear errors."""
-    path = Path(path)
-    if not path.is_file() and not path.is_absolute():
-        # the shipped layouts (conf/layout_files, packaged as egr_gp.conf) work from any directory
-        import importlib.resources
-
-        shipped = Path(str(importlib.resources.files("egr_gp.conf").joinpath(str(path))))
-        path = shipped if shipped.is_file() else path
-    if not path.is_file():
-        raise ValueError(f"layout.path: no such file: {path}")
-    text = path.read_text()
-    try:
-        data = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
-    except (json.JSONDecodeError, yaml.YAMLError) as e:
-        raise ValueError(
-            f"layout.path: {path} is not valid {path.suffix[1:].upper()}: {e}"
-        ) from None
-    if not isinstance(data, dict) or "pois" not in data:
-        raise ValueError(f"layout.path: {path} must be a mapping with a 'pois' list")
-    return data
 
 
 # ---------------------------------------------------------------------------------------------
@@ -279,10 +265,41 @@ def _uniform(cfg: UniformLayoutConfig, draws: int, n_rovers: int, world, gen) ->
     )
     radius = _in_range(cfg.radius_range, (draws, cfg.n_pois), gen)
     values = _in_range(cfg.value_range, (draws, cfg.n_pois), gen)
-    wh = torch.tensor([width, height], dtype=torch.float64, device="cpu")
-    start = wh * torch.rand(draws, n_rovers, 2, generator=gen, dtype=torch.float64, device="cpu")
+    if cfg.rover_start == "perimeter":
+        start = _perimeter(draws, n_rovers, world, gen)
+    else:
+        wh = torch.tensor([width, height], dtype=torch.float64, device="cpu")
+        start = wh * torch.rand(
+            draws, n_rovers, 2, generator=gen, dtype=torch.float64, device="cpu"
+        )
     coupling = torch.full((draws, cfg.n_pois), cfg.coupling, dtype=torch.long, device="cpu")
     return Layout(pois, values, radius, coupling, start)
+
+
+def _perimeter(draws: int, n_rovers: int, world, gen) -> Tensor:
+    """``[draws, N, 2]`` points evenly spaced along the rectangle's edge, from a random offset."""
+    width, height = world
+    length = 2 * (width + height)
+    offset = torch.rand(draws, 1, generator=gen, dtype=torch.float64, device="cpu") * length
+    steps = torch.arange(n_rovers, dtype=torch.float64, device="cpu") * (length / n_rovers)
+    s = (offset + steps) % length  # arc length along the edge: bottom, right, top, left
+    x = torch.where(
+        s < width,
+        s,
+        torch.where(
+            s < width + height,
+            width,
+            torch.where(s < 2 * width + height, 2 * width + height - s, 0.0),
+        ),
+    )
+    y = torch.where(
+        s < width,
+        0.0,
+        torch.where(
+            s < width + height, s - width, torch.where(s < 2 * width + height, height, length - s)
+        ),
+    )
+    return torch.stack([x, y], dim=-1)
 
 
 def _concentric(cfg: ConcentricLayoutConfig, draws: int, n_rovers: int, world) -> Layout:
@@ -320,85 +337,6 @@ def _concentric(cfg: ConcentricLayoutConfig, draws: int, n_rovers: int, world) -
     )
 
 
-def _from_file(cfg: FileLayoutConfig, draws: int, n_rovers: int, world, gen) -> Layout:
-    data = load_layout_file(cfg.path)
-    width, height = world
-    if "world" in data:
-        w = data["world"]
-        ok = isinstance(w, (list, tuple)) and len(w) == 2
-        if ok:
-            ok = [_number(v, f"layout file {cfg.path}: world") for v in w] == [width, height]
-        if not ok:
-            raise ValueError(
-                f"layout file {cfg.path}: world {w} does not match the environment's world "
-                f"[{width:g}, {height:g}]"
-            )
-    rows = data["pois"]
-    if not isinstance(rows, list) or not rows:
-        raise ValueError(f"layout file {cfg.path}: 'pois' must be a non-empty list")
-    pois, values, radius, coupling = [], [], [], []
-    for i, row in enumerate(rows):
-        where = f"layout file {cfg.path}: pois[{i}]"
-        if not isinstance(row, dict) or "x" not in row or "y" not in row:
-            raise ValueError(f"{where} must be a mapping with at least x and y")
-        x, y = _number(row["x"], f"{where}.x"), _number(row["y"], f"{where}.y")
-        _require(
-            0 <= x <= width and 0 <= y <= height,
-            f"{where}.x/y",
-            f"inside the world [0, {width:g}] x [0, {height:g}]",
-            (x, y),
-        )
-        v = _number(row.get("value", cfg.default_value), f"{where}.value")
-        r = _number(row.get("radius", cfg.default_radius), f"{where}.radius")
-        c = row.get("coupling", cfg.default_coupling)
-        _require(v >= 0, f"{where}.value", ">= 0", v)
-        _require(r > 0, f"{where}.radius", "> 0", r)
-        _require(
-            isinstance(c, int) and not isinstance(c, bool) and c >= 1,
-            f"{where}.coupling",
-            "an integer >= 1",
-            c,
-        )
-        pois.append((x, y))
-        values.append(v)
-        radius.append(r)
-        coupling.append(c)
-    pois_t = torch.tensor(pois, dtype=torch.float64, device="cpu").expand(draws, -1, -1)
-    per = [
-        torch.tensor(a, dtype=torch.float64, device="cpu").expand(draws, -1)
-        for a in (values, radius)
-    ]
-    coupling_t = torch.tensor(coupling, dtype=torch.long, device="cpu").expand(draws, -1)
-    if data.get("rovers") is not None:
-        rovers = data["rovers"]
-        if not isinstance(rovers, list) or len(rovers) != n_rovers:
-            raise ValueError(
-                f"layout file {cfg.path}: 'rovers' must list one start position per rover "
-                f"(n_rovers={n_rovers}), got "
-                f"{len(rovers) if isinstance(rovers, list) else repr(rovers)}"
-            )
-        starts = []
-        for j, p in enumerate(rovers):
-            where = f"layout file {cfg.path}: rovers[{j}]"
-            _require(isinstance(p, (list, tuple)) and len(p) == 2, where, "an [x, y] pair", p)
-            starts.append([_number(p[0], f"{where}.x"), _number(p[1], f"{where}.y")])
-        start = torch.tensor(starts, dtype=torch.float64, device="cpu")
-        if bool(
-            (
-                (start < 0)
-                | (start > torch.tensor([width, height], dtype=torch.float64, device="cpu"))
-            ).any()
-        ):
-            raise ValueError(f"layout file {cfg.path}: every rover start must lie inside the world")
-        start = start.expand(draws, -1, -1)
-    else:
-        wh = torch.tensor([width, height], dtype=torch.float64, device="cpu")
-        start = wh * torch.rand(
-            draws, n_rovers, 2, generator=gen, dtype=torch.float64, device="cpu"
-        )
-    return Layout(pois_t, per[0], per[1], coupling_t, start)
-
-
 def _in_range(bounds, shape, gen) -> Tensor:
     lo, hi = float(bounds[0]), float(bounds[1])
     return lo + (hi - lo) * torch.rand(*shape, generator=gen, dtype=torch.float64, device="cpu")
@@ -406,22 +344,16 @@ def _in_range(bounds, shape, gen) -> Tensor:
 
 def _range(bounds, name: str, *, positive: bool) -> None:
     ok = isinstance(bounds, (list, tuple)) and len(bounds) == 2
-    _require(ok, name, "a [low, high] pair", bounds)
+    require(ok, name, "a [low, high] pair", bounds)
     lo, hi = float(bounds[0]), float(bounds[1])
     if positive:
-        _require(lo > 0, name, "[low, high] with 0 < low <= high", bounds)
+        require(lo > 0, name, "[low, high] with 0 < low <= high", bounds)
     else:
-        _require(lo >= 0, name, "[low, high] with 0 <= low <= high", bounds)
-    _require(lo <= hi, name, "[low, high] with low <= high", bounds)
+        require(lo >= 0, name, "[low, high] with 0 <= low <= high", bounds)
+    require(lo <= hi, name, "[low, high] with low <= high", bounds)
 
 
-def _number(x: Any, name: str) -> float:
-    """A finite number from a layout file, or a ValueError naming the file and field."""
-    if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-        raise ValueError(f"{name} must be a finite number, got {x!r}")
-    return float(x)
-
-
-def _require(ok: bool, name: str, expected: str, got: Any) -> None:
+def require(ok: bool, name: str, expected: str, got: Any) -> None:
+    """Raise a ValueError naming the field unless ``ok`` (shared by the layout checks)."""
     if not ok:
         raise ValueError(f"{name} must be {expected}, got {got!r}")

@@ -185,3 +185,42 @@ def plot_final_vs(
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def plot_diagnostics(path: Path, groups: dict[tuple, list[Run]], title: str) -> Path | None:
+    """One panel per ``diag_*`` column: each group's mean over seeds (smoothed) with its 95 %
+    band; None when the runs have no diagnostics."""
+    present = [
+        c for c in M.DIAG_COLUMNS if any(c in r.metrics for rs in groups.values() for r in rs)
+    ]
+    if not present:
+        return None
+    cols = 4
+    rows = math.ceil(len(present) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.0 * cols, 3.0 * rows), dpi=100, squeeze=False)
+    for ax, column in zip(axes.flat, present, strict=False):
+        for i, (group, runs) in enumerate(groups.items()):
+            have = [
+                r for r in runs if column in r.metrics and not np.isnan(r.metrics[column]).all()
+            ]
+            if not have:
+                continue
+            it, mean, lo, hi = curve_band(have, column)
+            w = max(1, len(it) // 30)
+            c = _color(group, i)
+            ax.plot(
+                it, smooth(np.nan_to_num(mean, nan=np.nan), w), color=c, lw=1.2, label=label(group)
+            )
+            ax.fill_between(it, smooth(lo, w), smooth(hi, w), color=c, alpha=0.15, lw=0)
+        ax.set_title(column.removeprefix("diag_"), fontsize=9)
+        ax.set_xlabel("iteration")
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(present) :]:
+        ax.axis("off")
+    axes.flat[0].legend(fontsize=6)
+    fig.suptitle(f"{title}: counterfactual fidelity against the functional form", fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path

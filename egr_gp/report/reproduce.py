@@ -6,7 +6,8 @@
 
 A profile (``egr_gp/profiles/<name>.yaml``) lists sweeps; each sweep is a list of ``egr-train``
 overrides and becomes one ``egr-train -m`` into ``<root>/<sweep>`` with
-``trainer.seed=range(0, seeds)``, ``resume=auto`` and the profile's common overrides. A profile
+``trainer.seed=range(0, seeds)`` (``--first-seed`` shifts it: tune on 1000 and up, report 0 ..),
+``resume=auto`` and the profile's common overrides. A profile
 may start from another (``base``) and override its seeds, common overrides and per-sweep
 overrides; overrides of the same key replace each other (the later wins), so the quick profile
 shrinks the paper's sweeps without restating them. Rerunning after an interruption continues
@@ -144,7 +145,8 @@ def sweep_command(
         *([f"hydra.launcher.n_jobs={n_jobs}"] if launcher == "local" else []),
         f"hydra.sweep.dir={root / name}",
         *sweep["overrides"],
-        f"trainer.seed=range(0,{sweep['seeds']})",
+        f"trainer.seed=range({sweep.get('first_seed', 0)},"
+        f"{sweep.get('first_seed', 0) + sweep['seeds']})",
         "resume=auto",
     ]
 
@@ -162,6 +164,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", help="comma-separated sweep names to run (default: all)")
     parser.add_argument("--launcher", default="local", choices=LAUNCHERS)
     parser.add_argument("--n-jobs", type=int, help="joblib workers (default: the profile's)")
+    parser.add_argument(
+        "--first-seed",
+        type=int,
+        default=0,
+        help="seeds first_seed .. first_seed + seeds - 1 (default 0: the reported seeds; tune "
+        "on 1000 and up)",
+    )
     parser.add_argument("--no-report", action="store_true", help="run the sweeps only")
     parser.add_argument("--dry-run", action="store_true", help="print the commands only")
     args = parser.parse_args(argv)
@@ -187,6 +196,14 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
             )
             return 2
+    if args.first_seed < 0:
+        print(
+            f"egr-reproduce: error: --first-seed must be >= 0, got {args.first_seed}",
+            file=sys.stderr,
+        )
+        return 2
+    for sweep in profile["sweeps"].values():
+        sweep["first_seed"] = args.first_seed
     n_jobs = args.n_jobs if args.n_jobs is not None else profile["n_jobs"]
     if not args.dry_run:
         root.mkdir(parents=True, exist_ok=True)

@@ -72,10 +72,15 @@ class Run:
         )
 
     def final(self, column: str = M.OBJECTIVE) -> float:
-        """Mean of ``column`` over the last 10 % of iterations (at least one)."""
+        """Mean of ``column`` over the last 10 % of iterations (at least one), blanks left out
+        (nan if all are blank or the run lacks the column)."""
+        if column not in self.metrics:
+            return math.nan
         values = self.metrics[column]
         k = max(1, math.ceil(FINAL_FRACTION * len(values)))
-        return float(values[-k:].mean())
+        last = values[-k:]
+        last = last[~np.isnan(last)]
+        return float(last.mean()) if last.size else math.nan
 
 
 @dataclass

@@ -61,21 +61,30 @@ def ratio_ci(a: np.ndarray, b: np.ndarray, seed: int = 0) -> tuple[float, float,
 
 def curve_band(runs: list[Run], column: str = M.OBJECTIVE) -> tuple[np.ndarray, ...]:
     """Per-iteration mean and 95 % t band over seeds: ``(iterations, mean, lo, hi)``, truncated
-    to the shortest run."""
+    to the shortest run; blank values (nan) are left out of each iteration's statistics."""
     n = min(len(r.metrics[column]) for r in runs)
     y = np.stack([r.metrics[column][:n] for r in runs])
-    mean = y.mean(0)
-    if len(runs) < 2:
-        return np.arange(n), mean, mean, mean
-    half = stats.t.ppf(0.975, len(runs) - 1) * y.std(0, ddof=1) / math.sqrt(len(runs))
+    count = (~np.isnan(y)).sum(0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(count > 0, np.nansum(y, 0) / np.maximum(count, 1), np.nan)
+        if len(runs) < 2:
+            return np.arange(n), mean, mean, mean
+        dev = np.where(np.isnan(y), 0.0, y - mean)
+        sd = np.sqrt((dev**2).sum(0) / np.maximum(count - 1, 1))
+        t = stats.t.ppf(0.975, np.maximum(count - 1, 1))
+        half = np.where(count > 1, t * sd / np.sqrt(np.maximum(count, 1)), 0.0)
     return np.arange(n), mean, mean - half, mean + half
 
 
 def smooth(y: np.ndarray, window: int) -> np.ndarray:
-    """Trailing moving average (the first values average what exists)."""
+    """Trailing moving average (the first values average what exists; blanks left out)."""
     if window <= 1:
         return y
-    c = np.cumsum(np.insert(np.asarray(y, dtype=float), 0, 0.0))
+    y = np.asarray(y, dtype=float)
+    ok = ~np.isnan(y)
+    c = np.cumsum(np.insert(np.where(ok, y, 0.0), 0, 0.0))
+    k = np.cumsum(np.insert(ok.astype(float), 0, 0.0))
     end = np.arange(1, len(y) + 1)
     start = np.maximum(0, end - window)
-    return (c[end] - c[start]) / (end - start)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(k[end] > k[start], (c[end] - c[start]) / (k[end] - k[start]), np.nan)

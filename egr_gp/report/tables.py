@@ -139,3 +139,55 @@ def _pfmt(p: float) -> str:
     if p is None or (isinstance(p, float) and math.isnan(p)):
         return "-"
     return f"{p:.2g}"
+
+
+def diagnostic_table(
+    sweep: str, grouped: dict[tuple, dict[tuple, list[Run]]]
+) -> list[dict[str, Any]]:
+    """One row per (facet, group) of runs with ``trainer.diagnostics``: each ``diag_*`` column's
+    final value (last 10 % of iterations), mean over seeds with its 95 % interval."""
+    rows = []
+    for facet, groups in grouped.items():
+        for group, runs in groups.items():
+            if not any(M.DIAG_GRAD_COSINE in r.metrics for r in runs):
+                continue
+            row: dict[str, Any] = {
+                "sweep": sweep,
+                "facet": facet_label(facet),
+                "group": label(group),
+            }
+            for column in M.DIAG_COLUMNS:
+                finals = np.array([r.final(column) for r in runs])
+                finals = finals[~np.isnan(finals)]
+                if finals.size:
+                    m, lo, hi = mean_ci(finals)
+                else:
+                    m = lo = hi = math.nan
+                row[column], row[f"{column}_lo"], row[f"{column}_hi"] = m, lo, hi
+            rows.append(row)
+    return rows
+
+
+DIAGNOSTIC_FIELDS = ["sweep", "facet", "group"] + [
+    f"{c}{suffix}" for c in M.DIAG_COLUMNS for suffix in ("", "_lo", "_hi")
+]
+
+
+def diagnostic_markdown(rows: list[dict[str, Any]]) -> str:
+    """The diagnostics as a Markdown table: mean [95 % CI] of each column."""
+    short = [c.removeprefix("diag_") for c in M.DIAG_COLUMNS]
+    lines = [
+        "| facet | group | " + " | ".join(short) + " |",
+        "|" + "---|" * (2 + len(short)),
+    ]
+    for r in rows:
+        cells = []
+        for c in M.DIAG_COLUMNS:
+            if math.isnan(r[c]):
+                cells.append("-")
+            elif math.isnan(r[f"{c}_lo"]):
+                cells.append(f"{r[c]:.3f}")
+            else:
+                cells.append(f"{r[c]:.3f} [{r[f'{c}_lo']:.3f}, {r[f'{c}_hi']:.3f}]")
+        lines.append(f"| {r['facet'] or '-'} | {r['group']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)

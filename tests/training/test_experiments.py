@@ -264,3 +264,18 @@ def test_egr_run_saves_posterior_maps_at_the_requested_fractions(tmp_path):
     # data only shrink the posterior: the last snapshot's mean std is below the first's
     first, last = (saved["snapshots"][i]["std"].float().mean() for i in (0, -1))
     assert last < first
+
+
+def test_uniform_tight_is_calibrated_the_untrained_policy_rarely_observes_a_poi():
+    """Criterion 1 of experiment=uniform_tight (egr_gp.training.calibration), on the reported
+    seeds: at most 0.05 POIs observed per episode by the untrained policies (B = 256)."""
+    from egr_gp.training.calibration import MAX_UNTRAINED_POIS, untrained_observations
+
+    rates = []
+    for seed in range(10):
+        config = _config(["experiment=uniform_tight", f"trainer.seed={seed}"])
+        assert config.env.layout.rover_start == "perimeter" and config.env.layout.margin == 5.0
+        rates.append(untrained_observations(config))
+    assert max(rates) <= MAX_UNTRAINED_POIS, rates
+    paper = _config(["experiment=uniform", "trainer.seed=0"])  # the paper's world does not pose it
+    assert untrained_observations(paper) > MAX_UNTRAINED_POIS

@@ -1,0 +1,21 @@
+# @package _global_
+# A world that poses the paper's problem (issue 12): experiment=uniform (30 x 30, 10 rovers, 18
+# POIs, radius U[2, 5], coupling 3, T = 30) with the rovers starting spread evenly along the
+# world's edge and the POIs at least 5 from it, so that untrained rovers almost never meet at a
+# POI: stepping stones are what can find the joint observations. Calibration criteria, written
+# here and in REPRODUCTION.md before any EGR run on this world (egr_gp/training/calibration.py,
+# the report's calibration claims):
+#   1. the untrained policy observes at most 0.05 POIs per episode (mean over B = 256);
+#   2. after training, D++ with the functional form ends at least 1.5x D and 1.5x G (10 seeds).
+# Candidates tried (tuning seeds 1000-1009; untrained POIs per episode at B = 256, mean / max
+# over seeds; D++ / D and D++ / G after 300 iterations on seeds 1000-1004): random starts (experiment=uniform) 0.58 /
+# 1.48; perimeter starts 0.013 / 0.051, D++/D 1.06, D++/G 1.22 (fails 2); perimeter starts with
+# radius [1, 3] 0 / 0; random starts with radius [1, 3] 0.09 / 0.61; perimeter with radius
+# [1.5, 3.5] 0.0004 / 0.004; this one (perimeter, POI margin 5) 0.0012 / 0.0078, D++/D 1.68,
+# D++/G 1.85 on seeds 1000-1004 and 1.57 / 2.35 on seeds 1000-1009 (D++ 8.09, D 5.17, G 3.44).
+defaults:
+  - uniform
+env:
+  layout:
+    rover_start: perimeter
+    margin: 5.0
