@@ -1,6 +1,7 @@
 """Criteria that turn a claim's :class:`~egr_gp.report.claim_statistics.Measurement` into a
-verdict: ``reproduced``, ``partly ...`` or ``not``. Each has a ``description``, the sentence
-``claims.md`` prints, so the report states the rule the code applies."""
+verdict: ``reproduced``, ``partly ...`` or ``not`` for the paper's claims; ``holds``, ``partly``
+or ``fails`` for a calibration or a mechanism row (``labels``). Each has a ``description``, the
+sentence ``claims.md`` prints, so the report states the rule the code applies."""
 
 from __future__ import annotations
 
@@ -16,6 +17,10 @@ from egr_gp.report.claim_statistics import Measurement
 EXPLORE_SHARE = 0.05
 
 
+PAPER = ("reproduced", "partly", "not")
+CHECK = ("holds", "partly", "fails")
+
+
 class Criterion(Protocol):
     description: str
 
@@ -27,16 +32,19 @@ class Beats:
     """``a`` beats ``b``: higher mean and Welch p < ``alpha`` (higher only: partly)."""
 
     alpha: float = 0.05
+    labels: tuple[str, str, str] = PAPER
 
     @property
     def description(self) -> str:
-        return f"reproduced: higher mean with Welch p < {self.alpha:g}; partly: higher, p >= it"
+        yes, partly, _ = self.labels
+        return f"{yes}: higher mean with Welch p < {self.alpha:g}; {partly}: higher, p >= it"
 
     def verdict(self, m: Measurement) -> str:
         a, b, p = m.numbers["a"], m.numbers["b"], m.numbers["p"]
+        yes, partly, no = self.labels
         if a > b and p < self.alpha:
-            return "reproduced"
-        return "partly (not significant)" if a > b else "not"
+            return yes
+        return f"{partly} (not significant)" if a > b else no
 
 
 @dataclass(frozen=True)
@@ -46,17 +54,60 @@ class AtLeast:
     full: float
     partly: float | None = None
     key: str = "ratio"
+    labels: tuple[str, str, str] = PAPER
 
     @property
     def description(self) -> str:
-        text = f"reproduced: {self.key} >= {self.full:g}"
-        return text + (f"; partly: >= {self.partly:g}" if self.partly is not None else "")
+        text = f"{self.labels[0]}: {self.key} >= {self.full:g}"
+        return text + (f"; {self.labels[1]}: >= {self.partly:g}" if self.partly is not None else "")
 
     def verdict(self, m: Measurement) -> str:
         x = m.numbers[self.key]
+        yes, partly, no = self.labels
         if x >= self.full:  # nan compares False: an undefined ratio counts against the claim
-            return "reproduced"
-        return "partly" if self.partly is not None and x >= self.partly else "not"
+            return yes
+        return partly if self.partly is not None and x >= self.partly else no
+
+
+@dataclass(frozen=True)
+class AtMost:
+    """The number ``key`` at most ``limit`` (``holds``), else ``fails``; nan fails."""
+
+    limit: float
+    key: str = "value"
+    labels: tuple[str, str, str] = CHECK
+
+    @property
+    def description(self) -> str:
+        return f"{self.labels[0]}: {self.key} <= {self.limit:g}"
+
+    def verdict(self, m: Measurement) -> str:
+        return self.labels[0] if m.numbers[self.key] <= self.limit else self.labels[2]
+
+
+@dataclass(frozen=True)
+class Beyond:
+    """A per-seed mean beyond ``threshold`` (above it, or below it with ``below``): ``holds``
+    when the whole 95 % CI is, ``partly (not significant)`` when only the mean is."""
+
+    threshold: float
+    below: bool = False
+    labels: tuple[str, str, str] = CHECK
+
+    @property
+    def description(self) -> str:
+        side = "below" if self.below else "above"
+        yes, partly, _ = self.labels
+        return f"{yes}: the 95 % CI {side} {self.threshold:g}; {partly}: only the mean"
+
+    def verdict(self, m: Measurement) -> str:
+        n = m.numbers
+        sign = -1.0 if self.below else 1.0
+        edge = n["hi"] if self.below else n["lo"]
+        yes, partly, no = self.labels
+        if sign * (edge - self.threshold) > 0:  # nan (one seed) compares False
+            return yes
+        return f"{partly} (not significant)" if sign * (n["mean"] - self.threshold) > 0 else no
 
 
 @dataclass(frozen=True)

@@ -48,6 +48,11 @@ def _finals(runs: list[Run], column: str = M.OBJECTIVE) -> np.ndarray:
     return np.array([r.final(column) for r in runs])
 
 
+def _per_seed(runs: list[Run], column: str, overall: bool) -> np.ndarray:
+    """One number per run: ``column``'s final value, or its mean over training."""
+    return np.array([r.overall(column) if overall else r.final(column) for r in runs])
+
+
 def _ci(x) -> str:
     m, lo, hi = mean_ci(x)
     return f"{m:.3f} [{lo:.3f}, {hi:.3f}]"
@@ -72,11 +77,15 @@ def _facet_value(facet: tuple, key: str) -> float:
 
 @dataclass(frozen=True)
 class FinalScores:
-    """Final scores of method ``a`` against ``b`` (per facet): means, 95 % CIs, Welch p."""
+    """Final scores of method ``a`` against ``b`` (per facet): means, 95 % CIs, Welch p. With
+    ``column``, that metric instead of the objective (``overall``: its mean over every
+    iteration rather than the last 10 %)."""
 
     a: Methods
     b: Methods
     description: str = "final score, mean [95 % CI], Welch p"
+    column: str = M.OBJECTIVE
+    overall: bool = False
 
     def measure(self, grouped: Grouped) -> list[Measurement]:
         out = []
@@ -84,7 +93,10 @@ class FinalScores:
             pa, pb = _pick(groups, self.a), _pick(groups, self.b)
             if pa is None or pb is None:
                 continue
-            sa, sb = _finals(pa[1]), _finals(pb[1])
+            sa, sb = (_per_seed(p[1], self.column, self.overall) for p in (pa, pb))
+            if np.isnan(sa).all() or np.isnan(sb).all():
+                continue
+            sa, sb = sa[~np.isnan(sa)], sb[~np.isnan(sb)]
             p, _ = compare(sa, sb)
             la, lb = (METHOD_LABELS.get(x[0], x[0]) for x in (pa, pb))
             out.append(
@@ -247,3 +259,80 @@ class Both:
             )
             for x, y in zip(a, b, strict=False)
         ]
+
+
+@dataclass(frozen=True)
+class IterationZero:
+    """``column`` at iteration 0 (the untrained policies), per facet: the mean over every run of
+    the sweep (all methods share a seed's world and initial policies) and the largest seed mean."""
+
+    column: str = M.POIS_OBSERVED
+    description: str = (
+        "{column} at iteration 0 (untrained policies): mean over every run, and the worst seed"
+    )
+
+    def __post_init__(self):
+        object.__setattr__(self, "description", self.description.format(column=self.column))
+
+    def measure(self, grouped: Grouped) -> list[Measurement]:
+        out = []
+        for groups in grouped.values():
+            by_seed: dict[int | None, list[float]] = {}
+            for runs in groups.values():
+                for r in runs:
+                    if self.column in r.metrics and len(r.metrics[self.column]):
+                        by_seed.setdefault(r.seed, []).append(float(r.metrics[self.column][0]))
+            if not by_seed:
+                continue
+            seed_means = {s: float(np.mean(v)) for s, v in by_seed.items()}
+            value = float(np.mean([x for v in by_seed.values() for x in v]))
+            worst = max(seed_means, key=seed_means.get)
+            out.append(
+                Measurement(
+                    {"value": value, "max": seed_means[worst]},
+                    f"{value:.4f} over {sum(map(len, by_seed.values()))} runs "
+                    f"({len(by_seed)} seeds); worst seed {worst}: {seed_means[worst]:.4f}",
+                )
+            )
+        return out
+
+
+@dataclass(frozen=True)
+class ColumnMean:
+    """Method ``a``'s ``column`` (minus ``minus``, paired per run), one number per seed (its mean
+    over every iteration with ``overall``, else over the last 10 %): mean and 95 % CI."""
+
+    a: Methods
+    column: str
+    minus: str | None = None
+    overall: bool = True
+    description: str = ""
+
+    def __post_init__(self):
+        if not self.description:
+            what = self.column + (f" - {self.minus}" if self.minus else "")
+            when = "mean over training" if self.overall else "final (last 10 %)"
+            text = f"{what}, {when}, per seed: mean [95 % CI]"
+            object.__setattr__(self, "description", text)
+
+    def measure(self, grouped: Grouped) -> list[Measurement]:
+        out = []
+        for groups in grouped.values():
+            pa = _pick(groups, self.a)
+            if pa is None:
+                continue
+            x = _per_seed(pa[1], self.column, self.overall)
+            if self.minus is not None:
+                x = x - _per_seed(pa[1], self.minus, self.overall)
+            x = x[~np.isnan(x)]
+            if not x.size:
+                continue
+            m, lo, hi = mean_ci(x)
+            out.append(
+                Measurement(
+                    {"mean": m, "lo": lo, "hi": hi},
+                    f"{m:.3f} [{lo:.3f}, {hi:.3f}], n = {x.size}",
+                    {"a": pa[0]},
+                )
+            )
+        return out

@@ -14,8 +14,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from egr_gp.report.claim_criteria import (
+    CHECK,
     AtLeast,
+    AtMost,
     Beats,
+    Beyond,
     BothAtLeast,
     Criterion,
     EveryFacet,
@@ -25,8 +28,10 @@ from egr_gp.report.claim_criteria import (
 )
 from egr_gp.report.claim_statistics import (
     Both,
+    ColumnMean,
     FinalScores,
     Grouped,
+    IterationZero,
     PeakShare,
     RatioPerFacet,
     ScoreRatio,
@@ -34,14 +39,20 @@ from egr_gp.report.claim_statistics import (
     ValueShare,
 )
 from egr_gp.report.runs import METHOD_LABELS
+from egr_gp.training import metrics as M
+from egr_gp.training.calibration import MAX_UNTRAINED_POIS, MIN_DPP_OVER_D_AND_G
 
 EGR = ("egr_exact", "egr_sparse")
 
 HISTORY = (
     "Criteria were written before the paper profile was first run, except: the 5 % magnitude "
     "floor of 'explores the outer ring' (added after the first run showed a significant but 2 % "
-    "share) and the coupling-2 row (from the text of sec. 6.3, added after the first look). A "
-    "ratio whose D++ mean is 0 is undefined (nan) and counts against the claim."
+    "share) and the coupling-2 row (from the text of sec. 6.3, added after the first look). "
+    "The uniform_tight rows (calibration, the paper's claims, and the mechanism rows on both "
+    "uniform worlds) were written before any run on reporting seeds 0-9; the calibration "
+    "criteria before any EGR run on that world, the mechanism rows after diagnostics of two "
+    "tuning seeds (1000, 1001). A ratio whose D++ mean is 0 is undefined (nan) and counts "
+    "against the claim."
 )
 
 
@@ -56,6 +67,16 @@ class Claim:
     text: str
     statistic: Statistic
     criterion: Criterion
+
+    def generic_text(self) -> str:
+        """``text`` with its methods named before any run picks them (EGR for either GP)."""
+        names = {}
+        for role in ("a", "b"):
+            m = getattr(self.statistic, role, None)
+            if m is None and isinstance(self.statistic, Both):
+                m = getattr(self.statistic.first, role, None)
+            names[role] = "EGR" if isinstance(m, tuple) else METHOD_LABELS.get(m, str(m))
+        return self.text.format(**names)
 
     def judge(self, grouped: Grouped) -> list[dict[str, str]]:
         rows = []
@@ -94,8 +115,75 @@ def _uniform_claims(sweep: str, where: str) -> list[Claim]:
     return out
 
 
+def _calibration_claims(sweep: str) -> list[Claim]:
+    """Does the world pose the paper's problem (egr_gp.training.calibration)?"""
+    return [
+        Claim(
+            sweep,
+            f"{sweep} calibration: the untrained policies observe at most "
+            f"{MAX_UNTRAINED_POIS:g} POIs per episode",
+            IterationZero(M.POIS_OBSERVED),
+            AtMost(MAX_UNTRAINED_POIS),
+        ),
+        *(
+            Claim(
+                sweep,
+                f"{sweep} calibration: {{a}} ends at least {MIN_DPP_OVER_D_AND_G:g}x {{b}}",
+                ScoreRatio("dpp", other),
+                AtLeast(MIN_DPP_OVER_D_AND_G, labels=CHECK),
+            )
+            for other in ("d", "g")
+        ),
+    ]
+
+
+def _mechanism_claims(sweep: str, where: str) -> list[Claim]:
+    """Are EGR's model counterfactuals informative (trainer.diagnostics), over all of training?"""
+    out = []
+    for egr in EGR:
+        out += [
+            Claim(
+                sweep,
+                f"{where} mechanism: {{a}}'s G_hat(z_-i) is closer to G(z_-i) than the trivial "
+                "estimate G(z)",
+                ColumnMean(egr, M.DIAG_GMINUS_RMSE, minus=M.DIAG_GMINUS_RMSE_TRIVIAL),
+                Beyond(0.0, below=True),
+            ),
+            Claim(
+                sweep,
+                f"{where} mechanism: {{a}}'s shaped reward ranks the functional form's stepping "
+                "stones above the other rover-steps",
+                ColumnMean(egr, M.DIAG_STONE_AUC),
+                Beyond(0.5),
+            ),
+            Claim(
+                sweep,
+                f"{where} mechanism: {{a}}'s policy gradient points along D++'s",
+                ColumnMean(egr, M.DIAG_GRAD_COSINE),
+                Beyond(0.0),
+            ),
+            Claim(
+                sweep,
+                f"{where} mechanism: {{a}}'s policy gradient is closer to D++'s than {{b}}'s",
+                FinalScores(
+                    egr,
+                    "g",
+                    "cosine to D++'s gradient, mean over training, per seed [95 % CI], Welch p",
+                    column=M.DIAG_GRAD_COSINE,
+                    overall=True,
+                ),
+                Beats(labels=CHECK),
+            ),
+        ]
+    return out
+
+
 PAPER_CLAIMS: list[Claim] = [
     *_uniform_claims("uniform", "uniform, coupling 3"),
+    *_calibration_claims("uniform_tight"),
+    *_uniform_claims("uniform_tight", "uniform_tight, coupling 3"),
+    *_mechanism_claims("uniform", "uniform"),
+    *_mechanism_claims("uniform_tight", "uniform_tight"),
     Claim(
         "concentric",
         "concentric: D++ settles on the inner ring",

@@ -3,10 +3,11 @@ paper's claims, from sweep directories.
 
 Reads every run directory (one with ``metrics.csv``) under the given roots, groups them
 (:mod:`egr_gp.report.runs`), and writes per sweep ``<out>/<sweep>/``: ``final_scores.csv``,
-``curves*.png``, ``trajectories*.png``, ``posterior_std*.png`` and, for a coupling sweep,
-``final_vs_coupling.png``; and at the top ``summary.md`` (all tables) and ``claims.csv`` /
-``claims.md`` (:data:`egr_gp.report.claims.PAPER_CLAIMS`, each with its statistic, our number,
-its criterion and the verdict).
+``curves*.png``, ``trajectories*.png``, ``posterior_std*.png``, with ``trainer.diagnostics``
+``diagnostics.csv`` and ``diagnostics*.png`` (counterfactual fidelity per method) and, for a
+coupling sweep, ``final_vs_coupling.png``; and at the top ``summary.md`` (all tables) and
+``claims.csv`` / ``claims.md`` (:data:`egr_gp.report.claims.PAPER_CLAIMS`, each with its
+statistic, our number, its criterion and the verdict).
 
 Statistics are per seed (:mod:`egr_gp.report.stats`): the final score is the mean
 training-batch objective over the last 10 % of iterations; 95 % Student t intervals; Welch's t
@@ -67,8 +68,9 @@ def report(roots: list[str | Path], out: str | Path, allow_partial: bool = False
         grouped = group_runs(sruns)
         by_sweep[sweep] = grouped
         rows = tables.final_table(sweep, grouped, sweep_defaults(sruns))
-        summaries.append((sweep, rows))
-        written += _sweep_outputs(out / sweep, sweep, grouped, rows)
+        diagnostics = tables.diagnostic_table(sweep, grouped)
+        summaries.append((sweep, rows, diagnostics))
+        written += _sweep_outputs(out / sweep, sweep, grouped, rows, diagnostics)
     claim_rows = judge_claims(by_sweep)
     tables.write_csv(out / "claims.csv", claim_rows, CLAIM_FIELDS)
     claim_table = ["| claim | statistic | ours | verdict |", "|---|---|---|---|"] + [
@@ -95,12 +97,18 @@ def report(roots: list[str | Path], out: str | Path, allow_partial: bool = False
         ]
     if claim_rows:
         lines += ["## Claims", "", *claim_table, ""]
-    for sweep, rows in summaries:
+    for sweep, rows, diagnostics in summaries:
         lines += [f"## {sweep}", "", tables.markdown_table(rows), ""]
+        if diagnostics:
+            lines += [
+                f"Counterfactual fidelity against the functional form ({sweep}; mean over "
+                "training per seed, mean [95 % CI] over seeds):",
+                "",
+                tables.diagnostic_markdown(diagnostics),
+                "",
+            ]
     (out / "summary.md").write_text("\n".join(lines))
-    criteria = [
-        f"- {c.text.format(a='EGR', b='D++')}: {c.criterion.description}" for c in PAPER_CLAIMS
-    ]
+    criteria = [f"- {c.generic_text()}: {c.criterion.description}" for c in PAPER_CLAIMS]
     body = claim_table if claim_rows else ["(no sweep named uniform, concentric, ...)"]
     (out / "claims.md").write_text(
         "\n".join(
@@ -116,9 +124,11 @@ def report(roots: list[str | Path], out: str | Path, allow_partial: bool = False
     }
 
 
-def _sweep_outputs(d: Path, sweep: str, grouped, rows) -> list[Path]:
-    """One sweep's table and figures."""
+def _sweep_outputs(d: Path, sweep: str, grouped, rows, diagnostics) -> list[Path]:
+    """One sweep's tables and figures."""
     tables.write_csv(d / "final_scores.csv", rows, tables.TABLE_FIELDS + tables.share_columns(rows))
+    if diagnostics:
+        tables.write_csv(d / "diagnostics.csv", diagnostics, tables.DIAGNOSTIC_FIELDS)
     written = [figures.plot_curves(d / "curves.png", grouped, sweep)]
     first = next(iter(next(iter(grouped.values())).values()))[0]
     for col, value in M.value_columns(first.metrics).items():
@@ -139,6 +149,9 @@ def _sweep_outputs(d: Path, sweep: str, grouped, rows) -> list[Path]:
         suffix = "_" + "_".join(f"{k.split('.')[-1]}{v}" for k, v in facet) if facet else ""
         title = f"{sweep} {facet_label(facet)}".strip()
         p = figures.plot_trajectories(d / f"trajectories{suffix}.png", groups, title)
+        if p:
+            written.append(p)
+        p = figures.plot_diagnostics(d / f"diagnostics{suffix}.png", groups, title)
         if p:
             written.append(p)
         if not main:

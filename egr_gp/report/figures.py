@@ -208,9 +208,7 @@ def plot_diagnostics(path: Path, groups: dict[tuple, list[Run]], title: str) -> 
             it, mean, lo, hi = curve_band(have, column)
             w = max(1, len(it) // 30)
             c = _color(group, i)
-            ax.plot(
-                it, smooth(np.nan_to_num(mean, nan=np.nan), w), color=c, lw=1.2, label=label(group)
-            )
+            ax.plot(it, smooth(mean, w), color=c, lw=1.2, label=label(group))
             ax.fill_between(it, smooth(lo, w), smooth(hi, w), color=c, alpha=0.15, lw=0)
         ax.set_title(column.removeprefix("diag_"), fontsize=9)
         ax.set_xlabel("iteration")

@@ -82,6 +82,15 @@ class Run:
         last = last[~np.isnan(last)]
         return float(last.mean()) if last.size else math.nan
 
+    def overall(self, column: str) -> float:
+        """Mean of ``column`` over every iteration, blanks left out (nan if none): how a
+        diagnostic behaved over the whole of training, exploration included."""
+        if column not in self.metrics:
+            return math.nan
+        values = self.metrics[column]
+        values = values[~np.isnan(values)]
+        return float(values.mean()) if values.size else math.nan
+
 
 @dataclass
 class Skipped:

@@ -145,7 +145,8 @@ def diagnostic_table(
     sweep: str, grouped: dict[tuple, dict[tuple, list[Run]]]
 ) -> list[dict[str, Any]]:
     """One row per (facet, group) of runs with ``trainer.diagnostics``: each ``diag_*`` column's
-    final value (last 10 % of iterations), mean over seeds with its 95 % interval."""
+    mean over training (every iteration, blanks left out; the mechanism rows of the claims use
+    the same), one number per seed, then the mean over seeds with its 95 % interval."""
     rows = []
     for facet, groups in grouped.items():
         for group, runs in groups.items():
@@ -157,7 +158,7 @@ def diagnostic_table(
                 "group": label(group),
             }
             for column in M.DIAG_COLUMNS:
-                finals = np.array([r.final(column) for r in runs])
+                finals = np.array([r.overall(column) for r in runs])
                 finals = finals[~np.isnan(finals)]
                 if finals.size:
                     m, lo, hi = mean_ci(finals)

@@ -240,3 +240,102 @@ def test_trailing_moving_average():
     y = np.array([1.0, 2, 3, 4, 5])
     np.testing.assert_allclose(report.smooth(y, 2), [1, 1.5, 2.5, 3.5, 4.5])
     np.testing.assert_allclose(report.smooth(y, 10), np.cumsum(y) / np.arange(1, 6))
+
+
+def test_calibration_claims_on_synthetic_tight_sweeps(tmp_path):
+    """D++ 6 vs D 3 and G 3.5 with untrained rovers observing 0.01 POIs: the world holds; D at
+    5 (ratio 1.2) or 0.2 POIs at iteration 0 fails it."""
+
+    def pois(first):
+        return {"pois_observed": lambda v: first}  # constant: iteration 0 is `first`
+
+    means = {"dpp": 6.0, "d": 3.0, "g": 3.5}
+    _sweep(tmp_path / "ok", "uniform_tight", means, extra={m: pois(0.01) for m in means})
+    v = _verdicts(tmp_path / "ok")
+    untrained = (
+        "uniform_tight calibration: the untrained policies observe at most 0.05 POIs per episode"
+    )
+    assert v[untrained] == "holds"
+    assert v["uniform_tight calibration: D++ (functional form) ends at least 1.5x D"] == "holds"
+    assert v["uniform_tight calibration: D++ (functional form) ends at least 1.5x G"] == "holds"
+    means["d"] = 5.0
+    _sweep(tmp_path / "bad", "uniform_tight", means, extra={m: pois(0.2) for m in means})
+    v = _verdicts(tmp_path / "bad")
+    assert v[untrained] == "fails"
+    assert v["uniform_tight calibration: D++ (functional form) ends at least 1.5x D"] == "fails"
+    assert v["uniform_tight calibration: D++ (functional form) ends at least 1.5x G"] == "holds"
+
+
+def test_mechanism_claims_read_the_diagnostics(tmp_path):
+    """An EGR whose G_hat(z_-i) halves the trivial error and whose gradient is closer to D++'s
+    than G's holds those rows; an AUC of exactly 0.5 (a constant model) fails the stone row."""
+
+    def diag(gminus, auc, cosine):
+        return {
+            "diag_gminus_rmse": lambda v: gminus + 0.01 * v,
+            "diag_gminus_rmse_trivial": lambda v: 1.0,
+            "diag_stone_auc": lambda v: auc,
+            "diag_grad_cosine": lambda v: cosine + 0.01 * v,
+        }
+
+    extra = {"egr_sparse": diag(0.5, 0.5, 0.3), "g": diag(1.0, 0.5, 0.1), "dpp": diag(0, 1, 1)}
+    _sweep(tmp_path, "uniform_tight", {"egr_sparse": 3.0, "g": 3.0, "dpp": 6.0}, extra=extra)
+    v = _verdicts(tmp_path)
+    egr = "uniform_tight mechanism: EGR (sparse GP)'s"
+    assert v[f"{egr} G_hat(z_-i) is closer to G(z_-i) than the trivial estimate G(z)"] == "holds"
+    ranks = f"{egr} shaped reward ranks the functional form's stepping stones above the other"
+    assert v[ranks + " rover-steps"] == "fails"
+    assert v[f"{egr} policy gradient points along D++'s"] == "holds"
+    assert v[f"{egr} policy gradient is closer to D++'s than G's"] == "holds"
+
+
+def test_beyond_and_at_most_criteria_by_hand():
+    from egr_gp.report.claim_criteria import AtMost, Beyond
+    from egr_gp.report.claim_statistics import Measurement
+
+    def m(mean, lo, hi):
+        return Measurement({"mean": mean, "lo": lo, "hi": hi, "value": mean}, "")
+
+    assert Beyond(0.5).verdict(m(0.6, 0.55, 0.65)) == "holds"
+    assert Beyond(0.5).verdict(m(0.6, 0.45, 0.75)) == "partly (not significant)"
+    assert Beyond(0.5).verdict(m(0.6, math.nan, math.nan)) == "partly (not significant)"
+    assert Beyond(0.5).verdict(m(0.4, 0.3, 0.45)) == "fails"
+    assert Beyond(0.0, below=True).verdict(m(-0.2, -0.3, -0.1)) == "holds"
+    assert Beyond(0.0, below=True).verdict(m(0.2, 0.1, 0.3)) == "fails"
+    assert AtMost(0.05).verdict(m(0.05, 0, 0)) == "holds"
+    assert AtMost(0.05).verdict(m(math.nan, 0, 0)) == "fails"
+
+
+def test_egr_report_writes_the_diagnostics_tables_and_figures(tmp_path):
+    """diagnostics.csv holds each method's mean over training of every diag_* column (blanks
+    left out), recomputed here by hand, and diagnostics.png is drawn."""
+    rng = np.random.default_rng(1)
+    from egr_gp.training import metrics as M
+
+    columns = M.DIAG_COLUMNS
+    by_hand = {}
+    for m in ("egr_sparse", "dpp"):
+        per_seed = []
+        for s in range(3):
+            cols = {c: rng.uniform(0, 1, 20) for c in columns}
+            cols["diag_stone_auc"][:5] = np.nan  # no stepping stones early on: blank
+            _fake_run(
+                tmp_path / "sw",
+                "uniform",
+                f"{m}{s}",
+                {"method": m, "trainer.seed": s},
+                rng.uniform(1, 2, 20),
+                cols,
+            )
+            per_seed.append(np.nanmean(cols["diag_stone_auc"]))
+        by_hand[m] = np.mean(per_seed)
+    out = tmp_path / "out"
+    assert report.main([str(tmp_path / "sw"), "--out", str(out)]) == 0
+    rows = list(csv.DictReader(open(out / "uniform" / "diagnostics.csv")))
+    assert [r["group"] for r in rows] == ["EGR (sparse GP)", "D++ (functional form)"]
+    for r, m in zip(rows, ("egr_sparse", "dpp"), strict=True):
+        assert float(r["diag_stone_auc"]) == pytest.approx(by_hand[m], abs=1e-4)  # 4 digits
+        assert float(r["diag_stone_auc_lo"]) < float(r["diag_stone_auc"])
+    assert (out / "uniform" / "diagnostics.png").is_file()
+    assert "Counterfactual fidelity" in (out / "summary.md").read_text()
+    assert "mechanism" in (out / "claims.csv").read_text()
