@@ -34,3 +34,60 @@ def untrained_observations(cfg: Config, batch_size: int = CALIBRATION_BATCH) -> 
     with tempfile.TemporaryDirectory(prefix="egr-calibration-") as out:
         batch = Trainer(run, out).rollout()
     return float((batch.poi_best > 0).sum(-1).float().mean())
+
+
+def compose_config(overrides: list[str]) -> Config:
+    """The validated :class:`Config` that ``egr-train`` would run with ``overrides``."""
+    from hydra import compose, initialize_config_module
+    from omegaconf import OmegaConf
+
+    from egr_gp.training.config import validate_config
+
+    with initialize_config_module("egr_gp.conf", version_base="1.3"):
+        cfg = compose("config", overrides=list(overrides))
+    config = OmegaConf.to_object(cfg)
+    validate_config(config)
+    return config
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m egr_gp.training.calibration [--seeds 0-9] [overrides ...]``: criterion 1 per
+    seed as one JSON line (mean, max, per seed, and whether it holds)."""
+    import argparse
+    import json
+
+    parser = argparse.ArgumentParser(
+        prog="python -m egr_gp.training.calibration",
+        description="untrained POIs observed per episode (B = 256) of a world, per seed",
+        epilog="example: python -m egr_gp.training.calibration --seeds 1000-1009 "
+        "experiment=uniform_tight",
+    )
+    parser.add_argument("--seeds", default="0-9", help="first-last, inclusive (default 0-9)")
+    parser.add_argument("overrides", nargs="*", help="egr-train overrides (experiment=...)")
+    args = parser.parse_args(argv)
+    try:
+        first, last = (int(x) for x in args.seeds.split("-"))
+    except ValueError:
+        parser.error(f"--seeds must be first-last, e.g. 0-9, got {args.seeds!r}")
+    rates = {
+        s: untrained_observations(compose_config([*args.overrides, f"trainer.seed={s}"]))
+        for s in range(first, last + 1)
+    }
+    values = list(rates.values())
+    print(
+        json.dumps(
+            {
+                "overrides": args.overrides,
+                "mean": sum(values) / len(values),
+                "max": max(values),
+                "per_seed": rates,
+                "criterion": f"max <= {MAX_UNTRAINED_POIS}",
+                "holds": max(values) <= MAX_UNTRAINED_POIS,
+            }
+        )
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

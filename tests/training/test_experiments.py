@@ -279,3 +279,20 @@ def test_uniform_tight_is_calibrated_the_untrained_policy_rarely_observes_a_poi(
     assert max(rates) <= MAX_UNTRAINED_POIS, rates
     paper = _config(["experiment=uniform", "trainer.seed=0"])  # the paper's world does not pose it
     assert untrained_observations(paper) > MAX_UNTRAINED_POIS
+
+
+def test_calibration_command_prints_one_json_line_and_refuses_bad_seeds(capsys):
+    import json
+
+    from egr_gp.training import calibration
+
+    assert calibration.main(["--seeds", "3-4", "experiment=uniform_tight"]) == 0
+    line = json.loads(capsys.readouterr().out)
+    direct = calibration.untrained_observations(
+        calibration.compose_config(["experiment=uniform_tight", "trainer.seed=3"])
+    )
+    assert list(line["per_seed"]) == ["3", "4"] and line["per_seed"]["3"] == direct
+    assert line["holds"] == (line["max"] <= calibration.MAX_UNTRAINED_POIS)
+    with pytest.raises(SystemExit) as e:
+        calibration.main(["--seeds", "zero"])
+    assert e.value.code == 2 and "--seeds" in capsys.readouterr().err
