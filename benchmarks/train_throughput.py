@@ -6,7 +6,9 @@ inducing points) and EGR with the exact GP (window of 1000), with the trainer's 
 one warm-up iteration, ``--iterations`` (20) iterations are timed: ``*_s_per_it`` is their
 median (a steady iteration), ``*_mean_s_per_it`` their mean, which includes the scheduled
 hyperparameter refits (every 10 iterations) amortised. ``egr_*_over_dpp`` compares medians,
-``egr_*_mean_over_dpp`` means, all in this run. Usage: ``python benchmarks/train_throughput.py``.
+``egr_*_mean_over_dpp`` means, all in this run. ``*_diagnostics_over_plain``: the mean
+iteration with ``trainer.diagnostics=true`` (the counterfactual-fidelity metrics) over the mean
+without, per reward (issue 12 asks at most 1.5). Usage: ``python benchmarks/train_throughput.py``.
 """
 
 from __future__ import annotations
@@ -32,11 +34,15 @@ CASES = {
 }
 
 
-def iteration_times(reward: str, model: str, iterations: int) -> list[float]:
+def iteration_times(
+    reward: str, model: str, iterations: int, diagnostics: bool = False
+) -> list[float]:
     cfg = Config(
         reward=RewardConfig(kind=reward),
         model=GP_MODELS[model].config(),
-        trainer=TrainerConfig(iterations=iterations + 1, batch_size=32, progress=False),
+        trainer=TrainerConfig(
+            iterations=iterations + 1, batch_size=32, progress=False, diagnostics=diagnostics
+        ),
     )
     with tempfile.TemporaryDirectory() as out:
         trainer = Trainer(cfg, out)
@@ -77,6 +83,12 @@ def main() -> None:
     for name in ("egr_sparse", "egr_exact"):
         out[f"{name}_over_dpp"] = round(median[name] / median["dpp"], 2)
         out[f"{name}_mean_over_dpp"] = round(mean[name] / mean["dpp"], 2)
+    for name, (reward, model) in CASES.items():
+        iters = min(args.iterations, 10) if name == "egr_exact" else args.iterations
+        plain = statistics.fmean(iteration_times(reward, model, iters))  # same order as with
+        diag = statistics.fmean(iteration_times(reward, model, iters, diagnostics=True))
+        out[f"{name}_diagnostics_s_per_it"] = round(diag, 4)
+        out[f"{name}_diagnostics_over_plain"] = round(diag / plain, 2)
     print(json.dumps(out))
 
 

@@ -180,7 +180,13 @@ class ExactGPRewardModel(RewardModel):
             idx = idx[: cfg.fit_points]
             x, y = x[:, idx], y[:, idx]
         if cfg.fit_steps and not fit_exact_mll(
-            self.gp, x, y, steps=cfg.fit_steps, lr=cfg.fit_lr, optimizer=cfg.fit_optimizer
+            self.gp,
+            x,
+            y,
+            steps=cfg.fit_steps,
+            lr=cfg.fit_lr,
+            optimizer=cfg.fit_optimizer,
+            keep_flat=not cfg.fit_flat_targets,
         ):
             log.warning("exact GP: the hyperparameter fit failed; the previous ones are kept")
         self._cache = None

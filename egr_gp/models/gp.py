@@ -62,6 +62,13 @@ class GPHyperConfig:
             ``fit_every`` calls; 2 with ``fit_every=5``: after 5, 15, 35, 75, ... calls), so that
             hyperparameters follow the data early and refits stop dominating long runs.
         seed: seeds the reservoir and fit-subset draws.
+        fit_flat_targets: also fit the agents whose held targets are all equal (default False:
+            they keep their current hyperparameters, the prior until the first informative
+            data). On constant targets, e.g. G = 0 everywhere while untrained rovers never
+            meet at a POI, maximum likelihood drives the outputscale to 0: the posterior turns
+            certain everywhere, also at the counterfactual inputs it has never seen, and EGR's
+            optimism a constant (measured: outputscale 1e-10 after the first refit on
+            experiment=uniform_tight, REPRODUCTION.md).
     """
 
     kind: str = ""
@@ -78,6 +85,7 @@ class GPHyperConfig:
     fit_every: int = 10
     fit_growth: float = 1.0
     seed: int = 0
+    fit_flat_targets: bool = False
 
 
 def fit_due(calls: int, fit_every: int, fit_growth: float) -> bool:
@@ -231,6 +239,21 @@ def robust_cholesky(matrix: Tensor, *, max_tries: int = 6) -> Tensor:
     )
 
 
+def flat_targets(y: Tensor) -> Tensor:
+    """``[A]`` bool: the agents whose targets ``y [A, S]`` are all equal (nothing to fit)."""
+    spread = y.amax(-1) - y.amin(-1)
+    return spread <= 1e-12 * y.abs().amax(-1).clamp(min=1.0)
+
+
+def _keep_agents(gp: torch.nn.Module, before: dict[str, Tensor], agents: Tensor) -> None:
+    """Put back the parameters of ``agents`` (``[A]`` bool) from ``before``: every parameter of
+    the batched model has the agents first."""
+    with torch.no_grad():
+        for name, p in gp.named_parameters():
+            if name in before and p.shape[:1] == agents.shape:
+                p[agents] = before[name][agents]
+
+
 def fit_exact_mll(
     gp: BatchedExactGP,
     x: Tensor,
@@ -239,6 +262,7 @@ def fit_exact_mll(
     steps: int,
     lr: float = 0.05,
     optimizer: str = "lbfgs",
+    keep_flat: bool = True,
 ) -> bool:
     """Maximise each agent's exact marginal likelihood, independently of the other agents:
     GPyTorch's ``ExactMarginalLogLikelihood`` (dense Cholesky below 800 points) fitted by
@@ -253,10 +277,16 @@ def fit_exact_mll(
         optimizer: ``lbfgs`` (BoTorch's default: L-BFGS-B, one independent problem per agent)
             or ``adam`` (BoTorch's torch loop; elementwise, so also independent per agent).
             Measured in ``benchmarks/reward_model_cost.py`` (README, "Reward-model cost").
+        keep_flat: agents whose targets are all equal keep their hyperparameters
+            (:attr:`GPHyperConfig.fit_flat_targets`).
 
     Returns:
         Whether the fit succeeded; on failure the previous hyperparameters are kept.
     """
+    flat = flat_targets(y) if keep_flat else torch.zeros(y.shape[0], dtype=torch.bool)
+    if bool(flat.all()):
+        return True
+    before = {n: p.detach().clone() for n, p in gp.named_parameters()}
     gp.set_train_data(x, y, strict=False)
     mll = ExactMarginalLogLikelihood(gp.likelihood, gp)
     if optimizer == "adam":
@@ -277,6 +307,7 @@ def fit_exact_mll(
         gp.eval()
         return False
     gp.eval()
+    _keep_agents(gp, before, flat)
     return True
 
 
@@ -315,6 +346,7 @@ def fit_sgpr(
     lr: float = 0.05,
     optimizer: str = "lbfgs",
     learn_inducing: bool = True,
+    keep_flat: bool = True,
 ) -> tuple[bool, Tensor]:
     """Fit the kernel, the noise and (with ``learn_inducing``) the inducing inputs of each agent
     to Titsias' collapsed bound (:class:`CollapsedSGPR`), through BoTorch's ``fit_gpytorch_mll``,
@@ -322,10 +354,16 @@ def fit_sgpr(
     cannot represent (lengthscales far below their spacing), which the exact marginal likelihood
     of a reservoir did.
 
+    ``keep_flat``: as in :func:`fit_exact_mll` (those agents keep their inducing inputs too).
+
     Returns:
         ``(succeeded, inducing [A, M, D])``: the fitted inducing inputs (the given ones when the
         fit failed or they are not learned).
     """
+    flat = flat_targets(y) if keep_flat else torch.zeros(y.shape[0], dtype=torch.bool)
+    if bool(flat.all()):
+        return True, inducing
+    before = {n: p.detach().clone() for n, p in gp.named_parameters()}
     model = CollapsedSGPR(x, y, gp, inducing)
     model.covar_module.inducing_points.requires_grad_(learn_inducing)
     mll = ExactMarginalLogLikelihood(gp.likelihood, model)
@@ -352,4 +390,7 @@ def fit_sgpr(
         gp.eval()
         return False, inducing
     gp.eval()
-    return True, model.covar_module.inducing_points.detach().clone()
+    _keep_agents(gp, before, flat)
+    fitted = model.covar_module.inducing_points.detach().clone()
+    fitted[flat] = inducing[flat]
+    return True, fitted

@@ -199,6 +199,7 @@ class SparseGPRewardModel(RewardModel):
                     lr=cfg.fit_lr,
                     optimizer=cfg.fit_optimizer,
                     learn_inducing=cfg.learn_inducing,
+                    keep_flat=not cfg.fit_flat_targets,
                 )
                 if not ok:
                     log.warning("sparse GP: the SGPR fit failed; the previous fit is kept")

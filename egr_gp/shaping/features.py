@@ -11,7 +11,10 @@ feature into [0, 1] with fixed bounds (so kernels and inducing points live in th
   where the agent stands and count toward coupling, as in the spec). ``k_max = N + n_max``.
   Default because the coupling test is a count of rovers near a POI: with the count as an input
   axis the GP can learn "reward appears at this place once k reaches c", and a 3-D input is where
-  an exact or sparse GP with few points generalises well.
+  an exact or sparse GP with few points generalises well. ``count_cap`` > 0 bounds the count:
+  ``min(k, cap) / cap``, so that ``z_{+n}`` never leaves the counts the data can reach (with
+  the cap at the coupling, every count that can change an observation is represented and the
+  ones beyond, which cannot, fold onto it).
 * ``sensors`` (D = 8): the 8 sensor values, squashed by ``v / (1 + v)``. Rover channels count the
   agent itself as a rover at distance ``min_dist`` spread equally over the 4 quadrants; ``z_{-i}``
   drops that self term, ``z_{+n}`` adds ``n`` more such terms (partners at the agent's position).
@@ -35,6 +38,7 @@ class FeatureConfig:
 
     kind: str = "position_count"
     count_radius: float = 5.0
+    count_cap: int = 0
 
 
 def feature_dim(kind: str) -> int:
@@ -70,9 +74,15 @@ def counterfactual_features(
     if cfg.kind == "position_count":
         if not cfg.count_radius > 0:
             raise ValueError(f"features.count_radius must be > 0, got {cfg.count_radius!r}")
+        if cfg.count_cap < 0:
+            raise ValueError(f"features.count_cap must be >= 0, got {cfg.count_cap!r}")
         d = torch.cdist(positions, positions)  # [B, N, N]
         count = (d < cfg.count_radius).sum(-1).to(positions.dtype)  # the agent included
-        k = (count.unsqueeze(-1) + shifts) / (n_rovers + max_partners)  # [B, N, K + 2]
+        k = count.unsqueeze(-1) + shifts  # [B, N, K + 2]
+        if cfg.count_cap:
+            k = k.clamp(max=cfg.count_cap) / cfg.count_cap
+        else:
+            k = k / (n_rovers + max_partners)
         wh = torch.tensor(world, dtype=positions.dtype, device=positions.device)
         xy = (positions / wh).unsqueeze(-2).expand(*k.shape, 2)
         feats = torch.cat([xy, k.unsqueeze(-1)], dim=-1)  # [B, N, K + 2, 3]

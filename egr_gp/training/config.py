@@ -214,6 +214,11 @@ def validate_config(cfg: Config) -> None:
         raise ValueError(
             f"reward.features.count_radius must be > 0, got {r.features.count_radius!r}"
         )
+    if not isinstance(r.features.count_cap, int) or r.features.count_cap < 0:
+        raise ValueError(
+            f"reward.features.count_cap must be an integer >= 0 (0: no cap), got "
+            f"{r.features.count_cap!r}"
+        )
     m = cfg.model
     spec = GP_MODELS.get(getattr(m, "kind", None))
     if spec is None or type(m) is not spec.config:
