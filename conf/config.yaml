@@ -1,7 +1,8 @@
 # egr-train: the schema (egr_gp.training.config.Config, every field with a default) composed with
 # groups. Each group option brings its own typed schema (registered in Hydra's ConfigStore by
 # egr_gp.training.config) and sets only what differs from it. `method` and `experiment` default to
-# their `none` options, so a misspelt option is an error, not a silent default.
+# their `none` options, so a misspelt option is an error, not a silent default. `variant` (after
+# the experiment, so that it changes what the experiment set) is one of the paper's variants.
 defaults:
   - schema
   - env: uniform
@@ -11,6 +12,7 @@ defaults:
   - _self_
   - method: none
   - experiment: none
+  - variant: none
 
 hydra:
   job:

@@ -19,3 +19,11 @@ env:
   layout:
     rover_start: perimeter
     margin: 5.0
+reward:
+  # The learned models' stepping stones only near POIs (sec. 4.2: "agents add counterfactual
+  # partners near POIs"): where the rover's largest POI-quadrant sensor density is at least 1.3
+  # (about 1 in 6 rover-steps of the untrained policy; 1.65 is the median within 2 of a POI, 0.89
+  # beyond 8). Chosen on tuning seeds 1000-1002 (EGR sparse GP, final score): stones anywhere
+  # 0.00 (no POI ever observed), threshold 1.15 3.68, 1.3 4.19, 1.5 2.94 (REPRODUCTION.md lists
+  # every variant tried). variant=stones_anywhere turns it off.
+  stones_near_pois: 1.3

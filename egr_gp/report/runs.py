@@ -277,12 +277,15 @@ def sweep_defaults(runs: list[Run]) -> dict[str, Any]:
     base = [f"{k}={v}" for k, v in runs[0].overrides.items() if k not in keys and k not in IGNORED]
     try:
         with initialize_config_module("egr_gp.conf", version_base="1.3"):
-            cfg = compose("config", overrides=base)
+            cfg = compose("config", overrides=base, return_hydra_config=True)
     except Exception:  # noqa: BLE001 - runs from another version of the configs: no reference
         return {}
+    choices = OmegaConf.select(cfg, "hydra.runtime.choices", default={}) or {}
     out = {}
     for k in keys:
         value = OmegaConf.select(cfg, k, default=None)
+        if value is None:  # a config group (variant=...): its default option
+            value = choices.get(k)
         if value is not None:
             out[k] = value
     return out

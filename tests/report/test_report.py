@@ -339,3 +339,16 @@ def test_egr_report_writes_the_diagnostics_tables_and_figures(tmp_path):
     assert (out / "uniform" / "diagnostics.png").is_file()
     assert "Counterfactual fidelity" in (out / "summary.md").read_text()
     assert "mechanism" in (out / "claims.csv").read_text()
+
+
+def test_a_swept_config_group_is_tested_against_its_default_option(tmp_path):
+    """variant=... is a config group, not a field: the reference row is its default option."""
+    for v in ("none", "eq4", "alpha0"):
+        for s in (0, 1):
+            over = {"experiment": "uniform_tight", "method": "egr_sparse", "variant": v}
+            _fake_run(tmp_path, "variants", f"{v}{s}", {**over, "trainer.seed": s}, [1.0, 2.0])
+    runs = report.find_runs(tmp_path)
+    defaults = report.sweep_defaults(runs)
+    assert defaults == {"variant": "none"}
+    (groups,) = report.group_runs(runs).values()
+    assert report.reference_group(groups, defaults) == (("variant", "none"),)

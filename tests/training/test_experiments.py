@@ -296,3 +296,39 @@ def test_calibration_command_prints_one_json_line_and_refuses_bad_seeds(capsys):
     with pytest.raises(SystemExit) as e:
         calibration.main(["--seeds", "zero"])
     assert e.value.code == 2 and "--seeds" in capsys.readouterr().err
+
+
+def _grid(overrides: list[str]) -> list[list[str]]:
+    """Every combination of a sweep's comma-separated values (no brackets in these profiles)."""
+    import itertools
+
+    axes = []
+    for item in overrides:
+        key, value = item.split("=", 1)
+        values = [value] if any(c in value for c in "[({") else value.split(",")
+        axes.append([f"{key}={v}" for v in values])
+    return [list(c) for c in itertools.product(*axes)]
+
+
+@pytest.mark.parametrize("name", ["paper", "ablations"])
+def test_every_run_of_the_shipped_profiles_composes_and_validates(name):
+    """Each egr-train run the profile would launch composes to a valid config (no training), and
+    the variants sweep changes exactly what its variant says."""
+    profile = reproduce.load_profile(name)
+    for sweep in profile["sweeps"].values():
+        for combo in _grid(sweep["overrides"]):
+            _config(combo)  # raises on a bad key or value
+    if name == "paper":
+        variants = profile["sweeps"]["variants_tight"]
+        by_variant = {}
+        for combo in _grid(variants["overrides"]):
+            variant = next(o for o in combo if o.startswith("variant="))[8:]
+            by_variant[variant] = _config(combo).reward
+        base = by_variant["none"]
+        assert base.stones_near_pois > 0 and not base.estimated_g  # uniform_tight's EGR
+        assert by_variant["stones_anywhere"].stones_near_pois == 0
+        assert by_variant["eq4"].estimated_g
+        assert by_variant["sensors"].features.kind == "sensors"
+        assert by_variant["alpha0"].alpha == 0 and base.alpha == 1
+        assert by_variant["count_cap"].features.count_cap == 3 and base.features.count_cap == 0
+        assert profile["sweeps"]["uniform_tight"]["seeds"] >= 10
