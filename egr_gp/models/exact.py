@@ -40,6 +40,8 @@ from egr_gp.models.gp import (
     make_gp,
     noise,
     outputscale,
+    parameters_snapshot,
+    restore_parameters,
     rms,
     robust_cholesky,
     validate_gp_config,
@@ -107,6 +109,7 @@ class ExactGPRewardModel(RewardModel):
             noise_init=cfg.noise_init,
             outputscale_init=cfg.outputscale_init,
             lengthscale_init=cfg.lengthscale_init,
+            lengthscale_floor=cfg.lengthscale_floor,
         ).to(self.device)
         self.x = torch.zeros(n_agents, 0, dim, dtype=torch.float64, device=self.device)
         self.y = torch.zeros(n_agents, 0, dtype=torch.float64, device=self.device)
@@ -179,6 +182,7 @@ class ExactGPRewardModel(RewardModel):
             idx = torch.randperm(self.n_held, generator=self.generator, device=self.device)
             idx = idx[: cfg.fit_points]
             x, y = x[:, idx], y[:, idx]
+        before = parameters_snapshot(self.gp)
         if cfg.fit_steps and not fit_exact_mll(
             self.gp,
             x,
@@ -190,6 +194,12 @@ class ExactGPRewardModel(RewardModel):
         ):
             log.warning("exact GP: the hyperparameter fit failed; the previous ones are kept")
         self._cache = None
+        try:  # a fit BoTorch calls a success may still leave a kernel matrix we cannot factor
+            self._factor()
+        except torch.linalg.LinAlgError:
+            log.warning("exact GP: the fitted kernel is not positive definite; the previous kept")
+            restore_parameters(self.gp, before)
+            self._cache = None
 
     # -- posterior ----------------------------------------------------------------------------
 

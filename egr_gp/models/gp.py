@@ -51,6 +51,11 @@ class GPHyperConfig:
             scale (features are in [0, 1]); ``outputscale_init = 1`` puts the prior std at the
             reward scale.
         noise_floor: lower bound of the noise variance (unit scale), against NotPSD.
+        lengthscale_floor: lower bound of every lengthscale (features live in [0, 1]). The count
+            feature is discrete, and maximum likelihood may drive its lengthscale toward 0 (one
+            exact-GP fit reached 6e-12): the kernel's squared distances, computed as
+            ``x^2 + y^2 - 2xy``, then round equal counts apart and the kernel matrix stops being
+            positive definite. 0.01 is an eighth of the count's spacing (1 / 12).
         fit_steps: optimiser iterations of ``fit()``.
         fit_optimizer: ``lbfgs`` (SciPy's L-BFGS-B through BoTorch, the default) or ``adam``
             (``fit_lr`` its learning rate): see :func:`fit_exact_mll`.
@@ -78,6 +83,7 @@ class GPHyperConfig:
     outputscale_init: float = 1.0
     noise_init: float = 0.01
     noise_floor: float = 1e-4
+    lengthscale_floor: float = 0.01
     fit_steps: int = 30
     fit_optimizer: str = "lbfgs"
     fit_lr: float = 0.05
@@ -131,24 +137,44 @@ def validate_gp_config(cfg: GPHyperConfig, *, prefix: str = "model") -> None:
     for name in ("fit_steps", "fit_every"):
         if getattr(cfg, name) < 0:
             raise ValueError(f"{prefix}.{name} must be >= 0, got {getattr(cfg, name)!r}")
-    for name in ("lengthscale_init", "outputscale_init", "noise_init", "noise_floor", "fit_lr"):
+    for name in (
+        "lengthscale_init",
+        "outputscale_init",
+        "noise_init",
+        "noise_floor",
+        "lengthscale_floor",
+        "fit_lr",
+    ):
         if not getattr(cfg, name) > 0:
             raise ValueError(f"{prefix}.{name} must be > 0, got {getattr(cfg, name)!r}")
+    if not cfg.lengthscale_floor < cfg.lengthscale_init:
+        raise ValueError(
+            f"{prefix}.lengthscale_floor must be > 0 and below {prefix}.lengthscale_init "
+            f"({cfg.lengthscale_init!r}), got {cfg.lengthscale_floor!r}"
+        )
     if not cfg.fit_growth >= 1:
         raise ValueError(f"{prefix}.fit_growth must be >= 1, got {cfg.fit_growth!r}")
     if cfg.reward_scale is not None and not cfg.reward_scale > 0:
         raise ValueError(f"{prefix}.reward_scale must be > 0 or null, got {cfg.reward_scale!r}")
 
 
-def make_kernel(name: str, n_agents: int, dim: int) -> gpytorch.kernels.ScaleKernel:
-    """``ScaleKernel(base(ard_num_dims=D))`` with ``batch_shape=[A]`` (one kernel per agent)."""
+def make_kernel(
+    name: str, n_agents: int, dim: int, lengthscale_floor: float = 0.01
+) -> gpytorch.kernels.ScaleKernel:
+    """``ScaleKernel(base(ard_num_dims=D))`` with ``batch_shape=[A]`` (one kernel per agent),
+    every lengthscale above ``lengthscale_floor`` (a GPyTorch ``GreaterThan`` constraint)."""
     batch = torch.Size([n_agents])
+    common = {
+        "ard_num_dims": dim,
+        "batch_shape": batch,
+        "lengthscale_constraint": gpytorch.constraints.GreaterThan(lengthscale_floor),
+    }
     if name == "rbf":
-        base = gpytorch.kernels.RBFKernel(ard_num_dims=dim, batch_shape=batch)
+        base = gpytorch.kernels.RBFKernel(**common)
     elif name == "matern52":
-        base = gpytorch.kernels.MaternKernel(nu=2.5, ard_num_dims=dim, batch_shape=batch)
+        base = gpytorch.kernels.MaternKernel(nu=2.5, **common)
     elif name == "rq":
-        base = gpytorch.kernels.RQKernel(ard_num_dims=dim, batch_shape=batch)
+        base = gpytorch.kernels.RQKernel(**common)
     else:
         raise ValueError(f"kernel must be one of {KERNELS}, got {name!r}")
     return gpytorch.kernels.ScaleKernel(base, batch_shape=batch)
@@ -188,13 +214,14 @@ def make_gp(
     noise_init: float,
     outputscale_init: float,
     lengthscale_init: float,
+    lengthscale_floor: float = 0.01,
 ) -> BatchedExactGP:
     """A :class:`BatchedExactGP` in float64 with initial hyperparameters (unit reward scale)."""
     batch = torch.Size([n_agents])
     likelihood = gpytorch.likelihoods.GaussianLikelihood(
         batch_shape=batch, noise_constraint=gpytorch.constraints.GreaterThan(noise_floor)
     )
-    covar = make_kernel(kernel, n_agents, dim)
+    covar = make_kernel(kernel, n_agents, dim, lengthscale_floor)
     gp = BatchedExactGP(None, None, likelihood, covar).double()
     likelihood.noise = max(noise_init, 2 * noise_floor)
     covar.outputscale = outputscale_init
@@ -245,6 +272,19 @@ def flat_targets(y: Tensor) -> Tensor:
     return spread <= 1e-12 * y.abs().amax(-1).clamp(min=1.0)
 
 
+def parameters_snapshot(module: torch.nn.Module) -> dict[str, Tensor]:
+    """A copy of every parameter of ``module`` (hyperparameters, inducing inputs)."""
+    return {n: p.detach().clone() for n, p in module.named_parameters()}
+
+
+def restore_parameters(module: torch.nn.Module, snapshot: dict[str, Tensor]) -> None:
+    """Put back the parameters of a :func:`parameters_snapshot`."""
+    with torch.no_grad():
+        for name, p in module.named_parameters():
+            if name in snapshot:
+                p.copy_(snapshot[name])
+
+
 def _keep_agents(gp: torch.nn.Module, before: dict[str, Tensor], agents: Tensor) -> None:
     """Put back the parameters of ``agents`` (``[A]`` bool) from ``before``: every parameter of
     the batched model has the agents first."""
@@ -286,7 +326,7 @@ def fit_exact_mll(
     flat = flat_targets(y) if keep_flat else torch.zeros(y.shape[0], dtype=torch.bool)
     if bool(flat.all()):
         return True
-    before = {n: p.detach().clone() for n, p in gp.named_parameters()}
+    before = parameters_snapshot(gp)
     gp.set_train_data(x, y, strict=False)
     mll = ExactMarginalLogLikelihood(gp.likelihood, gp)
     if optimizer == "adam":
@@ -363,7 +403,7 @@ def fit_sgpr(
     flat = flat_targets(y) if keep_flat else torch.zeros(y.shape[0], dtype=torch.bool)
     if bool(flat.all()):
         return True, inducing
-    before = {n: p.detach().clone() for n, p in gp.named_parameters()}
+    before = parameters_snapshot(gp)
     model = CollapsedSGPR(x, y, gp, inducing)
     model.covar_module.inducing_points.requires_grad_(learn_inducing)
     mll = ExactMarginalLogLikelihood(gp.likelihood, model)

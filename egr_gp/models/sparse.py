@@ -40,6 +40,8 @@ from egr_gp.models.gp import (
     fit_sgpr,
     noise,
     outputscale,
+    parameters_snapshot,
+    restore_parameters,
     rms,
     robust_cholesky,
     validate_gp_config,
@@ -175,9 +177,25 @@ class SparseGPRewardModel(RewardModel):
 
     def fit(self) -> None:
         self.n_fits += 1
-        mem, cfg = self.memory, self.config
-        if mem.n_held == 0:
+        if self.memory.n_held == 0:
             return
+        before = (
+            parameters_snapshot(self.gp),
+            self.inducing.clone(),
+            self.memory.y_scale,
+        )
+        self._fit()
+        try:  # a fit BoTorch calls a success may still leave factors we cannot compute
+            self._factors()
+        except torch.linalg.LinAlgError:
+            log.warning("sparse GP: the fitted kernel is not positive definite; the previous kept")
+            state, self.inducing, self.memory.y_scale = before
+            restore_parameters(self.gp, state)
+            self.memory._cache = None
+            self._rebuild_statistics()
+
+    def _fit(self) -> None:
+        mem, cfg = self.memory, self.config
         if cfg.fit_objective == "exact":
             mem.fit()
         else:
@@ -204,11 +222,16 @@ class SparseGPRewardModel(RewardModel):
                 if not ok:
                     log.warning("sparse GP: the SGPR fit failed; the previous fit is kept")
             mem._cache = None
-        with torch.no_grad():
-            weight = self.n_seen / self.memory.n_held
-            c = self._corr(self.memory.x)
-            self.S = weight * (c @ c.transpose(-1, -2))
-            self.r = weight * (c @ self.memory.y.unsqueeze(-1)).squeeze(-1)
+        self._rebuild_statistics()
+
+    @torch.no_grad()
+    def _rebuild_statistics(self) -> None:
+        """The statistics from the reservoir under the current kernel and inducing inputs, each
+        point weighted by ``n_seen / n_held``."""
+        weight = self.n_seen / self.memory.n_held
+        c = self._corr(self.memory.x)
+        self.S = weight * (c @ c.transpose(-1, -2))
+        self.r = weight * (c @ self.memory.y.unsqueeze(-1)).squeeze(-1)
         self._cache = None
 
     @torch.no_grad()

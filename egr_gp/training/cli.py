@@ -13,9 +13,11 @@ on and exits 1 at the end.
 
 from __future__ import annotations
 
+import logging
 import os
 import sys
 import tempfile
+import traceback
 from pathlib import Path
 
 import hydra
@@ -35,6 +37,7 @@ RUN_FILES = ("metrics.csv", "config.yaml", "checkpoints/last.pt")
 RESUME_FLAGS = {"true": "yes", "false": "no", "auto": "auto"}
 # where multirun jobs report failures to the parent process (a file it made)
 _FAILURES_ENV = "EGR_TRAIN_FAILURES"
+log = logging.getLogger(__name__)
 
 
 class RunError(ValueError):
@@ -153,14 +156,26 @@ def _main(cfg: DictConfig) -> None:
         if hc.mode != RunMode.MULTIRUN:
             print(message, file=sys.stderr)
             sys.exit(2)
-        # a multirun goes on with the other jobs; this one is reported and marked
-        job = " ".join(hc.overrides.task)
-        print(f"{message} (job {hc.job.num}: {job})", file=sys.stderr)
-        Path(out_dir, "error.txt").write_text(message + "\n")
-        failures = os.environ.get(_FAILURES_ENV)
-        if failures:
-            with open(failures, "a") as f:
-                f.write(f"job {hc.job.num} ({job}): {e}\n")
+        _job_failed(hc, out_dir, message)
+    except Exception as e:  # noqa: BLE001 - in a multirun, one job's crash must not hide
+        if hc.mode != RunMode.MULTIRUN:  # a single run keeps its traceback
+            raise
+        log.exception("job %s failed", hc.job.num)
+        trace = traceback.format_exc()
+        _job_failed(hc, out_dir, f"egr-train: error: {type(e).__name__}: {e}", trace)
+
+
+def _job_failed(hc, out_dir: str, message: str, detail: str = "") -> None:
+    """A multirun goes on with the other jobs; this one is reported on stderr, marked with
+    ``error.txt`` in its directory and counted for the sweep's exit status."""
+    job = " ".join(hc.overrides.task)
+    print(f"{message} (job {hc.job.num}: {job})", file=sys.stderr)
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    Path(out_dir, "error.txt").write_text(message + "\n" + detail)
+    failures = os.environ.get(_FAILURES_ENV)
+    if failures:
+        with open(failures, "a") as f:
+            f.write(f"job {hc.job.num} ({job}): {message.removeprefix('egr-train: error: ')}\n")
 
 
 def main() -> None:

@@ -14,7 +14,8 @@ def test_sweep_size_counts_the_multirun_grid():
     sweep = {"seeds": 3, "overrides": ["method=a,b", "reward.std_range=[0.1,0.2]", "x=1,2,3"]}
     assert reproduce.sweep_size(sweep) == 3 * 2 * 3  # the bracketed list is one value
     paper = reproduce.load_profile("paper")
-    assert reproduce.sweep_size(paper["sweeps"]["coupling_sweep"]) == 8 * 5 * 10
+    assert reproduce.sweep_size(paper["sweeps"]["coupling_sweep"]) == 8 * 3 * 10
+    assert reproduce.sweep_size(paper["sweeps"]["variants_tight"]) == 6 * 5
 
 
 def test_progress_is_shown_while_the_sweep_logs_to_a_file(tmp_path):

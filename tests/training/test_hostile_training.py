@@ -251,3 +251,29 @@ def test_reproduce_refuses_zero_jobs_and_malformed_profiles(tmp_path, capsys):
         assert reproduce.main(["--profile", str(bad), "--dry-run"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("egr-reproduce: error: profile"), err
+
+
+def test_a_sweep_goes_on_past_a_job_that_crashes_and_exits_1(tmp_path, monkeypatch, capsys):
+    """A runtime failure inside one job (not a bad setting) is logged with its traceback in that
+    job's error.txt, the other jobs run, and the sweep exits 1 naming it."""
+    from egr_gp.training.trainer import Trainer
+
+    real = Trainer.iteration
+
+    def crash_on_seed_0(self):
+        if self.cfg.trainer.seed == 0 and self.iteration_index == 1:
+            raise RuntimeError("a numerical failure in iteration 1")
+        return real(self)
+
+    monkeypatch.setattr(Trainer, "iteration", crash_on_seed_0)
+    argv = ["egr-train", "-m", "hydra/launcher=basic", *TINY, "trainer.seed=0,1"]
+    monkeypatch.setattr(sys, "argv", [*argv, f"hydra.sweep.dir={tmp_path}"])
+    with pytest.raises(SystemExit) as e:
+        cli.main()
+    assert e.value.code == 1
+    err = capsys.readouterr().err
+    assert "1 job(s) of the sweep failed" in err and "a numerical failure" in err
+    (failed,) = [p for p in tmp_path.iterdir() if (p / "error.txt").exists()]
+    text = (failed / "error.txt").read_text()
+    assert "RuntimeError: a numerical failure in iteration 1" in text and "Traceback" in text
+    assert len(list(tmp_path.glob("*/eval_trajectory.pt"))) == 1  # the other seed finished
