@@ -51,8 +51,10 @@ HISTORY = (
     "The uniform_tight rows (calibration, the paper's claims, and the mechanism rows on both "
     "uniform worlds) were written before any run on reporting seeds 0-9; the calibration "
     "criteria before any EGR run on that world, the mechanism rows after diagnostics of two "
-    "tuning seeds (1000, 1001). A ratio whose D++ mean is 0 is undefined (nan) and counts "
-    "against the claim."
+    "tuning seeds (1000, 1001). After these rows were written, uniform_tight's "
+    "reward.stones_near_pois (1.3) was chosen on tuning seeds 1000-1002, because EGR with "
+    "stepping stones anywhere never observed a POI there; no criterion changed. A ratio whose "
+    "D++ mean is 0 is undefined (nan) and counts against the claim."
 )
 
 

@@ -1,0 +1,37 @@
+"""Every command's --help ends in runnable examples (issue 11, item 9)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from egr_gp.report import cli as report_cli
+from egr_gp.report import reproduce
+
+
+@pytest.mark.parametrize(
+    "main, command", [(report_cli.main, "egr-report"), (reproduce.main, "egr-reproduce")]
+)
+def test_report_and_reproduce_help_show_examples(main, command, capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(["--help"])
+    assert stop.value.code == 0
+    text = capsys.readouterr().out
+    examples = text[text.index("examples:") :]
+    assert examples.count(command) >= 2, examples
+
+
+def test_train_help_lists_groups_and_examples():
+    out = subprocess.run(
+        [sys.executable, "-m", "egr_gp.training.cli", "--help"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stderr
+    for group in ("experiment", "method", "model", "reward", "variant"):
+        assert group in out.stdout, group
+    examples = out.stdout[out.stdout.lower().index("examples") :]
+    assert examples.count("egr-train") >= 3, examples
