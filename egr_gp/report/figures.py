@@ -215,7 +215,19 @@ def plot_diagnostics(path: Path, groups: dict[tuple, list[Run]], title: str) -> 
         ax.grid(alpha=0.3)
     for ax in list(axes.flat)[len(present) :]:
         ax.axis("off")
-    axes.flat[0].legend(fontsize=6)
+    # every group once, from whichever panel it appears in (G has no G_hat(z_-i) panel line)
+    handles = {}
+    for ax in axes.flat:
+        for h, name in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(name, h)
+    spare = list(axes.flat)[len(present) :]
+    where = spare[0] if spare else axes.flat[0]
+    where.legend(
+        list(handles.values()),
+        list(handles),
+        fontsize=7 if spare else 6,
+        loc="center" if spare else "best",
+    )
     fig.suptitle(f"{title}: counterfactual fidelity against the functional form", fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)

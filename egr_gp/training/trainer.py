@@ -301,14 +301,26 @@ class Trainer:
         pg_loss = -(batch.log_prob * self.advantages(shaped)).mean()
         loss = pg_loss - self.cfg.trainer.entropy_coef * batch.entropy.mean()
         cosine = float("nan")
-        if reference is not None:
-            params = list(self.policy.parameters())
-            ref_loss = -(batch.log_prob * self.advantages(reference)).mean()
-            g_ref = torch.autograd.grad(ref_loss, params, retain_graph=True)
-            g_pg = torch.autograd.grad(pg_loss, params, retain_graph=True)
-            cosine = per_rover_cosine(list(g_pg), list(g_ref))
         self.optimizer.zero_grad()
-        loss.backward()
+        loss.backward(retain_graph=reference is not None)
+        if reference is not None:
+            # The update's own backward pass gives the shaped gradient: only the entropy term
+            # (a function of log_std alone, a tiny graph) is added back, so the diagnostics cost
+            # one extra pass through the policies (the reference's), not two.
+            params = list(self.policy.parameters())
+            coef = self.cfg.trainer.entropy_coef
+            g_entropy = torch.autograd.grad(batch.entropy.mean(), params, allow_unused=True)
+            g_pg = [
+                (p.grad if p.grad is not None else torch.zeros_like(p))
+                + (coef * e if e is not None else 0.0)
+                for p, e in zip(params, g_entropy, strict=True)
+            ]
+            ref_loss = -(batch.log_prob * self.advantages(reference)).mean()
+            g_ref = torch.autograd.grad(ref_loss, params, allow_unused=True)
+            g_ref = [
+                torch.zeros_like(p) if g is None else g for p, g in zip(params, g_ref, strict=True)
+            ]
+            cosine = per_rover_cosine(g_pg, g_ref)
         self.optimizer.step()
         return loss.detach(), cosine
 
