@@ -13,6 +13,9 @@
 # radius [1, 3] 0 / 0; random starts with radius [1, 3] 0.09 / 0.61; perimeter with radius
 # [1.5, 3.5] 0.0004 / 0.004; this one (perimeter, POI margin 5) 0.0012 / 0.0078, D++/D 1.68,
 # D++/G 1.85 on seeds 1000-1004 and 1.57 / 2.35 on seeds 1000-1009 (D++ 8.09, D 5.17, G 3.44).
+# On the reporting seeds 0-9 criterion 2 failed for D (1.23; REPRODUCTION.md). Tried after that,
+# on seeds 1000-1009, for the next round: margin 7: 0.0008 / 0.0078, D++/D 1.36, D++/G 2.09;
+# margin 5 with radius [1.5, 3.5]: 0 / 0, D++/D 2.10, D++/G 3.32.
 defaults:
   - uniform
 env:
