@@ -277,21 +277,19 @@ def parameters_snapshot(module: torch.nn.Module) -> dict[str, Tensor]:
     return {n: p.detach().clone() for n, p in module.named_parameters()}
 
 
-def restore_parameters(module: torch.nn.Module, snapshot: dict[str, Tensor]) -> None:
-    """Put back the parameters of a :func:`parameters_snapshot`."""
+def restore_parameters(
+    module: torch.nn.Module, snapshot: dict[str, Tensor], agents: Tensor | None = None
+) -> None:
+    """Put back the parameters of a :func:`parameters_snapshot`; with ``agents`` (``[A]`` bool)
+    only those agents' (every parameter of a batched model has the agents first)."""
     with torch.no_grad():
         for name, p in module.named_parameters():
-            if name in snapshot:
+            if name not in snapshot:
+                continue
+            if agents is None:
                 p.copy_(snapshot[name])
-
-
-def _keep_agents(gp: torch.nn.Module, before: dict[str, Tensor], agents: Tensor) -> None:
-    """Put back the parameters of ``agents`` (``[A]`` bool) from ``before``: every parameter of
-    the batched model has the agents first."""
-    with torch.no_grad():
-        for name, p in gp.named_parameters():
-            if name in before and p.shape[:1] == agents.shape:
-                p[agents] = before[name][agents]
+            elif p.shape[:1] == agents.shape:
+                p[agents] = snapshot[name][agents]
 
 
 def fit_exact_mll(
@@ -347,7 +345,7 @@ def fit_exact_mll(
         gp.eval()
         return False
     gp.eval()
-    _keep_agents(gp, before, flat)
+    restore_parameters(gp, before, flat)
     return True
 
 
@@ -430,7 +428,7 @@ def fit_sgpr(
         gp.eval()
         return False, inducing
     gp.eval()
-    _keep_agents(gp, before, flat)
+    restore_parameters(gp, before, flat)
     fitted = model.covar_module.inducing_points.detach().clone()
     fitted[flat] = inducing[flat]
     return True, fitted

@@ -12,7 +12,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from egr_gp.report.runs import METHOD_LABELS, Run
+from egr_gp.report.runs import METHOD_LABELS, Run, per_seed
 from egr_gp.report.stats import compare, mean_ci, ratio_ci, smooth
 from egr_gp.training import metrics as M
 
@@ -42,15 +42,6 @@ def _pick(groups: Groups, methods: Methods) -> tuple[str, list[Run]] | None:
             if dict(g).get("method") == m:
                 return m, runs
     return None
-
-
-def _finals(runs: list[Run], column: str = M.OBJECTIVE) -> np.ndarray:
-    return np.array([r.final(column) for r in runs])
-
-
-def _per_seed(runs: list[Run], column: str, overall: bool) -> np.ndarray:
-    """One number per run: ``column``'s final value, or its mean over training."""
-    return np.array([r.overall(column) if overall else r.final(column) for r in runs])
 
 
 def _ci(x) -> str:
@@ -93,7 +84,7 @@ class FinalScores:
             pa, pb = _pick(groups, self.a), _pick(groups, self.b)
             if pa is None or pb is None:
                 continue
-            sa, sb = (_per_seed(p[1], self.column, self.overall) for p in (pa, pb))
+            sa, sb = (per_seed(p[1], self.column, self.overall) for p in (pa, pb))
             if np.isnan(sa).all() or np.isnan(sb).all():
                 continue
             sa, sb = sa[~np.isnan(sa)], sb[~np.isnan(sb)]
@@ -123,7 +114,7 @@ class ScoreRatio:
             pa, pb = _pick(groups, self.a), _pick(groups, self.b)
             if pa is None or pb is None:
                 continue
-            sa, sb = _finals(pa[1]), _finals(pb[1])
+            sa, sb = per_seed(pa[1]), per_seed(pb[1])
             r, lo, hi = ratio_ci(sa, sb)
             p, _ = compare(sa, sb)
             out.append(
@@ -227,7 +218,7 @@ class RatioPerFacet:
             pa, pb = _pick(groups, self.a), _pick(groups, self.b)
             if pa is None or pb is None:
                 continue
-            ratios.append((c, ratio_ci(_finals(pa[1]), _finals(pb[1]))))
+            ratios.append((c, ratio_ci(per_seed(pa[1]), per_seed(pb[1]))))
             methods = {"a": pa[0], "b": pb[0]}
         if not ratios:
             return []
@@ -321,9 +312,9 @@ class ColumnMean:
             pa = _pick(groups, self.a)
             if pa is None:
                 continue
-            x = _per_seed(pa[1], self.column, self.overall)
+            x = per_seed(pa[1], self.column, self.overall)
             if self.minus is not None:
-                x = x - _per_seed(pa[1], self.minus, self.overall)
+                x = x - per_seed(pa[1], self.minus, self.overall)
             x = x[~np.isnan(x)]
             if not x.size:
                 continue

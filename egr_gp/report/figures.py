@@ -34,6 +34,23 @@ def _color(group: tuple, i: int) -> str:
     return COLORS.get(m, f"C{i % 10}")
 
 
+def _band(ax, runs: list[Run], column: str, color: str, name: str, lw: float, alpha: float):
+    """The mean over ``runs`` of ``column`` (smoothed to ~30 points) with its 95 % band."""
+    it, mean, lo, hi = curve_band(runs, column)
+    w = max(1, len(it) // 30)
+    ax.plot(it, smooth(mean, w), color=color, lw=lw, label=name)
+    ax.fill_between(it, smooth(lo, w), smooth(hi, w), color=color, alpha=alpha, lw=0)
+
+
+def _save(fig, path: Path) -> Path:
+    """Lay out, write and close ``fig``."""
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 def plot_curves(
     path: Path,
     grouped: dict[tuple, dict[tuple, list[Run]]],
@@ -51,11 +68,8 @@ def plot_curves(
         for i, (group, runs) in enumerate(grouped[facet].items()):
             if column not in runs[0].metrics:
                 continue
-            it, mean, lo, hi = curve_band(runs, column)
-            w = max(1, len(it) // 30)
-            c = _color(group, i)
-            ax.plot(it, smooth(mean, w), color=c, lw=1.4, label=f"{label(group)} (n={len(runs)})")
-            ax.fill_between(it, smooth(lo, w), smooth(hi, w), color=c, alpha=0.18, lw=0)
+            name = f"{label(group)} (n={len(runs)})"
+            _band(ax, runs, column, _color(group, i), name, lw=1.4, alpha=0.18)
         ax.set_title(facet_label(facet) or title, fontsize=9)
         ax.set_xlabel("iteration")
         ax.set_ylabel(ylabel)
@@ -64,11 +78,7 @@ def plot_curves(
         ax.axis("off")
     axes.flat[0].legend(fontsize=7)
     fig.suptitle(f"{title}: mean over seeds, 95 % CI band", fontsize=10)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_trajectories(path: Path, groups: dict[tuple, list[Run]], title: str) -> Path | None:
@@ -101,10 +111,7 @@ def plot_trajectories(path: Path, groups: dict[tuple, list[Run]], title: str) ->
     for ax in list(axes.flat)[len(shown) :]:
         ax.axis("off")
     fig.suptitle(f"{title}: evaluation episode (mean actions) after training", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_posterior_std(path: Path, run: Run, title: str, agent: int = 0) -> Path | None:
@@ -181,10 +188,7 @@ def plot_final_vs(
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_diagnostics(path: Path, groups: dict[tuple, list[Run]], title: str) -> Path | None:
@@ -205,11 +209,7 @@ def plot_diagnostics(path: Path, groups: dict[tuple, list[Run]], title: str) -> 
             ]
             if not have:
                 continue
-            it, mean, lo, hi = curve_band(have, column)
-            w = max(1, len(it) // 30)
-            c = _color(group, i)
-            ax.plot(it, smooth(mean, w), color=c, lw=1.2, label=label(group))
-            ax.fill_between(it, smooth(lo, w), smooth(hi, w), color=c, alpha=0.15, lw=0)
+            _band(ax, have, column, _color(group, i), label(group), lw=1.2, alpha=0.15)
         ax.set_title(column.removeprefix("diag_"), fontsize=9)
         ax.set_xlabel("iteration")
         ax.grid(alpha=0.3)
@@ -229,8 +229,4 @@ def plot_diagnostics(path: Path, groups: dict[tuple, list[Run]], title: str) -> 
         loc="center" if spare else "best",
     )
     fig.suptitle(f"{title}: counterfactual fidelity against the functional form", fontsize=10)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save(fig, path)

@@ -77,19 +77,24 @@ class Run:
         if column not in self.metrics:
             return math.nan
         values = self.metrics[column]
-        k = max(1, math.ceil(FINAL_FRACTION * len(values)))
-        last = values[-k:]
-        last = last[~np.isnan(last)]
-        return float(last.mean()) if last.size else math.nan
+        return _nan_mean(values[-max(1, math.ceil(FINAL_FRACTION * len(values))) :])
 
     def overall(self, column: str) -> float:
         """Mean of ``column`` over every iteration, blanks left out (nan if none): how a
         diagnostic behaved over the whole of training, exploration included."""
-        if column not in self.metrics:
-            return math.nan
-        values = self.metrics[column]
-        values = values[~np.isnan(values)]
-        return float(values.mean()) if values.size else math.nan
+        return _nan_mean(self.metrics[column]) if column in self.metrics else math.nan
+
+
+def _nan_mean(values: np.ndarray) -> float:
+    """Mean of the non-blank values (nan if there are none)."""
+    kept = values[~np.isnan(values)]
+    return float(kept.mean()) if kept.size else math.nan
+
+
+def per_seed(runs: list[Run], column: str = M.OBJECTIVE, overall: bool = False) -> np.ndarray:
+    """One number per run: ``column``'s final value (:meth:`Run.final`), or with ``overall`` its
+    mean over training (:meth:`Run.overall`); nan where the run has none."""
+    return np.array([r.overall(column) if overall else r.final(column) for r in runs])
 
 
 @dataclass

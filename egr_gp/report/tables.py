@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from egr_gp.report.runs import Run, facet_label, label, reference_group
+from egr_gp.report.runs import Run, facet_label, label, per_seed, reference_group
 from egr_gp.report.stats import compare, mean_ci
 from egr_gp.training import metrics as M
 
@@ -158,7 +158,7 @@ def diagnostic_table(
                 "group": label(group),
             }
             for column in M.DIAG_COLUMNS:
-                finals = np.array([r.overall(column) for r in runs])
+                finals = per_seed(runs, column, overall=True)
                 finals = finals[~np.isnan(finals)]
                 if finals.size:
                     m, lo, hi = mean_ci(finals)
