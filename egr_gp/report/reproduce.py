@@ -36,6 +36,7 @@ EXAMPLES = """examples:
   egr-reproduce --profile paper --only uniform,concentric
   egr-reproduce --profile paper --launcher slurm # each run a SLURM job (submitit)
   egr-reproduce --profile paper --dry-run        # print the egr-train -m commands only
+  egr-reproduce --profile paper --only uniform_tight --first-seed 1000  # tuning seeds, apart
   egr-reproduce --profile my_profile.yaml --root multirun/mine --results results/mine
 
 Rerunning continues unfinished runs from their checkpoints. Progress (runs done / total and an
@@ -184,6 +185,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"egr-reproduce: error: profile {args.profile}: {first}", file=sys.stderr)
         return 2
     label = Path(args.profile).stem
+    if args.first_seed:  # tuning seeds never share a directory or a report with reported ones
+        label = f"{label}_seeds{args.first_seed}"
     root = Path(args.root or f"multirun/reproduce/{label}").resolve()
     names = list(profile["sweeps"])
     if args.only:

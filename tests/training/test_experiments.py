@@ -332,3 +332,16 @@ def test_every_run_of_the_shipped_profiles_composes_and_validates(name):
         assert by_variant["alpha0"].alpha == 0 and base.alpha == 1
         assert by_variant["count_cap"].features.count_cap == 3 and base.features.count_cap == 0
         assert profile["sweeps"]["uniform_tight"]["seeds"] >= 10
+
+
+def test_first_seed_shifts_the_seeds_into_their_own_directory(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    argv = ["--profile", "quick", "--only", "uniform", "--dry-run", "--first-seed", "1000"]
+    assert reproduce.main(argv) == 0
+    out = capsys.readouterr().out
+    assert "trainer.seed=range(1000,1002)" in out
+    # tuning runs never land in (or get reported with) the reported seeds' sweep
+    assert "multirun/reproduce/quick_seeds1000/uniform" in out
+    assert "multirun/reproduce/quick/" not in out
+    assert reproduce.main([*argv[:-1], "-3"]) == 2
+    assert "--first-seed must be >= 0" in capsys.readouterr().err
