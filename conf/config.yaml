@@ -13,10 +13,13 @@ defaults:
   - method: none
   - experiment: none
   - variant: none
+  - override hydra/job_logging: egr
 
 hydra:
   job:
     chdir: false
+  # egr-train writes .hydra/{config,hydra,overrides}.yaml itself, after the run's checks pass
+  output_subdir: null
   run:
     # microseconds and a per-process suffix: two runs never share a directory
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}_${reward.kind}_${egr_unique:}

@@ -44,9 +44,12 @@ def report(roots: list[str | Path], out: str | Path, allow_partial: bool = False
 
     Bad and unfinished runs (:func:`~egr_gp.report.runs.scan_runs`) are named on stderr and in
     ``summary.md`` and left out of the statistics (unfinished ones are kept with
-    ``allow_partial``); with no usable run, nothing is written (a ValueError).
+    ``allow_partial``); with no usable run, or ``out`` an existing file, nothing is written (a
+    ValueError).
     """
     out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is an existing file; it must name a directory")
     runs, skipped = [], []
     for root in roots:
         found, left_out = scan_runs(root, allow_partial)
@@ -59,7 +62,10 @@ def report(roots: list[str | Path], out: str | Path, allow_partial: bool = False
             f"no usable runs (directories with a complete metrics.csv) under "
             f"{[str(r) for r in roots]}" + (f"; {len(skipped)} skipped" if skipped else "")
         )
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ValueError(f"--out {out}: cannot create the directory ({e.strerror})") from None
     sweeps: dict[str, list[Run]] = defaultdict(list)
     for r in runs:
         sweeps[r.sweep].append(r)
@@ -186,6 +192,9 @@ def main(argv: list[str] | None = None) -> int:
         done = report(args.roots, args.out, args.allow_partial)
     except ValueError as e:
         print(f"egr-report: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # a full disk or a file made read-only while writing
+        print(f"egr-report: error: cannot write {e.filename}: {e.strerror}", file=sys.stderr)
         return 2
     print(
         f"egr-report: {done['runs']} runs ({len(done['skipped'])} skipped), sweeps "

@@ -11,7 +11,9 @@ overrides and becomes one ``egr-train -m`` into ``<root>/<sweep>`` with
 may start from another (``base``) and override its seeds, common overrides and per-sweep
 overrides; overrides of the same key replace each other (the later wins), so the quick profile
 shrinks the paper's sweeps without restating them. Rerunning after an interruption continues
-each unfinished run from its checkpoint and re-evaluates finished ones in seconds.
+each unfinished run from its checkpoint and leaves finished ones untouched. A root belongs to one
+``egr-reproduce`` at a time (a second one into it is refused, exit 2), as each sweep directory
+and run directory belongs to one ``egr-train``.
 After the sweeps, ``egr-report <root> --out <results>`` writes the figures and tables.
 """
 
@@ -19,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import subprocess
 import sys
 import time
@@ -29,7 +32,11 @@ from typing import Any
 import yaml
 from tqdm import tqdm
 
+from egr_gp.training.rundir import DirectoryLock, LockedError
+
 LAUNCHERS = ("local", "slurm")
+# a sweep's name is a directory below --root: one plain component, no '..' (nor a Hydra sweep)
+PLAIN_NAME = re.compile(r"(?!.*\.\.)[A-Za-z0-9_][A-Za-z0-9_.-]*")
 EXAMPLES = """examples:
   egr-reproduce                                  # the quick profile: every sweep at toy size
   egr-reproduce --profile paper                  # 10 seeds of everything (about 2 hours here)
@@ -101,6 +108,12 @@ def _check_shape(raw: Any, name: str) -> None:
         sweeps = raw["sweeps"]
         need(isinstance(sweeps, dict) and sweeps, "sweeps must be a mapping of sweep names")
         for sweep_name, sweep in sweeps.items():
+            need(
+                isinstance(sweep_name, str) and PLAIN_NAME.fullmatch(sweep_name) is not None,
+                f"sweep name {sweep_name!r} is not plain: names must be letters, digits, '_', "
+                "'-' and '.' (not empty, no path separator, no '..'), since each sweep writes "
+                "into <root>/<name>",
+            )
             need(isinstance(sweep, dict), f"sweep {sweep_name!r} must be a mapping")
             need(
                 isinstance(sweep.get("overrides", []), list),
@@ -189,13 +202,14 @@ def main(argv: list[str] | None = None) -> int:
         label = f"{label}_seeds{args.first_seed}"
     root = Path(args.root or f"multirun/reproduce/{label}").resolve()
     names = list(profile["sweeps"])
-    if args.only:
+    if args.only is not None:
         names = [n.strip() for n in args.only.split(",") if n.strip()]
         unknown = [n for n in names if n not in profile["sweeps"]]
-        if unknown:
+        if unknown or not names:
+            what = f"unknown sweeps {unknown}" if unknown else "no sweep"
             print(
-                f"egr-reproduce: error: --only names unknown sweeps {unknown}; "
-                f"the profile has {list(profile['sweeps'])}",
+                f"egr-reproduce: error: --only names {what}; sweeps of profile "
+                f"{args.profile}: {', '.join(profile['sweeps'])}",
                 file=sys.stderr,
             )
             return 2
@@ -208,8 +222,21 @@ def main(argv: list[str] | None = None) -> int:
     for sweep in profile["sweeps"].values():
         sweep["first_seed"] = args.first_seed
     n_jobs = args.n_jobs if args.n_jobs is not None else profile["n_jobs"]
-    if not args.dry_run:
-        root.mkdir(parents=True, exist_ok=True)
+    if args.dry_run:
+        return _run_sweeps(args, profile, root, names, label, n_jobs)
+    try:  # one egr-reproduce per root: its logs, timings and sweeps are this process's
+        lock = DirectoryLock(root, "reproduction root").acquire()
+    except LockedError as e:
+        print(f"egr-reproduce: error: {e}", file=sys.stderr)
+        return 2
+    try:
+        return _run_sweeps(args, profile, root, names, label, n_jobs)
+    finally:
+        lock.release()
+
+
+def _run_sweeps(args, profile, root: Path, names: list[str], label: str, n_jobs: int) -> int:
+    """Run the sweeps ``names`` into ``root`` one after the other, then the report."""
     timing_path = root / "timings.json"
     timings = json.loads(timing_path.read_text()) if timing_path.exists() else {}
     totals = {name: sweep_size(profile["sweeps"][name]) for name in names}

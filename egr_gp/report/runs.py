@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,6 +36,13 @@ METHOD_LABELS = {
 METHOD_ORDER = list(METHOD_LABELS)
 # the final score: the mean over the last 10 % of iterations
 FINAL_FRACTION = 0.1
+# columns every metrics.csv must have (egr_gp.training.metrics)
+REQUIRED_COLUMNS = (M.ITERATION, M.OBJECTIVE)
+
+
+def final_rows(n: int) -> int:
+    """How many of ``n`` rows form the final window: the last 10 % (at least one)."""
+    return max(1, math.ceil(FINAL_FRACTION * n))
 
 
 def method_of(config: dict[str, Any]) -> str:
@@ -77,7 +85,7 @@ class Run:
         if column not in self.metrics:
             return math.nan
         values = self.metrics[column]
-        return _nan_mean(values[-max(1, math.ceil(FINAL_FRACTION * len(values))) :])
+        return _nan_mean(values[-final_rows(len(values)) :])
 
     def overall(self, column: str) -> float:
         """Mean of ``column`` over every iteration, blanks left out (nan if none): how a
@@ -113,9 +121,13 @@ def find_runs(root: str | Path, allow_partial: bool = False) -> list[Run]:
 def scan_runs(root: str | Path, allow_partial: bool = False) -> tuple[list[Run], list[Skipped]]:
     """Every run directory under ``root`` (those holding ``metrics.csv``), and those left out.
 
-    Left out: an empty or unreadable ``metrics.csv`` or ``config.yaml``; an unfinished run (fewer
-    rows than its config's ``trainer.iterations``, or no ``eval_trajectory.pt``, which a run
-    writes last) unless ``allow_partial``, which keeps it with ``Run.partial`` saying what it has.
+    Left out, each with its reason: a bad ``metrics.csv`` (:func:`read_metrics`: empty, rows
+    not of the header's length, a required column missing, iterations not ``0 .. n-1`` once
+    each in order, a non-finite objective in the final window); a ``config.yaml`` or
+    ``overrides.yaml`` that is unreadable or of the wrong shape; more rows than the config's
+    ``trainer.iterations``; an unfinished run (fewer rows, or no ``eval_trajectory.pt``, which
+    a run writes last) unless ``allow_partial``, which keeps it with ``Run.partial`` saying what
+    it has.
     """
     root = Path(root)
     runs, skipped = [], []
@@ -123,12 +135,12 @@ def scan_runs(root: str | Path, allow_partial: bool = False) -> tuple[list[Run],
         run_dir = metrics_path.parent
         try:
             metrics = read_metrics(metrics_path)
-            config = _read_yaml(run_dir / "config.yaml", {})
+            config = _check_config(_read_yaml(run_dir / "config.yaml", {}))
             overrides = _overrides(run_dir)
+            partial = _unfinished(run_dir, metrics, config)
         except ValueError as e:
             skipped.append(Skipped(run_dir, str(e)))
             continue
-        partial = _unfinished(run_dir, metrics, config)
         if partial and not allow_partial:
             skipped.append(Skipped(run_dir, f"unfinished: {partial}"))
             continue
@@ -139,28 +151,67 @@ def scan_runs(root: str | Path, allow_partial: bool = False) -> tuple[list[Run],
 
 
 def _unfinished(run_dir: Path, metrics: dict[str, np.ndarray], config: dict[str, Any]) -> str:
-    """Why a run is unfinished ("" if it is not, or if it has no config to tell)."""
+    """Why a run is unfinished ("" if it is not, or if it has no config to tell); a ValueError
+    when it has more rows than its config's iterations (rows of another run)."""
     expected = config.get("trainer", {}).get("iterations") if config else None
-    rows = len(next(iter(metrics.values())))
-    if expected is not None and rows < int(expected):
+    rows = len(metrics[M.ITERATION])
+    if expected is not None and rows > expected:
+        raise ValueError(
+            f"metrics.csv has {rows} rows but config.yaml says trainer.iterations={expected}"
+        )
+    if expected is not None and rows < expected:
         return f"{rows} of {expected} iterations"
     if config and not (run_dir / "eval_trajectory.pt").exists():
         return f"{rows} iterations but no eval_trajectory.pt (stopped before its evaluation)"
     return ""
 
 
+def _check_config(config: Any) -> dict[str, Any]:
+    """``config`` if it has the shape the report reads (a mapping; ``trainer``, ``env``,
+    ``reward`` and ``model`` mappings; integer ``trainer.iterations`` >= 1 and ``trainer.seed``;
+    string ``kind`` values), else a ValueError naming the field."""
+    if not isinstance(config, dict):
+        raise ValueError(f"config.yaml must be a mapping, got a {type(config).__name__}")
+    for section in ("trainer", "env", "reward", "model"):
+        value = config.get(section, {})
+        if not isinstance(value, dict):
+            raise ValueError(f"config.yaml: {section} must be a mapping, got {value!r:.60}")
+    trainer = config.get("trainer", {})
+    for key, v in (("iterations", trainer.get("iterations", 1)), ("seed", trainer.get("seed", 0))):
+        if isinstance(v, bool) or not isinstance(v, int) or (key == "iterations" and v < 1):
+            need = "an integer >= 1" if key == "iterations" else "an integer"
+            raise ValueError(f"config.yaml: trainer.{key} must be {need}, got {v!r:.60}")
+    for section in ("reward", "model"):
+        kind = config.get(section, {}).get("kind", "")
+        if not isinstance(kind, str):
+            raise ValueError(f"config.yaml: {section}.kind must be a string, got {kind!r:.60}")
+    return config
+
+
 def _overrides(run_dir: Path) -> dict[str, str]:
     """The run's command-line overrides: its own ``overrides.yaml`` (written by egr-train once
-    the run is accepted), else Hydra's ``.hydra/overrides.yaml``."""
-    items: list = []
+    the run is accepted), else Hydra's ``.hydra/overrides.yaml``; a ValueError when that is not
+    a list of ``key=value`` strings (or ``~key`` deletions) or its ``trainer.seed`` is not an
+    integer."""
+    items: Any = []
     for path in (run_dir / "overrides.yaml", run_dir / ".hydra" / "overrides.yaml"):
         if path.exists():
             items = _read_yaml(path, [])
             break
+    name = path.relative_to(run_dir)
+    if not isinstance(items, list):
+        raise ValueError(
+            f"{name} must be a list of 'key=value' strings, got a {type(items).__name__}"
+        )
     out = {}
     for item in items:
-        key, _, value = str(item).partition("=")
+        if not isinstance(item, str) or not ("=" in item or item.startswith("~")):
+            raise ValueError(f"{name} must be a list of 'key=value' strings, got {item!r:.60}")
+        key, _, value = item.partition("=")
         out[key.lstrip("+~")] = value
+    seed = out.get("trainer.seed", "0")
+    if not re.fullmatch(r"\s*[+-]?\d+\s*", seed):
+        raise ValueError(f"{name}: trainer.seed must be an integer, got {seed!r}")
     return out
 
 
@@ -175,26 +226,75 @@ def _read_yaml(path: Path, default: Any) -> Any:
 
 
 def read_metrics(path: Path) -> dict[str, np.ndarray]:
-    """``metrics.csv`` as ``{column: [iterations]}``; a ValueError naming the file, row and
-    column when it is empty or holds something that is not a number."""
+    """``metrics.csv`` as ``{column: [n]}`` (floats, blanks nan, ``n`` rows; blank lines left
+    out); a ValueError naming the file and the row, line or column when the file is empty, a
+    header column repeats, a :data:`REQUIRED_COLUMNS` column is missing, a row has more or fewer
+    fields than the header, a cell is not a number, the iterations are not ``0 .. n-1`` once
+    each in order (:func:`_check_iterations`), or the objective is inf anywhere or blank or
+    inf in the final window (the last 10 % of rows, :func:`final_rows`)."""
     try:
         with open(path, newline="") as f:
-            rows = list(csv.DictReader(f))
+            reader = csv.reader(f)
+            table = [(reader.line_num, row) for row in reader if row]
     except (OSError, UnicodeDecodeError, csv.Error) as e:
         raise ValueError(f"unreadable {path} ({type(e).__name__})") from None
-    if not rows:
+    if len(table) < 2:
         raise ValueError(f"empty {path} (no rows)")
-    out = {}
-    for k in rows[0]:
-        values = []
-        for i, r in enumerate(rows):
-            v = r.get(k)
+    header = table[0][1]
+    repeated = sorted({k for k in header if header.count(k) > 1})
+    missing = [k for k in REQUIRED_COLUMNS if k not in header]
+    if repeated or missing:
+        what = f"column {repeated[0]!r} repeats" if repeated else f"no {missing[0]!r} column"
+        raise ValueError(f"corrupt {path}: {what} in its header (line 1)")
+    values = np.empty((len(table) - 1, len(header)))
+    for i, (line, row) in enumerate(table[1:]):
+        if len(row) != len(header):
+            how = "truncated" if len(row) < len(header) else "extra fields"
+            raise ValueError(
+                f"corrupt {path}: row {i + 1} (line {line}) has {len(row)} fields, "
+                f"its header {len(header)} ({how})"
+            )
+        for j, v in enumerate(row):
             try:
-                values.append(float(v) if v not in ("", None) else np.nan)
+                values[i, j] = float(v) if v.strip() else np.nan
             except ValueError:
-                raise ValueError(f"corrupt {path}: row {i + 1}, column {k!r} holds {v!r}") from None
-        out[k] = np.array(values)
+                raise ValueError(
+                    f"corrupt {path}: row {i + 1}, column {header[j]!r} holds {v!r:.40}"
+                ) from None
+    out = dict(zip(header, values.T.copy(), strict=True))
+    _check_iterations(out[M.ITERATION], path)
+    objective = out[M.OBJECTIVE]
+    start = len(objective) - final_rows(len(objective))
+    for i, v in enumerate(objective):
+        if np.isinf(v) or (i >= start and np.isnan(v)):
+            where = "in the final window" if i >= start else "before the final window"
+            raise ValueError(
+                f"non-finite objective {where}: {path} row {i + 1} has {M.OBJECTIVE} "
+                f"{'blank' if np.isnan(v) else v} (the final window is rows {start + 1}-"
+                f"{len(objective)})"
+            )
     return out
+
+
+def _check_iterations(it: np.ndarray, path: Path) -> None:
+    """A ValueError naming the first row of ``it`` (``[n]``) that breaks ``0 .. n-1``, each
+    exactly once, in order (a blank, a repeat, rows out of order, a missing iteration)."""
+    wrong = np.flatnonzero(it != np.arange(len(it)))
+    if not wrong.size:
+        return
+    i = int(wrong[0])
+    v = it[i]
+    if not float(v).is_integer():  # blank, inf or a fraction
+        problem = f"row {i + 1} holds {'a blank' if np.isnan(v) else v}"
+    elif v in it[:i]:
+        problem = f"row {i + 1} repeats iteration {int(v)}"
+    elif i in it:
+        problem = f"rows out of order: row {i + 1} holds iteration {int(v)}, where {i} belongs"
+    else:
+        problem = f"iteration {i} is missing (row {i + 1} holds {int(v)})"
+    raise ValueError(
+        f"corrupt {path}: iterations must be 0 .. {len(it) - 1}, each once, in order; {problem}"
+    )
 
 
 # -- grouping ---------------------------------------------------------------------------------

@@ -7,6 +7,7 @@ config sections that must match to continue, the trainer's state and the metric 
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import math
 import os
@@ -35,6 +36,25 @@ STATE_KEYS = ("iteration", "elapsed", "config", "policy", "optimizer", "model", 
 
 class CheckpointError(RuntimeError):
     """A checkpoint that cannot be continued (corrupt, foreign, or from another config)."""
+
+
+class OutputError(OSError):
+    """An output file of a run could not be written (a full disk, a file size limit)."""
+
+
+def write_failed(path: Path, run_dir: Path, error: BaseException) -> OutputError:
+    """The error for a failed write of ``path`` in the run ``run_dir``, with the recovery that
+    works: the last good checkpoint, when there is one, is kept and continues the run."""
+    reason = getattr(error, "strerror", None) or str(error).strip().splitlines()[0][:120]
+    last = run_dir / "checkpoints" / "last.pt"
+    if last.is_file():
+        hint = (
+            f"the last good checkpoint {last} is kept: free disk space, then rerun the same "
+            f"command with resume={run_dir}"
+        )
+    else:
+        hint = "no checkpoint was written yet: free disk space and rerun in a new directory"
+    return OutputError(f"could not write {path} ({reason}); {hint}")
 
 
 def plain(section: Any) -> Any:
@@ -75,10 +95,15 @@ def atomic_torch_save(obj: Any, path: Path) -> None:
     """``torch.save`` to ``path`` through a temporary file, with fsync of the file and the
     directory around ``os.replace``."""
     tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        torch.save(obj, f)
-        f.flush()
-        os.fsync(f.fileno())
+    try:
+        with open(tmp, "wb") as f:
+            torch.save(obj, f)
+            f.flush()
+            os.fsync(f.fileno())
+    except (OSError, RuntimeError) as e:  # torch reports a short write as a RuntimeError
+        tmp.unlink(missing_ok=True)
+        run_dir = path.parent.parent if path.parent.name == "checkpoints" else path.parent
+        raise write_failed(path, run_dir, e) from None
     os.replace(tmp, path)
     fd = os.open(path.parent, os.O_RDONLY)
     try:
@@ -119,6 +144,35 @@ def load(path: str | Path, cfg: Any, map_location: Any = None) -> dict[str, Any]
             "the output options may change)"
         )
     return state
+
+
+def check_progress(state: dict[str, Any], path: Path, iterations: int, metrics: Path) -> None:
+    """A checkpoint's progress must be one this run can continue: its iteration an int in
+    ``0..iterations`` (a run cannot be shortened), its rows exactly iterations ``0..k-1``, and
+    ``metrics`` (the run's ``metrics.csv``, written before each checkpoint) holding at least
+    those rows in that order. Raises :class:`CheckpointError` naming what is wrong."""
+    k, rows = state["iteration"], state["rows"]
+    if not isinstance(k, int) or isinstance(k, bool) or k < 0:
+        raise CheckpointError(f"{path} holds iteration {k!r}: not an iteration (an int >= 0)")
+    if k > iterations:
+        raise CheckpointError(
+            f"{path} is at iteration {k}, beyond trainer.iterations={iterations}; a run cannot "
+            f"be shortened: resume with trainer.iterations >= {k}"
+        )
+    done = [r.get("iteration") if isinstance(r, dict) else None for r in rows or []]
+    if not isinstance(rows, list) or done != list(range(k)):
+        raise CheckpointError(
+            f"{path} is at iteration {k} but holds {len(done)} metric rows: they must be the "
+            f"rows of iterations 0..{k - 1}, once each, in order"
+        )
+    if k and metrics.is_file():
+        with open(metrics, newline="") as f:
+            written = [r.get("iteration") for r in csv.DictReader(f)][:k]
+        if written != [str(i) for i in range(k)]:
+            raise CheckpointError(
+                f"{path} is at iteration {k} but {metrics} does not hold its rows 0..{k - 1} "
+                f"in order ({len(written)} of them found): the two are not of one run"
+            )
 
 
 def config_diff(theirs: dict[str, Any], ours: dict[str, Any]) -> list[str]:

@@ -14,7 +14,7 @@ from typing import Any
 import torch
 
 from egr_gp.training import metrics as M
-from egr_gp.training.checkpoint import atomic_torch_save
+from egr_gp.training.checkpoint import atomic_torch_save, write_failed
 
 
 class MetricsLog:
@@ -35,11 +35,14 @@ class MetricsLog:
         """One row: to the CSV (a metric without a value, NaN, is left blank) and to
         TensorBoard (blank metrics skipped)."""
         new = not self.path.exists() or row[M.ITERATION] == 0
-        with open(self.path, "w" if new else "a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(row))
-            if new:
-                w.writeheader()
-            w.writerow({k: _blank_nan(v) for k, v in row.items()})
+        try:
+            with open(self.path, "w" if new else "a", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=list(row))
+                if new:
+                    w.writeheader()
+                w.writerow({k: _blank_nan(v) for k, v in row.items()})
+        except OSError as e:
+            raise write_failed(self.path, self.path.parent, e) from None
         for key, value in row.items():
             if key != M.ITERATION and not (isinstance(value, float) and math.isnan(value)):
                 self.writer.add_scalar(f"charts/{key}", value, row[M.ITERATION])

@@ -387,6 +387,9 @@ class Trainer:
         """Continue from a checkpoint; raises :class:`CheckpointError` with a clear message."""
         # on the host: RNG states must stay there; modules and models copy to their device
         state = checkpoint.load(path, self.cfg, map_location="cpu")
+        checkpoint.check_progress(
+            state, Path(path), self.cfg.trainer.iterations, self.out / "metrics.csv"
+        )
         try:
             self.policy.load_state_dict(state["policy"])
             self.optimizer.load_state_dict(state["optimizer"])

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 
+import pytest
 import yaml
 
 from egr_gp.report import reproduce
@@ -54,3 +56,66 @@ def test_progress_is_shown_while_the_sweep_logs_to_a_file(tmp_path):
     assert "Launching jobs" in log and "0_g_seed0 done" in log  # the sweep logs to its file
     assert "Launching jobs" not in proc.stderr
     assert len(list((tmp_path / "runs" / "s").glob("*/eval_trajectory.pt"))) == 4
+
+
+def _profile(tmp_path, names):
+    """A one-seed profile whose sweeps are ``names`` (each would train method=g)."""
+    path = tmp_path / "p.yaml"
+    sweeps = {name: {"overrides": ["method=g"]} for name in names}
+    path.write_text(yaml.safe_dump({"seeds": 1, "sweeps": sweeps}))
+    return path
+
+
+@pytest.mark.parametrize("only", ["", ",,", " , "])
+def test_only_naming_no_sweep_is_refused(tmp_path, capsys, only):
+    """--only '' ran the whole profile and --only ',,' nothing; both are refused."""
+    profile = _profile(tmp_path, ["a", "b"])
+    argv = ["--profile", str(profile), "--root", str(tmp_path / "r"), "--only", only, "--dry-run"]
+    assert reproduce.main(argv) == 2
+    captured = capsys.readouterr()
+    assert captured.err.strip() == (
+        f"egr-reproduce: error: --only names no sweep; sweeps of profile {profile}: a, b"
+    )
+    assert "[egr-reproduce]" not in captured.out  # no sweep command printed
+
+
+@pytest.mark.parametrize("name", ["../../escape", "a/b", "..", "", "a\\b", "a,b", 7])
+def test_a_sweep_name_that_is_not_plain_is_refused_when_loaded(tmp_path, capsys, name):
+    """A sweep writes into <root>/<name>: a name with a path separator, '..', a comma (a Hydra
+    sweep) or none at all would put it elsewhere."""
+    profile = _profile(tmp_path, ["ok", name])
+    with pytest.raises(ValueError, match=f"sweep name {re.escape(repr(name))} is not plain"):
+        reproduce.load_profile(str(profile))
+    root = tmp_path / "deep" / "root"
+    assert reproduce.main(["--profile", str(profile), "--root", str(root), "--dry-run"]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.startswith("egr-reproduce: error:") and "names must be letters" in line
+    assert sorted(tmp_path.iterdir()) == [profile]
+
+
+def test_a_second_reproduction_into_a_root_in_use_is_refused(tmp_path, capsys):
+    root = tmp_path / "root"
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys, time; from egr_gp.training.rundir import DirectoryLock as L; "
+            "L(sys.argv[1], 'reproduction root').acquire(); print('held', flush=True); "
+            "time.sleep(60)",
+            str(root),
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        before = sorted(p.name for p in root.iterdir())
+        rc = reproduce.main(["--profile", "quick", "--root", str(root), "--no-report"])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert rc == 2 and len(err) == 1
+        assert err[0].startswith(f"egr-reproduce: error: {root} is in use by another process")
+        assert f"pid {holder.pid}" in err[0]
+        assert sorted(p.name for p in root.iterdir()) == before  # no sweep, log or timings
+    finally:
+        holder.kill()
+        holder.wait()

@@ -94,6 +94,12 @@ def test_a_directory_holding_a_run_is_refused_and_left_byte_identical(tmp_path):
 def test_resume_with_another_trajectory_setting_is_refused_untouched(tmp_path, change, field):
     cli.run(_compose(TINY), tmp_path)
     before = _snapshot(tmp_path)
+    # refused by the finished record, before the checkpoint is read; the same from the checkpoint
+    with pytest.raises(RunError, match=rf"different config \(fields {field}\)"):
+        cli.run(_compose([*TINY, change, "resume=true"]), tmp_path)
+    assert _snapshot(tmp_path) == before
+    (tmp_path / "finished.json").unlink()
+    before = _snapshot(tmp_path)
     with pytest.raises(CheckpointError, match=rf"different config \(fields {field}\)"):
         cli.run(_compose([*TINY, change, "resume=true"]), tmp_path)
     assert _snapshot(tmp_path) == before  # config.yaml and metrics.csv untouched
@@ -169,7 +175,9 @@ def test_bad_settings_on_the_command_line_are_one_line_and_exit_2(tmp_path):
 
 
 def _real_checkpoint(tmp_path) -> Path:
+    """The checkpoint of a run killed after its last checkpoint (no finished record yet)."""
     cli.run(_compose(TINY), tmp_path)
+    (tmp_path / "finished.json").unlink()
     return tmp_path / "checkpoints" / "last.pt"
 
 

@@ -198,6 +198,7 @@ def test_resume_after_sigkill_reaches_the_uninterrupted_metrics(tmp_path):
 def test_corrupt_foreign_and_mismatched_checkpoints_give_clear_errors(tmp_path):
     cfg = _compose([*TINY, "reward=g"])
     cli.run(cfg, tmp_path)
+    (tmp_path / "finished.json").unlink()  # as if killed after its last checkpoint
     ckpt = tmp_path / "checkpoints" / "last.pt"
     resume = _compose([*TINY, "reward=g", "resume=true"])
     from egr_gp.training.trainer import CheckpointError
