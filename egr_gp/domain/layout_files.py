@@ -5,6 +5,9 @@ The file holds ``pois``: a list of ``{x, y, value, radius, coupling}`` (value, r
 fall back to the config's defaults), and optionally ``rovers`` (one ``[x, y]`` start per rover)
 and ``world: [width, height]``, which must agree with the environment's world. A relative path is
 looked up in the working directory, then among the shipped layouts (``conf/layout_files``).
+A file that gives a key twice in one mapping is refused (YAML's ``safe_load`` and ``json.loads``
+would keep the last one silently), as are more than :data:`~egr_gp.domain.layouts.MAX_POIS`
+POIs and numbers beyond the float32 range the environment computes in.
 
 Shapes: B worlds (draws), N rovers, P POIs.
 """
@@ -19,7 +22,50 @@ from typing import Any
 import torch
 import yaml
 
-from egr_gp.domain.layouts import FileLayoutConfig, Layout, require
+from egr_gp.domain.layouts import MAX_POIS, FileLayoutConfig, Layout, require
+
+FLOAT32_MAX = float(torch.finfo(torch.float32).max)
+
+
+class _DuplicateKey(ValueError):
+    """A mapping of a layout file that gives ``key`` twice (``line``: 1-based, None for JSON)."""
+
+    def __init__(self, key: Any, line: int | None = None) -> None:
+        super().__init__(key, line)
+        self.key, self.line = key, line
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """``yaml.safe_load``'s loader, refusing a key given twice in one mapping."""
+
+
+def _unique_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False):
+    seen = set()
+    for key_node, _ in node.value:
+        if key_node.tag == "tag:yaml.org,2002:merge":  # `<<: *anchor`, resolved by SafeLoader
+            continue
+        key = loader.construct_object(key_node, deep=True)
+        try:
+            duplicate = key in seen
+        except TypeError:  # an unhashable key: SafeLoader's own error says so
+            break
+        if duplicate:
+            raise _DuplicateKey(key, key_node.start_mark.line + 1)
+        seen.add(key)
+    return loader.construct_mapping(node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _unique_mapping)
+
+
+def _unique_pairs(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """``json.loads``'s ``object_pairs_hook``, refusing a key given twice in one object."""
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise _DuplicateKey(key)
+        out[key] = value
+    return out
 
 
 def load_layout_file(path: str | Path) -> dict[str, Any]:
@@ -35,7 +81,16 @@ def load_layout_file(path: str | Path) -> dict[str, Any]:
         raise ValueError(f"layout.path: no such file: {path}")
     text = path.read_text()
     try:
-        data = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
+        if path.suffix == ".json":
+            data = json.loads(text, object_pairs_hook=_unique_pairs)
+        else:
+            data = yaml.load(text, Loader=_UniqueKeyLoader)  # a SafeLoader
+    except _DuplicateKey as e:
+        where = f" (line {e.line})" if e.line is not None else ""
+        raise ValueError(
+            f"layout.path: {path} gives the key {e.key!r} twice in one mapping{where}; "
+            "each key must appear once (which one would count is ambiguous)"
+        ) from None
     except (json.JSONDecodeError, yaml.YAMLError) as e:
         raise ValueError(
             f"layout.path: {path} is not valid {path.suffix[1:].upper()}: {e}"
@@ -61,6 +116,11 @@ def layout_from_file(cfg: FileLayoutConfig, draws: int, n_rovers: int, world, ge
     rows = data["pois"]
     if not isinstance(rows, list) or not rows:
         raise ValueError(f"layout file {cfg.path}: 'pois' must be a non-empty list")
+    if len(rows) > MAX_POIS:
+        raise ValueError(
+            f"layout file {cfg.path}: 'pois' must list at most {MAX_POIS} POIs (MAX_POIS), "
+            f"got {len(rows)}"
+        )
     pois, values, radius, coupling = [], [], [], []
     for i, row in enumerate(rows):
         where = f"layout file {cfg.path}: pois[{i}]"
@@ -125,7 +185,13 @@ def layout_from_file(cfg: FileLayoutConfig, draws: int, n_rovers: int, world, ge
 
 
 def _number(x: Any, name: str) -> float:
-    """A finite number from a layout file, or a ValueError naming the file and field."""
+    """A finite number within the float32 range from a layout file, or a ValueError naming the
+    file and field."""
     if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
         raise ValueError(f"{name} must be a finite number, got {x!r}")
+    if abs(x) > FLOAT32_MAX:
+        raise ValueError(
+            f"{name} must be within the float32 range (|x| <= {FLOAT32_MAX:.4g}) the environment "
+            f"computes in, got {x!r}"
+        )
     return float(x)

@@ -9,6 +9,8 @@ draws a :class:`Layout` from it:
   starting at the centre (the paper's second experiment).
 * ``file``: a YAML or JSON file listing the POIs (and optionally the rover starts).
 
+Every layout holds at most :data:`MAX_POIS` POIs.
+
 Drawing is deterministic given the ``torch.Generator``: same seed, same world. With
 ``shared=True`` one layout is drawn and broadcast to all B worlds (B rollouts of the same task,
 what REINFORCE needs); with ``shared=False`` each world gets its own draw.
@@ -27,6 +29,11 @@ from torch import Tensor
 
 LAYOUT_KINDS = ("uniform", "concentric", "file")
 ROVER_STARTS = ("uniform", "perimeter")
+# The most POIs one layout may hold. Every step computes each rover's distance to every POI of
+# every world (``[B, N, P + N]`` work tensors) and the counterfactuals score every POI again per
+# rover and partner count, so the cost grows with P: 10,000 POIs take about 60 ms a step at the
+# default B = 32, N = 10 on one core (0.3 ms for the paper's 18); 200,000 stalled a run.
+MAX_POIS = 10_000
 
 
 @dataclass
@@ -66,7 +73,7 @@ class UniformLayoutConfig:
     """
 
     kind: str = "uniform"
-    n_pois: int = 18
+    n_pois: int = 18  # at most MAX_POIS
     coupling: int = 3
     radius_range: list[float] = field(default_factory=lambda: [2.0, 5.0])
     value_range: list[float] = field(default_factory=lambda: [1.0, 1.0])
@@ -78,6 +85,7 @@ class UniformLayoutConfig:
 class ConcentricLayoutConfig:
     """Two rings of POIs around the world's centre; rovers start at the centre.
 
+    ``n_inner + n_outer`` is at most :data:`MAX_POIS`.
     POIs are evenly spaced on each ring; the outer ring is rotated by half a spacing so that no
     outer POI hides directly behind an inner one. Rovers start evenly spaced on a circle of radius
     ``start_spread`` around the centre (0 puts them all on the centre point).
@@ -103,7 +111,8 @@ class FileLayoutConfig:
     The file holds ``pois``: a list of ``{x, y, value, radius, coupling}`` (value, radius and
     coupling fall back to the defaults below), and optionally ``rovers``: a list of ``[x, y]``
     start positions (one per rover; random starts when absent) and ``world: [width, height]``,
-    which must then agree with the environment's world.
+    which must then agree with the environment's world. At most :data:`MAX_POIS` POIs; no key
+    twice in one mapping; numbers within the float32 range the environment computes in.
     """
 
     kind: str = "file"
@@ -193,7 +202,12 @@ def validate_layout_config(cfg: Any, *, n_rovers: int, world: tuple[float, float
     """Raise a ValueError naming the first field that is out of range."""
     width, height = world
     if cfg.kind == "uniform":
-        require(cfg.n_pois >= 1, "layout.n_pois", ">= 1", cfg.n_pois)
+        require(
+            1 <= cfg.n_pois <= MAX_POIS,
+            "layout.n_pois",
+            f"in [1, {MAX_POIS}] (MAX_POIS)",
+            cfg.n_pois,
+        )
         require(cfg.coupling >= 1, "layout.coupling", ">= 1", cfg.coupling)
         _range(cfg.radius_range, "layout.radius_range", positive=True)
         _range(cfg.value_range, "layout.value_range", positive=False)
@@ -213,9 +227,9 @@ def validate_layout_config(cfg: Any, *, n_rovers: int, world: tuple[float, float
         require(cfg.n_inner >= 0, "layout.n_inner", ">= 0", cfg.n_inner)
         require(cfg.n_outer >= 0, "layout.n_outer", ">= 0", cfg.n_outer)
         require(
-            cfg.n_inner + cfg.n_outer >= 1,
+            1 <= cfg.n_inner + cfg.n_outer <= MAX_POIS,
             "layout.n_inner + layout.n_outer",
-            ">= 1",
+            f"in [1, {MAX_POIS}] (MAX_POIS)",
             cfg.n_inner + cfg.n_outer,
         )
         half = min(width, height) / 2
@@ -249,6 +263,22 @@ def validate_layout_config(cfg: Any, *, n_rovers: int, world: tuple[float, float
         require(cfg.default_coupling >= 1, "layout.default_coupling", ">= 1", cfg.default_coupling)
     else:
         raise ValueError(f"layout.kind must be one of {LAYOUT_KINDS}, got {cfg.kind!r}")
+
+
+def poi_extent(cfg: Any, *, n_rovers: int, world: tuple[float, float]) -> tuple[int, float]:
+    """``(P, V)``: the number of POIs of a draw of the layout ``cfg`` and the largest sum of
+    their values it can hold: ``n_pois`` times the top of ``value_range`` (uniform), both rings'
+    values (concentric), the file's (file: the file is read and checked here)."""
+    cfg = layout_config(cfg)
+    if cfg.kind == "uniform":
+        return cfg.n_pois, cfg.n_pois * float(cfg.value_range[1])
+    if cfg.kind == "concentric":
+        total = cfg.n_inner * cfg.inner_value + cfg.n_outer * cfg.outer_value
+        return cfg.n_inner + cfg.n_outer, total
+    from egr_gp.domain.layout_files import layout_from_file
+
+    lay = layout_from_file(cfg, 1, n_rovers, world, torch.Generator(device="cpu"))
+    return lay.n_pois, float(lay.values.sum())
 
 
 # ---------------------------------------------------------------------------------------------

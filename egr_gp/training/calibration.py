@@ -50,11 +50,58 @@ def compose_config(overrides: list[str]) -> Config:
     return config
 
 
+def one_line(error: Exception) -> str:
+    """A composition or validation error as one line: Hydra's first line, the options it lists
+    (an unknown group option) and the first line of its cause (a wrong type)."""
+    lines = [line.strip() for line in str(error).splitlines()]
+    text = lines[0] if lines else type(error).__name__
+    if text.startswith("Error parsing override") and len(lines) > 1:
+        text += f": {lines[1]}"  # what the parser missed
+    if any(line.startswith("Available options") for line in lines):
+        start = next(i for i, line in enumerate(lines) if line.startswith("Available options"))
+        options = []
+        for line in lines[start + 1 :]:
+            if not line or line.endswith(":"):
+                break
+            options.append(line)
+        text += f" (available: {', '.join(options)})"
+    cause = error.__cause__
+    if cause is not None and str(cause).strip():
+        text += f": {str(cause).strip().splitlines()[0]}"
+    return text
+
+
+def parse_seeds(spec: str) -> range:
+    """The seeds of ``--seeds first-last`` (inclusive) or ``--seeds seed``, or a ValueError
+    saying what is wrong with ``spec``."""
+    from egr_gp.training.config import MAX_SEED
+
+    try:
+        bounds = [int(x) for x in spec.split("-")]
+        first, last = bounds if len(bounds) == 2 else (*bounds, *bounds)
+    except ValueError:
+        raise ValueError(
+            f"--seeds must be first-last or one seed, e.g. 0-9, got {spec!r}"
+        ) from None
+    if first > last:
+        raise ValueError(f"--seeds must be first-last with first <= last, got {spec!r}")
+    if not 0 <= first <= last <= MAX_SEED:
+        raise ValueError(
+            f"--seeds must lie in [0, 2^63 - 3] (the range of trainer.seed), got {spec!r}"
+        )
+    return range(first, last + 1)
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m egr_gp.training.calibration [--seeds 0-9] [overrides ...]``: criterion 1 per
-    seed as one JSON line (mean, max, per seed, and whether it holds)."""
+    seed as one JSON line (mean, max, per seed, and whether it holds). A bad argument or config
+    stops it with one line naming it and exit status 2."""
     import argparse
     import json
+    import sys
+
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
 
     parser = argparse.ArgumentParser(
         prog="python -m egr_gp.training.calibration",
@@ -62,17 +109,20 @@ def main(argv: list[str] | None = None) -> int:
         epilog="example: python -m egr_gp.training.calibration --seeds 1000-1009 "
         "experiment=uniform_tight",
     )
-    parser.add_argument("--seeds", default="0-9", help="first-last, inclusive (default 0-9)")
+    parser.add_argument(
+        "--seeds", default="0-9", help="first-last, inclusive, or one seed (default 0-9)"
+    )
     parser.add_argument("overrides", nargs="*", help="egr-train overrides (experiment=...)")
     args = parser.parse_args(argv)
     try:
-        first, last = (int(x) for x in args.seeds.split("-"))
-    except ValueError:
-        parser.error(f"--seeds must be first-last, e.g. 0-9, got {args.seeds!r}")
-    rates = {
-        s: untrained_observations(compose_config([*args.overrides, f"trainer.seed={s}"]))
-        for s in range(first, last + 1)
-    }
+        seeds = parse_seeds(args.seeds)
+        rates = {}
+        for seed in seeds:
+            config = compose_config([*args.overrides, f"trainer.seed={seed}"])
+            rates[seed] = untrained_observations(config)
+    except (ValueError, HydraException, OmegaConfBaseException) as e:
+        print(f"{parser.prog}: error: {one_line(e)}", file=sys.stderr)
+        raise SystemExit(2) from None
     values = list(rates.values())
     print(
         json.dumps(

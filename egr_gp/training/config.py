@@ -12,7 +12,10 @@ Importing this module registers every schema in Hydra's ConfigStore, so the conf
 
 Each setting has one default, in its dataclass; YAML files set only what differs. OmegaConf
 rejects wrong types and unknown keys while composing; :func:`validate_config` rejects
-out-of-range values before any training, with one line naming the field.
+out-of-range values before any training, with one line naming the field: numbers beyond the
+float32 range where the environment and the policies compute in float32, a layout file that is
+unreadable or holds too many POIs, a ``reward.stones_near_pois`` no sensor can reach, and sizes
+whose allocations (:func:`memory_estimates`) cannot fit in the device's memory.
 """
 
 from __future__ import annotations
@@ -29,7 +32,12 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, OmegaConf
 
 from egr_gp.domain.env import RoverEnvConfig, validate_env_config
-from egr_gp.domain.layouts import ConcentricLayoutConfig, FileLayoutConfig, UniformLayoutConfig
+from egr_gp.domain.layouts import (
+    ConcentricLayoutConfig,
+    FileLayoutConfig,
+    UniformLayoutConfig,
+    poi_extent,
+)
 from egr_gp.models import GP_MODELS, NeuralConfig, SparseGPConfig
 from egr_gp.shaping import REWARD_KINDS, REWARD_RULES, ShapingConfig, validate_shaping_config
 from egr_gp.shaping.features import FEATURE_MAPS, FeatureConfig
@@ -46,6 +54,14 @@ if not OmegaConf.has_resolver("egr_unique"):
 
 # the initial log std of the Gaussian policies: beyond these, sampling under- or overflows
 INIT_LOG_STD_RANGE = (-20.0, 5.0)
+
+# trainer.seed seeds generators with seed, seed + 1 and seed + 2; all three stay int64 (torch
+# refuses seeds of 2^64 and beyond with an overflow error)
+MAX_SEED = 2**63 - 3
+# the sections computed in float32 (the environment, the policies, the feature maps)
+FLOAT32_SECTIONS = ("env", "trainer", "reward.features")
+FLOAT32_MAX = float(torch.finfo(torch.float32).max)
+GIB = 2**30
 
 # Keys that were renamed: a run that still uses the old one is stopped with the new name.
 RENAMED_KEYS = {"model.policy": "model.memory_policy"}
@@ -169,18 +185,30 @@ def unknown_fields(obj: Any, prefix: str = "") -> list[str]:
 
 def non_finite_fields(obj: Any, prefix: str = "") -> list[tuple[str, Any]]:
     """``(dotted field, value)`` of every float (or list of floats) that is NaN or infinite."""
+    return _fields_where(obj, prefix, lambda x: isinstance(x, float) and not math.isfinite(x))
+
+
+def beyond_float32_fields(obj: Any, prefix: str = "") -> list[tuple[str, Any]]:
+    """``(dotted field, value)`` of every number (or list of numbers) whose magnitude is beyond
+    the float32 range (``|x| > 3.4e38``: it would be inf in the environment's tensors)."""
+    return _fields_where(
+        obj,
+        prefix,
+        lambda x: isinstance(x, (int, float)) and not isinstance(x, bool) and abs(x) > FLOAT32_MAX,
+    )
+
+
+def _fields_where(obj: Any, prefix: str, bad: Any) -> list[tuple[str, Any]]:
+    """``(dotted field, value)`` of every leaf ``x`` (or list holding one) with ``bad(x)``."""
     if dataclasses.is_dataclass(obj):
         dot = f"{prefix}." if prefix else ""
         out = []
         for f in dataclasses.fields(obj):
-            out += non_finite_fields(getattr(obj, f.name), f"{dot}{f.name}")
+            out += _fields_where(getattr(obj, f.name), f"{dot}{f.name}", bad)
         return out
-    if isinstance(obj, float):
-        return [] if math.isfinite(obj) else [(prefix, obj)]
     if isinstance(obj, (list, tuple)):
-        bad = [x for x in obj if isinstance(x, float) and not math.isfinite(x)]
-        return [(prefix, list(obj))] if bad else []
-    return []
+        return [(prefix, list(obj))] if any(bad(x) for x in obj) else []
+    return [(prefix, obj)] if bad(obj) else []
 
 
 def validate_config(cfg: Config) -> None:
@@ -194,7 +222,16 @@ def validate_config(cfg: Config) -> None:
         )
     for name, value in non_finite_fields(cfg):
         raise ValueError(f"{name} must be finite, got {value!r}")
+    for section in FLOAT32_SECTIONS:
+        for name, value in beyond_float32_fields(_section(cfg, section), section):
+            raise ValueError(
+                f"{name} must be within the float32 range (|x| <= {FLOAT32_MAX:.4g}) that the "
+                f"environment and the policies compute in, got {value!r}"
+            )
     validate_env_config(cfg.env)
+    world = (cfg.env.world_width, cfg.env.world_height)
+    # reads and checks a file layout now, before anything of the run is written
+    n_pois, total_value = poi_extent(cfg.env.layout, n_rovers=cfg.env.n_rovers, world=world)
     r = cfg.reward
     if r.kind not in REWARD_RULES:
         raise ValueError(f"reward.kind must be one of {REWARD_KINDS}, got {r.kind!r}")
@@ -206,6 +243,7 @@ def validate_config(cfg: Config) -> None:
             f"the kinds of the functional form)"
         )
     validate_shaping_config(r.shaping())
+    check_stones_reachable(r.stones_near_pois, cfg.env, total_value)
     if r.features.kind not in FEATURE_MAPS:
         raise ValueError(
             f"reward.features.kind must be one of {FEATURE_MAPS}, got {r.features.kind!r}"
@@ -251,9 +289,89 @@ def validate_config(cfg: Config) -> None:
         raise ValueError(f"trainer.entropy_coef must be >= 0, got {t.entropy_coef!r}")
     if t.threads is not None and t.threads < 1:
         raise ValueError(f"trainer.threads must be >= 1 or null, got {t.threads!r}")
-    validate_device(t.device)
+    if not 0 <= t.seed <= MAX_SEED:
+        raise ValueError(
+            f"trainer.seed must be an integer in [0, 2^63 - 3] (its generators are seeded with "
+            f"seed, seed + 1 and seed + 2, each an int64), got {t.seed!r}"
+        )
+    check_memory(cfg, validate_device(t.device), n_pois)
     if not (isinstance(cfg.resume, bool) or isinstance(cfg.resume, str)):
         raise ValueError(f"resume must be true, false or a run directory, got {cfg.resume!r}")
+
+
+def max_poi_sensor(env: RoverEnvConfig, total_value: float) -> float:
+    """The largest POI-quadrant sensor value a rover can read: every POI (values summing to at
+    most ``total_value``) in one quadrant at the clamp distance ``env.min_dist``, so
+    ``V / min_dist`` (``sensor_density=inverse``) or ``V / min_dist^2`` (``inverse_sq``)."""
+    return total_value / env.min_dist ** (1 if env.sensor_density == "inverse" else 2)
+
+
+def check_stones_reachable(threshold: float, env: RoverEnvConfig, total_value: float) -> None:
+    """A ``reward.stones_near_pois`` above :func:`max_poi_sensor` would turn the stepping stones
+    off without a word: refused, naming the largest reachable value."""
+    top = max_poi_sensor(env, total_value)
+    if threshold > top:
+        raise ValueError(
+            f"reward.stones_near_pois={threshold!r} is above the largest POI-quadrant sensor "
+            f"value a rover can read in this world, {top:.6g} (all POI value, {total_value:g}, "
+            f"in one quadrant at env.min_dist={env.min_dist:g}), so no stepping stone would "
+            f"ever be added; use a value in [0, {top:.6g}] (0: everywhere)"
+        )
+
+
+def memory_estimates(cfg: Config, n_pois: int) -> list[tuple[str, int, str]]:
+    """``(setting, bytes, what)``: lower bounds of the largest allocations of a run, each of
+    which must fit at once (so a setting they refuse could not run).
+
+    * rollouts: the environment's trajectory ``[B, T + 1, N, 2]`` and the rollout's copy, the
+      observations ``[B, T, N, 8]`` as a list of steps and stacked (float32), and the sensors'
+      work tensors ``[B, N, P + N]`` (four float32, one int64);
+    * a sparse GP (GP rewards): per rover the statistics ``S [M, M]`` and, while its posterior
+      is factorised, ``C_mm``, its Cholesky factor and ``Q`` (float64);
+    * posterior maps (GP rewards, when saved): each rover alone at each of ``R^2`` points, the
+      positions ``[N, R^2, N, 2]``, the sensors ``[N R^2, N, 8]`` and their work tensors
+      ``[N R^2, N, P + N]``.
+    """
+    t, n, steps = cfg.trainer, cfg.env.n_rovers, cfg.env.episode_length
+    targets = n_pois + n
+    rollout = t.batch_size * n * (2 * 8 * (steps + 1) + 2 * 32 * steps + 24 * targets)
+    out = [(f"trainer.batch_size={t.batch_size}", rollout, "its rollouts")]
+    if not REWARD_RULES[cfg.reward.kind].uses_gp:
+        return out
+    if isinstance(cfg.model, SparseGPConfig):
+        m = cfg.model.n_inducing
+        out.append((f"model.n_inducing={m}", 4 * 8 * n * m * m, "its sparse GPs' statistics"))
+    if t.posterior_maps:
+        r = t.map_resolution
+        maps = n * n * r * r * (8 + 32 + 24 * targets)
+        out.append((f"trainer.map_resolution={r}", maps, "its posterior maps"))
+    return out
+
+
+def device_memory(device: torch.device) -> tuple[int, str] | None:
+    """``(bytes, whose)``: the memory of ``device`` (a GPU's own, else the machine's physical
+    memory), or None where it cannot be read."""
+    if device.type == "cuda":
+        return torch.cuda.get_device_properties(device).total_memory, f"{device}'s"
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"), "this machine's"
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def check_memory(cfg: Config, device: torch.device, n_pois: int) -> None:
+    """Refuse a setting whose allocations (:func:`memory_estimates`) exceed the device's
+    memory, naming it and both sizes, before anything is allocated."""
+    have = device_memory(device)
+    if have is None:
+        return
+    limit, whose = have
+    for setting, need, what in memory_estimates(cfg, n_pois):
+        if need > limit:
+            raise ValueError(
+                f"{setting} needs about {need / GIB:,.1f} GiB for {what}, more than {whose} "
+                f"{limit / GIB:,.1f} GiB of memory; lower it"
+            )
 
 
 def validate_device(spec: str, field_name: str = "trainer.device") -> torch.device:
@@ -282,6 +400,12 @@ def validate_device(spec: str, field_name: str = "trainer.device") -> torch.devi
     elif device.type != "cpu":
         raise ValueError(f"{field_name} must be cpu, cuda[:index] or mps, got {spec!r}")
     return device
+
+
+def _section(cfg: Any, dotted: str) -> Any:
+    for name in dotted.split("."):
+        cfg = getattr(cfg, name)
+    return cfg
 
 
 def _register() -> None:

@@ -90,3 +90,57 @@ def test_layout_file_rover_starts_are_checked(tmp_path):
             world=(30.0, 30.0),
             generator=torch.Generator().manual_seed(0),
         )
+
+
+def _draw_file(path):
+    return draw_layout(
+        FileLayoutConfig(path=str(path)),
+        batch_size=1,
+        n_rovers=3,
+        world=(30.0, 30.0),
+        generator=torch.Generator().manual_seed(0),
+    )
+
+
+@pytest.mark.parametrize(
+    "name, text, key, line",
+    [
+        ("w.yaml", "pois:\n  - {x: 5, y: 5, value: 1, value: 9}\n", "value", 2),
+        ("w.yaml", "pois:\n  - {x: 5, y: 5}\npois:\n  - {x: 9, y: 9}\n", "pois", 3),
+        ("w.yaml", "world: [30, 30]\npois: [{x: 5, y: 5}]\nworld: [10, 10]\n", "world", 3),
+        ("w.json", '{"pois": [{"x": 5, "y": 5, "x": 20}]}', "x", None),
+        ("w.json", '{"pois": [{"x": 5, "y": 5}], "pois": [{"x": 9, "y": 9}]}', "pois", None),
+    ],
+)
+def test_layout_files_with_a_key_twice_are_refused_naming_the_key_and_file(
+    tmp_path, name, text, key, line
+):
+    """safe_load and json.loads kept the last one silently."""
+    path = tmp_path / name
+    path.write_text(text)
+    where = f" (line {line})" if line else ""
+    with pytest.raises(
+        ValueError, match=re.escape(f"{path} gives the key {key!r} twice in one mapping{where}")
+    ):
+        _draw_file(path)
+
+
+def test_yaml_merge_keys_are_not_duplicates(tmp_path):
+    path = tmp_path / "w.yaml"
+    path.write_text("base: &b {y: 5, value: 2}\npois:\n  - {<<: *b, x: 4}\n  - {<<: *b, x: 6}\n")
+    assert _draw_file(path).values[0].tolist() == [2.0, 2.0]
+
+
+@pytest.mark.parametrize(
+    "row, field",
+    [
+        ("{x: 5, y: 5, value: 1.0e+39}", "pois[0].value"),
+        ("{x: 5, y: 5, radius: 1.0e+39}", "pois[0].radius"),
+    ],
+)
+def test_layout_file_values_beyond_float32_are_refused(tmp_path, row, field):
+    """A POI value of 1e39 became inf in the environment's float32 tensors."""
+    path = tmp_path / "w.yaml"
+    path.write_text(f"pois:\n  - {row}\n")
+    with pytest.raises(ValueError, match=re.escape(f"{field} must be within the float32 range")):
+        _draw_file(path)

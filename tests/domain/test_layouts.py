@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import pytest
 import torch
@@ -11,6 +12,7 @@ from omegaconf import OmegaConf
 
 from egr_gp.domain.env import RoverEnv, RoverEnvConfig
 from egr_gp.domain.layouts import (
+    MAX_POIS,
     ConcentricLayoutConfig,
     FileLayoutConfig,
     UniformLayoutConfig,
@@ -140,3 +142,29 @@ def test_layout_kind_must_match_its_config_class():
         match="layout.kind is 'concentric' but the layout config is a UniformLayoutConfig",
     ):
         layout_config(UniformLayoutConfig(kind="concentric"))
+
+
+@pytest.mark.parametrize(
+    "cfg, field",
+    [
+        (UniformLayoutConfig(n_pois=200_000), "layout.n_pois"),
+        (UniformLayoutConfig(n_pois=MAX_POIS + 1), "layout.n_pois"),
+        (ConcentricLayoutConfig(n_inner=6, n_outer=200_000), "layout.n_inner + layout.n_outer"),
+    ],
+)
+def test_layouts_hold_at_most_max_pois(cfg, field):
+    """200,000 POIs were accepted and the run stalled after its first evaluation."""
+    with pytest.raises(ValueError, match=rf"^{re.escape(field)} must be in \[1, {MAX_POIS}\]"):
+        _draw(cfg)
+
+
+def test_a_layout_of_max_pois_is_drawn():
+    assert _draw(UniformLayoutConfig(n_pois=MAX_POIS)).n_pois == MAX_POIS
+    assert _draw(ConcentricLayoutConfig(n_inner=MAX_POIS - 6, n_outer=6)).n_pois == MAX_POIS
+
+
+def test_a_layout_file_beyond_max_pois_is_refused_naming_the_file(tmp_path):
+    path = tmp_path / "many.json"  # the count is checked after reading, YAML or JSON alike
+    path.write_text(json.dumps({"pois": [{"x": 1, "y": 1}] * (MAX_POIS + 1)}))
+    with pytest.raises(ValueError, match=rf"{re.escape(str(path))}: 'pois' must list at most"):
+        _draw(FileLayoutConfig(path=str(path)))

@@ -4,6 +4,7 @@ and renamed keys refused with the new name."""
 from __future__ import annotations
 
 import dataclasses
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -17,8 +18,15 @@ from omegaconf import OmegaConf
 from egr_gp.domain.env import RoverEnv, RoverEnvConfig
 from egr_gp.domain.layouts import ConcentricLayoutConfig, FileLayoutConfig, UniformLayoutConfig
 from egr_gp.models import ExactGPConfig, SparseGPConfig
+from egr_gp.training import config as config_module
 from egr_gp.training.cli import renamed_keys_in
-from egr_gp.training.config import Config, RewardConfig, TrainerConfig
+from egr_gp.training.config import (
+    Config,
+    RewardConfig,
+    TrainerConfig,
+    memory_estimates,
+    validate_config,
+)
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
 
@@ -134,3 +142,101 @@ def test_renamed_keys_name_the_new_key():
     )
     assert proc.returncode == 2
     assert "model.memory_policy" in proc.stderr.strip().splitlines()[-1]
+
+
+def _validated(overrides=()):
+    config = OmegaConf.to_object(_compose(overrides))
+    validate_config(config)
+    return config
+
+
+@pytest.mark.parametrize("experiment", sorted(p.stem for p in (CONF / "experiment").glob("*.yaml")))
+@pytest.mark.parametrize("method", ["egr_sparse", "egr_exact", "dpp"])
+def test_every_experiment_passes_the_range_and_memory_checks(experiment, method):
+    _validated([f"experiment={experiment}", f"method={method}"])
+
+
+@pytest.mark.parametrize(
+    "override, what",
+    [
+        ("model.n_inducing=100000", "its sparse GPs' statistics"),
+        ("trainer.batch_size=100000000", "its rollouts"),
+        ("trainer.map_resolution=20000", "its posterior maps"),
+    ],
+)
+def test_memory_sized_settings_are_refused_with_the_estimate(override, what):
+    """Each of these raised an allocator RuntimeError (or was killed) after the run began."""
+    with pytest.raises(ValueError) as err:
+        _validated([override])
+    message = str(err.value)
+    assert re.fullmatch(
+        rf"{re.escape(override)} needs about [\d,.]+ GiB for {what}, more than this machine's "
+        r"[\d,.]+ GiB of memory; lower it",
+        message,
+    ), message
+    need, have = (float(x.replace(",", "")) for x in re.findall(r"([\d,.]+) GiB", message))
+    assert need > have
+
+
+def test_the_memory_check_compares_against_the_device_memory(monkeypatch):
+    config = OmegaConf.to_object(_compose(["trainer.batch_size=4096"]))
+    need = dict((s, b) for s, b, _ in memory_estimates(config, n_pois=18))
+    rollout = need["trainer.batch_size=4096"]
+    assert 2**20 < rollout < 2**40  # B N (16 (T + 1) + 64 T + 24 (P + N)) bytes
+    monkeypatch.setattr(config_module, "device_memory", lambda device: (rollout - 1, "tiny's"))
+    with pytest.raises(ValueError, match="trainer.batch_size=4096 needs about .* than tiny's"):
+        validate_config(config)
+    monkeypatch.setattr(config_module, "device_memory", lambda device: (rollout + 1, "tiny's"))
+    monkeypatch.setattr(config_module, "memory_estimates", lambda c, n: [("x", rollout, "y")])
+    validate_config(config)  # what fits passes
+
+
+@pytest.mark.parametrize(
+    "override, field",
+    [
+        ("env.world_width=1e39", "env.world_width"),
+        ("env.min_dist=1e39", "env.min_dist"),
+        ("env.layout.value_range=[1,1e39]", "env.layout.value_range"),
+        ("trainer.lr=1e39", "trainer.lr"),
+        ("reward.features.count_radius=1e39", "reward.features.count_radius"),
+    ],
+)
+def test_values_beyond_float32_are_refused_by_name(override, field):
+    with pytest.raises(ValueError, match=rf"^{re.escape(field)} must be within the float32 range"):
+        _validated([override])
+
+
+def test_a_file_layout_is_read_and_checked_before_the_run(tmp_path):
+    path = tmp_path / "world.yaml"
+    path.write_text("pois:\n  - {x: 5, y: 5, value: 1.0e+39}\n")
+    with pytest.raises(ValueError, match=r"pois\[0\].value must be within the float32 range"):
+        _validated(["env=file", f"env.layout.path={path}"])
+    path.write_text("pois:\n  - {x: 5, y: 5}\n  - {x: 6, y: 6, x: 7}\n")
+    with pytest.raises(ValueError, match=f"{re.escape(str(path))} gives the key 'x' twice"):
+        _validated(["env=file", f"env.layout.path={path}"])
+
+
+@pytest.mark.parametrize(
+    "overrides, top",
+    [
+        ([], "18"),  # 18 POIs of value 1, min_dist 1, 1/d
+        (["env.sensor_density=inverse_sq", "env.min_dist=0.5"], "72"),  # 18 / 0.5^2
+        (["env=concentric"], "120"),  # 6 x 5 + 6 x 15
+        (["env=file"], "26"),  # four_corners.yaml: 5 + 10 + 3 + 8
+    ],
+)
+def test_stones_near_pois_no_sensor_can_reach_is_refused(overrides, top):
+    """1e300 silently turned the stepping stones off: no rover ever reads that much."""
+    _validated([*overrides, f"reward.stones_near_pois={top}"])  # reachable: all POIs together
+    with pytest.raises(ValueError) as err:
+        _validated([*overrides, "reward.stones_near_pois=1e300"])
+    assert str(err.value).startswith("reward.stones_near_pois=1e+300 is above the largest")
+    assert f"can read in this world, {top} " in str(err.value)
+    with pytest.raises(ValueError, match="reward.stones_near_pois"):
+        _validated([*overrides, f"reward.stones_near_pois={float(top) * 1.001}"])
+
+
+@pytest.mark.parametrize("seed", [2**63, 99999999999999999999, -1])
+def test_seeds_beyond_int64_are_refused(seed):
+    with pytest.raises(ValueError, match=r"trainer.seed must be an integer in \[0, 2\^63 - 3\]"):
+        _validated([f"trainer.seed={seed}"])
