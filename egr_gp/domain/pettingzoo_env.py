@@ -1,8 +1,8 @@
 """A PettingZoo ``ParallelEnv`` view of one rover world, for use from other multi-agent libraries.
 
 Agents are ``rover_0 .. rover_{N-1}``; observations are the 8 sensor values (``Box(0, inf, (8,))``,
-float32), actions ``(dx, dy)`` in ``Box(-1, 1, (2,))``. Every agent receives the same team reward,
-chosen by ``reward``:
+float32), actions ``(dx, dy)`` in ``Box(-1, 1, (2,))`` (a NaN or infinite action is refused at its
+step, naming the agent). Every agent receives the same team reward, chosen by ``reward``:
 
 * ``"global"`` (default): the system reward ``G(z_t)`` of the new joint state;
 * ``"increment"``: the increase of the running episode objective, which sums to ``G_episode``.
@@ -84,7 +84,7 @@ class RoverParallelEnv(ParallelEnv):
         joint = np.zeros((1, self.env.n_rovers, 2), dtype=np.float32)
         for i, agent in enumerate(self.possible_agents):
             if agent in actions:  # a missing agent stands still
-                joint[0, i] = np.asarray(actions[agent], dtype=np.float32).reshape(2)
+                joint[0, i] = self._action(agent, actions[agent])
         out = self.env.step(torch.from_numpy(joint))
         objective = float(out.objective[0])
         team = float(out.reward[0]) if self.reward_kind == "global" else objective - self._objective
@@ -99,6 +99,26 @@ class RoverParallelEnv(ParallelEnv):
         if done:
             self.agents = []
         return obs, rewards, terminations, truncations, infos
+
+    @staticmethod
+    def _action(agent: str, action: Any) -> np.ndarray:
+        """One agent's action as a finite float32 ``[2]``, checked at the step it is given (the
+        batched environment checks only at the episode's end, after NaN has spread)."""
+        try:
+            with np.errstate(over="ignore"):  # beyond float32: inf, refused below
+                arr = np.asarray(action, dtype=np.float32)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"action of {agent} must be 2 numbers (dx, dy), got {action!r}"
+            ) from None
+        if arr.size != 2:
+            raise ValueError(f"action of {agent} must be 2 numbers (dx, dy), got shape {arr.shape}")
+        if not np.isfinite(arr).all():
+            raise ValueError(
+                f"action of {agent} must be finite (no NaN or inf, |a| <= 3.4e38 in float32), "
+                f"got {np.asarray(action).reshape(-1).tolist()}"
+            )
+        return arr.reshape(2)
 
     def state(self) -> np.ndarray:
         """Global state: the rover positions, flattened ``[2 N]``."""

@@ -15,6 +15,13 @@ from typing import Any
 import torch
 from torch import Tensor
 
+# the keys of each model kind's state_dict, to tell a state of another kind by name
+STATE_KEYS = {
+    "exact": ("gp", "x", "y", "y_scale", "n_seen", "observe_calls", "generator"),
+    "sparse": ("memory", "S", "r", "inducing", "n_seen", "observe_calls"),
+    "neural": ("net", "optimizer", "generator", "n_seen"),
+}
+
 
 class RewardModel(ABC):
     """A batch of A independent models of the system reward, one per agent.
@@ -110,8 +117,8 @@ class RewardModel(ABC):
     # -- checks -------------------------------------------------------------------------------
 
     def _check_x(self, x: Tensor, name: str = "x") -> Tensor:
-        if not isinstance(x, Tensor):
-            x = torch.as_tensor(x)
+        if not isinstance(x, Tensor):  # lists and arrays: float64, not torch's float32 default
+            x = torch.as_tensor(x, dtype=torch.float64)
         x = x.to(self.device)
         if x.ndim != 3 or x.shape[0] != self.n_agents or x.shape[2] != self.dim:
             raise ValueError(
@@ -124,15 +131,84 @@ class RewardModel(ABC):
 
     def _check_xy(self, x: Tensor, y: Tensor) -> tuple[Tensor, Tensor]:
         x = self._check_x(x)
-        if not isinstance(y, Tensor):
-            y = torch.as_tensor(y)
+        if not isinstance(y, Tensor):  # a list of 1e150 would be inf in torch's default float32
+            y = torch.as_tensor(y, dtype=torch.float64)
         y = y.to(self.device)
         if y.shape != x.shape[:2]:
             raise ValueError(
                 f"y must have shape [A, S] = {tuple(x.shape[:2])}, got {tuple(y.shape)}"
             )
         if not bool(torch.isfinite(y).all()):
+            narrow = y.is_floating_point() and y.dtype != torch.float64
+            hint = (
+                f"; a {y.dtype} tensor holds |y| <= {torch.finfo(y.dtype).max:.3g} and turns "
+                "larger values into inf: pass float64 rewards"
+                if narrow and bool(torch.isinf(y).any())
+                else ""
+            )
             raise ValueError(
-                "y must be finite (no NaN or inf): the reward model refuses non-finite targets"
+                f"y must be finite (no NaN or inf): the reward model refuses non-finite "
+                f"targets{hint}"
             )
         return x, y
+
+    def _check_state(self, state: dict[str, Any], kind: str) -> None:
+        """Refuse a state_dict of another model kind (by its keys) with a ValueError."""
+        if not isinstance(state, dict):
+            raise ValueError(f"state_dict must be a dict, got {type(state).__name__}")
+        missing = [k for k in STATE_KEYS[kind] if k not in state]
+        if not missing:
+            return
+        for other, keys in STATE_KEYS.items():
+            if other != kind and all(k in state for k in keys):
+                raise ValueError(
+                    f"state_dict is a {other} reward model's, not a {kind} one's "
+                    f"(model kind differs: {other} != {kind})"
+                )
+        raise ValueError(f"state_dict is no {kind} reward model's: it lacks {missing}")
+
+    def _check_state_tensor(self, name: str, t: Any, dims: tuple[str | int | None, ...]) -> None:
+        """Refuse ``state[name]`` unless it is a tensor of shape ``dims``: ``"A"`` this model's
+        agent count, ``"D"`` its feature dim, an int that size, None any size."""
+        layout = "[" + ", ".join("*" if d is None else str(d) for d in dims) + "]"
+        if not isinstance(t, Tensor) or t.ndim != len(dims):
+            got = tuple(t.shape) if isinstance(t, Tensor) else type(t).__name__
+            raise ValueError(f"state_dict {name} must be a {layout} tensor, got {got}")
+        for i, d in enumerate(dims):
+            if d == "A" and t.shape[i] != self.n_agents:
+                raise ValueError(
+                    f"state_dict holds {t.shape[i]} agents ({name} {tuple(t.shape)}), this "
+                    f"model n_agents = {self.n_agents}: the agent count differs"
+                )
+            if d == "D" and t.shape[i] != self.dim:
+                raise ValueError(
+                    f"state_dict holds feature dim {t.shape[i]} ({name} {tuple(t.shape)}), this "
+                    f"model dim = {self.dim}: the feature dim differs"
+                )
+            if isinstance(d, int) and t.shape[i] != d:
+                raise ValueError(
+                    f"state_dict {name} must be {layout}, got {tuple(t.shape)} "
+                    f"(dimension {i}: {t.shape[i]} != {d})"
+                )
+
+
+def check_module_state(name: str, given: Any, module: torch.nn.Module) -> None:
+    """Refuse a module state_dict ``given`` whose keys or tensor shapes differ from ``module``'s
+    (another kernel, another network size), naming the first difference."""
+    if not isinstance(given, dict):
+        raise ValueError(f"state_dict {name} must be a dict, got {type(given).__name__}")
+    expected = module.state_dict()
+    missing = sorted(set(expected) - set(given))
+    extra = sorted(set(given) - set(expected))
+    if missing or extra:
+        raise ValueError(
+            f"state_dict {name} is another configuration's (missing {missing[:3]}, unexpected "
+            f"{extra[:3]}): e.g. another kernel or network size"
+        )
+    for key, want in expected.items():
+        got = given[key]
+        if isinstance(want, Tensor) and (not isinstance(got, Tensor) or got.shape != want.shape):
+            shape = tuple(got.shape) if isinstance(got, Tensor) else type(got).__name__
+            raise ValueError(
+                f"state_dict {name}[{key!r}] has shape {shape}, this model's {tuple(want.shape)}"
+            )

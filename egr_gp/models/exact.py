@@ -31,7 +31,7 @@ import gpytorch
 import torch
 from torch import Tensor
 
-from egr_gp.models.base import RewardModel
+from egr_gp.models.base import RewardModel, check_module_state
 from egr_gp.models.gp import (
     GPHyperConfig,
     fit_due,
@@ -235,7 +235,7 @@ class ExactGPRewardModel(RewardModel):
         """Joint posterior ``(mean [b, A, q], covariance [b, A, q, q])`` at ``x [b, A, q, D]``,
         differentiable in ``x`` (the factor of the held data is a constant here)."""
         x = x.to(torch.float64)
-        s2 = self.y_scale**2
+        s2 = self.y_scale * self.y_scale  # inf beyond 1.3e154, not Python's OverflowError
         k_qq = kernel_matrix(self.gp, x, x)  # [b, A, q, q]
         if self.n_held == 0:
             return x.new_zeros(x.shape[:-1]), k_qq * s2
@@ -246,7 +246,7 @@ class ExactGPRewardModel(RewardModel):
         return mean, (k_qq - v.transpose(-1, -2) @ v) * s2
 
     def noise_variance(self) -> Tensor:
-        return noise(self.gp).detach() * self.y_scale**2
+        return noise(self.gp).detach() * self.y_scale * self.y_scale
 
     def gpytorch_posterior(self, x: Tensor) -> tuple[Tensor, Tensor]:
         """The same posterior through GPyTorch's own ``ExactGP`` prediction (slow; a reference).
@@ -272,7 +272,18 @@ class ExactGPRewardModel(RewardModel):
             "generator": self.generator.get_state(),
         }
 
+    def check_state_dict(self, state: dict) -> None:
+        """Raise a ValueError naming what differs when ``state`` is not an exact GP's of this
+        agent count, feature dim and kernel (another kind's, a crafted one)."""
+        self._check_state(state, "exact")
+        self._check_state_tensor("x", state["x"], ("A", None, "D"))
+        self._check_state_tensor("y", state["y"], ("A", state["x"].shape[1]))
+        check_module_state("gp", state["gp"], self.gp)
+
     def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict`'s output; a ValueError (nothing changed) if it does not fit
+        this model (:meth:`check_state_dict`)."""
+        self.check_state_dict(state)
         self.gp.load_state_dict(state["gp"], keep_transforms=False)  # no transforms here
         self.x, self.y = state["x"].to(self.device), state["y"].to(self.device)
         self.y_scale, self.n_seen = float(state["y_scale"]), int(state["n_seen"])
@@ -293,7 +304,10 @@ class ExactGPRewardModel(RewardModel):
             "n_seen": float(self.n_seen),
             "n_held": float(self.n_held),
             "lengthscale_mean": float(ls.mean()),
-            "noise_mean": float(noise(self.gp).detach().mean()) * self.y_scale**2,
-            "outputscale_mean": float(outputscale(self.gp).detach().mean()) * self.y_scale**2,
+            # reward units squared: inf when the scale's square overflows (scale > 1.3e154)
+            "noise_mean": float(noise(self.gp).detach().mean()) * self.y_scale * self.y_scale,
+            "outputscale_mean": float(outputscale(self.gp).detach().mean())
+            * self.y_scale
+            * self.y_scale,
             "reward_scale": self.y_scale,
         }

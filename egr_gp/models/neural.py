@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
-from egr_gp.models.base import RewardModel
+from egr_gp.models.base import RewardModel, check_module_state
 
 
 @dataclass
@@ -108,7 +108,9 @@ class NeuralRewardModel(RewardModel):
             return
         if bool((y.abs() > FLOAT32_MAX).any()):
             raise ValueError(
-                f"y must lie within +-{FLOAT32_MAX:.3g}: the neural baseline trains in float32"
+                f"y holds values beyond the neural baseline's float32 range (|y| <= "
+                f"{FLOAT32_MAX:.3g}, the square root of float32's 3.4e+38: it trains in float32 "
+                f"on squared errors), got max |y| = {float(y.abs().max()):.3g}"
             )
         x, y = x.float(), y.float()
         for _ in range(self.config.steps_per_observe):
@@ -131,7 +133,19 @@ class NeuralRewardModel(RewardModel):
             "n_seen": self.n_seen,
         }
 
+    def check_state_dict(self, state: dict) -> None:
+        """Raise a ValueError naming what differs when ``state`` is not a neural baseline's of
+        this agent count, feature dim and network size (another kind's, a crafted one)."""
+        self._check_state(state, "neural")
+        net = state["net"]
+        if isinstance(net, dict) and "weights.0" in net:
+            self._check_state_tensor("net weights.0", net["weights.0"], ("A", "D", None))
+        check_module_state("net", net, self.net)
+
     def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict`'s output; a ValueError (nothing changed) if it does not fit
+        this model (:meth:`check_state_dict`)."""
+        self.check_state_dict(state)
         self.net.load_state_dict(state["net"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.generator.set_state(state["generator"])

@@ -270,7 +270,7 @@ class SparseGPRewardModel(RewardModel):
         differentiable in ``x``: ``s2 (C_qq - c^T (Cmm^-1 - Q^-1) c)``."""
         x = x.to(torch.float64)
         delta, w = self._factors()
-        s2 = outputscale(self.gp) * self.y_scale**2  # [A]
+        s2 = outputscale(self.gp) * self.y_scale * self.y_scale  # [A]; inf, not OverflowError
         c = self.gp.covar_module.base_kernel(self.inducing, x).to_dense()  # [b, A, M, q]
         c_qq = self.gp.covar_module.base_kernel(x, x).to_dense()  # [b, A, q, q]
         mean = (w.unsqueeze(-2) @ c).squeeze(-2)
@@ -290,7 +290,20 @@ class SparseGPRewardModel(RewardModel):
             "observe_calls": self._observe_calls,
         }
 
+    def check_state_dict(self, state: dict) -> None:
+        """Raise a ValueError naming what differs when ``state`` is not a sparse GP's of this
+        agent count and feature dim (another kind's, a crafted one)."""
+        self._check_state(state, "sparse")
+        self.memory.check_state_dict(state["memory"])
+        self._check_state_tensor("inducing", state["inducing"], ("A", None, "D"))
+        m = state["inducing"].shape[1]
+        self._check_state_tensor("S", state["S"], ("A", m, m))
+        self._check_state_tensor("r", state["r"], ("A", m))
+
     def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict`'s output; a ValueError (nothing changed) if it does not fit
+        this model (:meth:`check_state_dict`)."""
+        self.check_state_dict(state)
         self.memory.load_state_dict(state["memory"])
         self.S, self.r, self.inducing = (state[k].to(self.device) for k in ("S", "r", "inducing"))
         self.n_seen, self._observe_calls = int(state["n_seen"]), int(state["observe_calls"])

@@ -25,6 +25,9 @@ Shapes: A agents, q points per query batch, D features.
 
 from __future__ import annotations
 
+import math
+from numbers import Integral, Real
+
 import torch
 from botorch.acquisition.analytic import AnalyticAcquisitionFunction
 from botorch.models.model import Model
@@ -32,6 +35,8 @@ from botorch.posteriors.gpytorch import GPyTorchPosterior
 from botorch.utils.transforms import t_batch_mode_transform
 from gpytorch.distributions import MultivariateNormal
 from torch import Tensor
+
+from egr_gp.models.base import RewardModel
 
 STD_TRANSFORMS = ("clip", "normalize")
 
@@ -48,6 +53,48 @@ __all__ = [
 # MultivariateNormal accepts a model with no uncertainty (the neural baseline) or a point at the
 # data (invisible in the std: 1e-5 of the prior std)
 _JITTER = 1e-10
+# posterior covariances are in reward units squared: beyond this reward scale they overflow float64
+_MAX_SCALE = math.sqrt(torch.finfo(torch.float64).max)
+
+
+def check_agent(agent, n_agents: int, *, optional: bool = False) -> int | None:
+    """``agent`` as an int in ``[0, n_agents)`` (None allowed with ``optional``), else a
+    ValueError naming it (a bool or a float such as 1.5 is no agent index)."""
+    if agent is None and optional:
+        return None
+    if isinstance(agent, bool) or not isinstance(agent, Integral) or not 0 <= agent < n_agents:
+        none = " or None" if optional else ""
+        raise ValueError(f"agent must be an int in [0, {n_agents}){none}, got {agent!r}")
+    return int(agent)
+
+
+def _check_model(model) -> RewardModel:
+    if not isinstance(model, RewardModel):
+        raise ValueError(f"model must be a RewardModel, got {type(model).__name__}")
+    return model
+
+
+def _number(name: str, value, *, positive: bool = False) -> float:
+    """``value`` as a finite float ``>= 0`` (``> 0`` with ``positive``), else a ValueError."""
+    if isinstance(value, Tensor) and value.numel() == 1:
+        value = value.item()
+    ok = isinstance(value, Real) and not isinstance(value, bool) and math.isfinite(value)
+    if not ok or value < 0 or (positive and value == 0):
+        bound = "> 0" if positive else ">= 0"
+        raise ValueError(f"{name} must be a finite number {bound}, got {value!r}")
+    return float(value)
+
+
+def check_std_range(std_range) -> tuple[float, float]:
+    """``std_range`` as ``(lo, hi)`` with ``0 <= lo <= hi``, both finite, else a ValueError."""
+    try:
+        lo, hi = std_range
+    except (TypeError, ValueError):
+        raise ValueError(f"std_range must be (lo, hi), two numbers, got {std_range!r}") from None
+    lo, hi = _number("std_range lo", lo), _number("std_range hi", hi)
+    if not lo <= hi:
+        raise ValueError(f"std_range must be (lo, hi) with lo <= hi, got {tuple(std_range)!r}")
+    return lo, hi
 
 
 class RewardModelAdapter(Model):
@@ -55,15 +102,14 @@ class RewardModelAdapter(Model):
 
     Args:
         reward_model: the A agents' model.
-        agent: None for all agents (``batch_shape = [A]``), or one agent's index.
+        agent: None for all agents (``batch_shape = [A]``), or one agent's index (an int in
+            ``[0, A)``).
     """
 
-    def __init__(self, reward_model, agent: int | None = None) -> None:
+    def __init__(self, reward_model: RewardModel, agent: int | None = None) -> None:
         super().__init__()
-        a = reward_model.n_agents
-        if agent is not None and not 0 <= agent < a:
-            raise ValueError(f"agent must be in [0, {a}), got {agent!r}")
-        self.reward_model, self.agent = reward_model, agent
+        self.reward_model = _check_model(reward_model)
+        self.agent = check_agent(agent, reward_model.n_agents, optional=True)
 
     @property
     def num_outputs(self) -> int:
@@ -91,8 +137,20 @@ class RewardModelAdapter(Model):
             raise ValueError(f"unsupported posterior arguments {sorted(kwargs)}")
         model = self.reward_model
         a, d = model.n_agents, model.dim
+        if not isinstance(X, Tensor):
+            raise ValueError(f"X must be a torch.Tensor, got {type(X).__name__}")
         if X.ndim < 2 or X.shape[-1] != d:
             raise ValueError(f"X must have shape [..., q, D] with D = {d}, got {tuple(X.shape)}")
+        if X.shape[-2] < 1:
+            raise ValueError(f"X must hold q >= 1 points per batch, got shape {tuple(X.shape)}")
+        if not bool(torch.isfinite(X).all()):
+            raise ValueError("X must be finite (no NaN or inf)")
+        if not model.reward_scale <= _MAX_SCALE:
+            raise ValueError(
+                f"the posterior covariance is in reward units squared, which overflows float64 "
+                f"for this model's reward_scale {model.reward_scale:.3g} (at most "
+                f"{_MAX_SCALE:.3g}): divide the rewards by a constant first"
+            )
         if self.agent is not None:
             X = X.unsqueeze(-3).expand(*X.shape[:-2], a, *X.shape[-2:])
         elif X.ndim == 2:
@@ -154,12 +212,13 @@ class OptimisticUCB(AnalyticAcquisitionFunction):
 
     Args:
         model: a BoTorch model, typically :class:`RewardModelAdapter`.
-        alpha: optimism (>= 0; 0 is the plain posterior mean).
-        std_transform: ``clip`` or ``normalize``; std_range: ``(lo, hi)``.
+        alpha: optimism (finite, >= 0; 0 is the plain posterior mean).
+        std_transform: ``clip`` or ``normalize``; std_range: ``(lo, hi)``, finite,
+            ``0 <= lo <= hi``.
         prior_std: the prior std (``[A, 1]`` for the agent-batched adapter, a number or
             ``[1]`` for one agent), for ``normalize``.
         std_unit: the std is transformed in these units (``transform(std / u) * u``); 1 keeps the
-            paper's absolute clip range.
+            paper's absolute clip range (finite, > 0).
 
     ``forward(X [b, 1, D])`` -> ``[b]`` for one agent's model; for the agent-batched adapter
     ``X [b, A, 1, D]`` -> ``[b, A]``.
@@ -175,12 +234,10 @@ class OptimisticUCB(AnalyticAcquisitionFunction):
         std_unit: float = 1.0,
     ) -> None:
         super().__init__(model=model)
-        if not alpha >= 0:
-            raise ValueError(f"alpha must be >= 0, got {alpha!r}")
-        self.alpha, self.std_transform = float(alpha), std_transform
-        self.std_range = tuple(std_range)
+        self.alpha, self.std_transform = _number("alpha", alpha), std_transform
+        self.std_range = check_std_range(std_range)
         self.prior_std = prior_std
-        self.std_unit = float(std_unit)
+        self.std_unit = _number("std_unit", std_unit, positive=True)
         transform_std(torch.zeros(1), std_transform, *self.std_range, 1.0)  # validates the kind
 
     def optimistic(self, mean: Tensor, std: Tensor) -> Tensor:
@@ -216,7 +273,7 @@ def agent_acquisition(
 
     Args:
         model: a :class:`~egr_gp.models.base.RewardModel`.
-        agent: which agent.
+        agent: which agent, an int in ``[0, A)``.
         alpha, std_range, std_transform, std_unit: as in :class:`OptimisticUCB` (the ``reward``
             settings of a run).
 
@@ -224,7 +281,11 @@ def agent_acquisition(
         An :class:`OptimisticUCB` on ``X [b, 1, D]``, to maximise with
         ``optimize_acqf(acq, bounds=torch.stack([zeros(D), ones(D)]), q=1, ...)``: where the
         agent's optimism peaks.
+
+    Raises:
+        ValueError: naming the argument out of range.
     """
+    agent = check_agent(agent, _check_model(model).n_agents)
     return OptimisticUCB(
         RewardModelAdapter(model, agent),
         alpha,

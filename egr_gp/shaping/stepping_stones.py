@@ -18,6 +18,7 @@ Shapes: B worlds (or world-steps), A = N agents, K partners (n = 1 .. K).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -89,6 +90,58 @@ def validate_shaping_config(cfg: ShapingConfig) -> None:
 STD_UNITS = ("absolute", "reward_scale")
 
 
+def _check_inputs(
+    g: Tensor, g_minus: Tensor, g_plus: Tensor, sigma: Tensor | None, threshold, check: bool
+) -> None:
+    """Algorithm 1's argument checks: shapes and threshold always (no device work), finiteness
+    with ``check`` (one host sync for all four tensors together)."""
+    tensors = {"g": g, "g_minus": g_minus, "g_plus": g_plus, "sigma": sigma}
+    for name, x in tensors.items():
+        if x is not None and not isinstance(x, Tensor):
+            raise ValueError(f"algorithm1: {name} must be a torch.Tensor, got {type(x).__name__}")
+    if g_plus.ndim != 3:
+        raise ValueError(f"algorithm1: g_plus must be [B, A, K], got {tuple(g_plus.shape)}")
+    b, a, k = g_plus.shape
+    if k < 1:
+        raise ValueError(f"algorithm1: g_plus must have K >= 1 partners, got {tuple(g_plus.shape)}")
+    expected = {"g": (b,), "g_minus": (b, a), "sigma": (b, a, k)}
+    for name, shape in expected.items():
+        x = tensors[name]
+        if x is not None and tuple(x.shape) != shape:
+            raise ValueError(
+                f"algorithm1: {name} must have shape {list(shape)} to match g_plus "
+                f"[B, A, K] = {list(g_plus.shape)}, got {list(x.shape)}"
+            )
+    try:
+        finite = math.isfinite(threshold)
+    except TypeError:
+        finite = False
+    if isinstance(threshold, bool) or not finite:
+        raise ValueError(f"algorithm1: threshold must be a finite number, got {threshold!r}")
+    if not check:
+        return
+    present = [(name, x) for name, x in tensors.items() if x is not None]
+    # g_plus may hold -inf (stepping stones switched off there); nothing else may be infinite
+    bad = torch.stack(
+        [
+            (torch.isnan(x) | (x == float("inf"))).any()
+            if name == "g_plus"
+            else (~torch.isfinite(x)).any()
+            for name, x in present
+        ]
+    )
+    for (name, x), is_bad in zip(present, bad.tolist(), strict=True):  # the one host sync
+        if not is_bad:
+            continue
+        if bool(torch.isnan(x).any()):
+            raise ValueError(f"algorithm1: {name} holds NaN; a reward model returned NaN estimates")
+        allowed = " (only -inf is allowed there: stepping stones off)" if name == "g_plus" else ""
+        raise ValueError(
+            f"algorithm1: {name} holds inf{allowed}; estimates must be finite, a reward model "
+            "returned infinite estimates"
+        )
+
+
 class Shaped(NamedTuple):
     """Output of :func:`algorithm1`.
 
@@ -121,19 +174,19 @@ def algorithm1(
         g_plus: ``[B, A, K]`` optimistic estimates ``G_hat(z_{+n}) + alpha sigma'(z_{+n})``.
         sigma: ``[B, A, K]`` raw posterior std at ``z_{+n}`` for the threshold break, or None
             (models without uncertainty: no break).
-        threshold: break when ``sigma(n) < threshold``.
-        check: refuse NaN estimates (one host sync per call on an accelerator).
+        threshold: break when ``sigma(n) < threshold`` (finite).
+        check: refuse NaN and inf estimates (``-inf`` is allowed in ``g_plus`` only, where it
+            switches stepping stones off); one host sync per call on an accelerator.
 
     Returns:
         :class:`Shaped`.
 
     Raises:
-        ValueError: if an estimate is NaN (a NaN compares False everywhere, so the loop would
-            silently skip it).
+        ValueError: if the shapes disagree, ``K = 0``, the threshold is not finite, or (with
+            ``check``) an estimate is NaN or infinite (a NaN compares False everywhere, so the
+            loop would silently skip it; an inf turns into an inf reward).
     """
-    for name, x in (("g", g), ("g_minus", g_minus), ("g_plus", g_plus), ("sigma", sigma)):
-        if check and x is not None and bool(torch.isnan(x).any()):
-            raise ValueError(f"algorithm1: {name} holds NaN; a reward model returned NaN estimates")
+    _check_inputs(g, g_minus, g_plus, sigma, threshold, check)
     k = g_plus.shape[-1]
     n = torch.arange(1, k + 1, dtype=g_plus.dtype, device=g_plus.device)
     d = g.unsqueeze(-1) - g_minus

@@ -62,3 +62,24 @@ def test_rgb_array_render_draws_the_world_and_the_trajectory():
     with pytest.raises(ValueError, match="render_mode must be None or one of"):
         RoverParallelEnv(render_mode="human")
     parallel_api_test(RoverParallelEnv(episode_length=10, render_mode="rgb_array"), num_cycles=20)
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf"), 1e300])
+def test_a_non_finite_action_is_refused_at_its_step_naming_the_agent(bad):
+    pz = RoverParallelEnv(episode_length=50, n_rovers=3)
+    obs, _ = pz.reset(seed=0)
+    pz.step({a: np.zeros(2, dtype=np.float32) for a in pz.agents})  # a good first step
+    before = pz.state()
+    with pytest.raises(ValueError, match=r"action of rover_2 must be finite"):
+        pz.step({"rover_0": np.zeros(2), "rover_2": np.array([0.5, bad])})
+    np.testing.assert_array_equal(pz.state(), before)  # nothing moved, nothing turned NaN
+    assert pz.env.t == 1 and pz.agents  # the episode goes on with good actions
+    obs, *_ = pz.step({a: np.zeros(2, dtype=np.float32) for a in pz.agents})
+    assert all(np.isfinite(o).all() for o in obs.values())
+
+
+def test_an_action_of_the_wrong_size_is_refused_naming_the_agent():
+    pz = RoverParallelEnv(episode_length=5, n_rovers=2)
+    pz.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action of rover_1 must be 2 numbers"):
+        pz.step({"rover_1": np.zeros(3)})

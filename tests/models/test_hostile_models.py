@@ -2,10 +2,18 @@
 
 from __future__ import annotations
 
+import itertools
+
 import pytest
 import torch
 
-from egr_gp.models import ExactGPRewardModel, NeuralRewardModel, SparseGPConfig, SparseGPRewardModel
+from egr_gp.models import (
+    ExactGPConfig,
+    ExactGPRewardModel,
+    NeuralRewardModel,
+    SparseGPConfig,
+    SparseGPRewardModel,
+)
 
 
 @pytest.mark.parametrize("scale", [1e200, 1e-200])
@@ -44,3 +52,114 @@ def test_the_neural_baseline_refuses_targets_beyond_float32():
         model.observe(
             torch.rand(1, 5, 2, dtype=torch.float64), torch.full((1, 5), 1e200, dtype=torch.float64)
         )
+
+
+def _make(kind, n_agents=2, dim=3, **cfg):
+    if kind == "exact":
+        return ExactGPRewardModel(n_agents, dim, ExactGPConfig(**cfg))
+    if kind == "sparse":
+        return SparseGPRewardModel(n_agents, dim, SparseGPConfig(n_inducing=8, **cfg))
+    return NeuralRewardModel(n_agents, dim)
+
+
+def _observed(kind, n_agents=2, dim=3, **cfg):
+    model = _make(kind, n_agents, dim, **cfg)
+    gen = torch.Generator().manual_seed(0)
+    model.observe(
+        torch.rand(n_agents, 12, dim, generator=gen, dtype=torch.float64),
+        torch.rand(n_agents, 12, generator=gen, dtype=torch.float64),
+    )
+    return model
+
+
+@pytest.mark.parametrize("kind", ["exact", "sparse"])
+def test_gps_take_1e150_targets_given_as_lists(kind):
+    """A list of +-1e150 is float64, not torch's default float32 (where it is inf); fits at such
+    scales: test_gps_with_extreme_reward_scales_keep_finite_calibrated_means."""
+    gen = torch.Generator().manual_seed(0)
+    x = torch.rand(2, 30, 3, generator=gen, dtype=torch.float64)
+    sign = torch.tensor([1.0, -1.0], dtype=torch.float64)[:, None]  # agent 1: -1e150
+    y = sign * (1.0 + x[..., 0])
+    big = _make(kind, fit_every=0, reward_scale=1e150)
+    big.observe(x.tolist(), (1e150 * y).tolist())
+    unit = _make(kind, fit_every=0, reward_scale=1.0)
+    unit.observe(x, y)
+    q = torch.rand(2, 10, 3, generator=gen, dtype=torch.float64)
+    mean, std = big.predict(q.tolist())
+    unit_mean, unit_std = unit.predict(q)
+    assert (mean.sign() == unit_mean.sign()).all()  # -1e150 stays negative
+    torch.testing.assert_close(mean / 1e150, unit_mean)
+    torch.testing.assert_close(std / 1e150, unit_std)
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_the_neural_baseline_says_why_it_refuses_1e150(sign):
+    model = NeuralRewardModel(1, 2)
+    with pytest.raises(ValueError, match=r"beyond the neural baseline's float32 range \(\|y\| <="):
+        model.observe([[[0.1, 0.2]] * 3], [[sign * 1e150] * 3])
+
+
+@pytest.mark.parametrize("kind", ["exact", "sparse", "neural"])
+def test_float32_overflow_is_named_not_just_called_non_finite(kind):
+    model = _make(kind, 1, 2)
+    y = torch.tensor([[1e150] * 3], dtype=torch.float32)  # inf
+    with pytest.raises(ValueError, match="float32 tensor holds .* pass float64 rewards"):
+        model.observe(torch.rand(1, 3, 2), y)
+
+
+@pytest.mark.parametrize("kind", ["exact", "sparse"])
+def test_variances_of_a_scale_whose_square_overflows_are_inf_not_an_overflow_error(kind):
+    model = _make(kind, reward_scale=1e200, fit_every=0)
+    x = torch.rand(2, 10, 3, dtype=torch.float64)
+    model.observe(x, 1e200 * (1.0 + x[..., 0]))
+    assert torch.isfinite(model.predict(x)[0]).all()
+    assert model.stats()["noise_mean"] == float("inf")  # Python's ** raised OverflowError
+    assert torch.isinf(model.noise_variance()).all()
+
+
+KINDS = ["exact", "sparse", "neural"]
+
+
+@pytest.mark.parametrize("source, target", list(itertools.permutations(KINDS, 2)))
+def test_load_state_dict_of_another_model_kind_is_refused_naming_it(source, target):
+    model = _observed(target)
+    before = model.predict(torch.full((2, 4, 3), 0.5, dtype=torch.float64))
+    with pytest.raises(
+        ValueError, match=f"state_dict is a {source} reward model's, not a {target}"
+    ):
+        model.load_state_dict(_observed(source).state_dict())
+    after = model.predict(torch.full((2, 4, 3), 0.5, dtype=torch.float64))
+    for a, b in zip(before, after, strict=True):
+        torch.testing.assert_close(a, b)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize(
+    "other, match",
+    [((3, 3), "the agent count differs"), ((2, 4), "the feature dim differs")],
+)
+def test_load_state_dict_of_another_agent_count_or_dim_is_refused(kind, other, match):
+    model = _observed(kind)
+    state = _observed(kind, *other).state_dict()
+    with pytest.raises(ValueError, match=match):
+        model.load_state_dict(state)
+    assert model.n_seen == 12  # nothing loaded
+
+
+def test_load_state_dict_of_another_kernel_or_a_non_dict_is_refused():
+    model = _observed("exact")
+    with pytest.raises(ValueError, match="state_dict gp is another configuration's"):
+        model.load_state_dict(_observed("exact", kernel="rq").state_dict())
+    with pytest.raises(ValueError, match="state_dict must be a dict"):
+        model.load_state_dict([1, 2])
+    with pytest.raises(ValueError, match="state_dict is no sparse reward model's: it lacks"):
+        _observed("sparse").load_state_dict({"S": torch.zeros(2, 8, 8)})
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_load_state_dict_of_the_same_shape_still_loads(kind):
+    model, other = _observed(kind), _make(kind)
+    other.load_state_dict(model.state_dict())
+    x = torch.rand(2, 5, 3, dtype=torch.float64)
+    for a, b in zip(model.predict(x), other.predict(x), strict=True):
+        torch.testing.assert_close(a, b)

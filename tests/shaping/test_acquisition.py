@@ -13,7 +13,13 @@ from botorch.models import SingleTaskGP
 from botorch.optim import optimize_acqf
 from gpytorch.means import ZeroMean
 
-from egr_gp.models import ExactGPRewardModel, NeuralRewardModel, SparseGPConfig, SparseGPRewardModel
+from egr_gp.models import (
+    ExactGPConfig,
+    ExactGPRewardModel,
+    NeuralRewardModel,
+    SparseGPConfig,
+    SparseGPRewardModel,
+)
 from egr_gp.shaping import ShapingConfig, model_estimates
 from egr_gp.shaping.acquisition import (
     OptimisticUCB,
@@ -171,3 +177,84 @@ def test_std_units_reward_scale_scales_the_clip_range():
     torch.testing.assert_close(optimistic_value(mean, std, 1.0), std.clamp(0.4, 1.2))
     scaled = optimistic_value(mean, std, 1.0, std_unit=0.1)
     torch.testing.assert_close(scaled, std.clamp(0.04, 0.12))
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"alpha": float("inf")}, "alpha must be a finite number >= 0"),
+        ({"alpha": float("nan")}, "alpha must be a finite number >= 0"),
+        ({"alpha": -0.5}, "alpha must be a finite number >= 0"),
+        ({"std_range": (1.2, 0.4)}, r"std_range must be \(lo, hi\) with lo <= hi"),
+        ({"std_range": (0.4, float("inf"))}, "std_range hi must be a finite number >= 0"),
+        ({"std_range": (-0.1, 0.4)}, "std_range lo must be a finite number >= 0"),
+        ({"std_range": (0.4,)}, r"std_range must be \(lo, hi\), two numbers"),
+        ({"std_unit": 0.0}, "std_unit must be a finite number > 0"),
+        ({"std_unit": float("nan")}, "std_unit must be a finite number > 0"),
+        ({"std_unit": float("inf")}, "std_unit must be a finite number > 0"),
+    ],
+    ids=[
+        "alpha-inf",
+        "alpha-nan",
+        "alpha-negative",
+        "std_range-lo>hi",
+        "std_range-hi-inf",
+        "std_range-lo-negative",
+        "std_range-one-number",
+        "std_unit-0",
+        "std_unit-nan",
+        "std_unit-inf",
+    ],
+)
+def test_agent_acquisition_and_optimistic_ucb_refuse_bad_settings(kwargs, match):
+    model = _fitted(fit=False)
+    with pytest.raises(ValueError, match=match):
+        agent_acquisition(model, 0, **kwargs)
+    with pytest.raises(ValueError, match=match):
+        OptimisticUCB(RewardModelAdapter(model, agent=0), **{"alpha": 1.0, **kwargs})
+
+
+@pytest.mark.parametrize("agent", [1.5, True, -1, A, "0", None])
+def test_agent_must_be_an_int_in_range(agent):
+    model = _fitted(fit=False)
+    with pytest.raises(ValueError, match=r"agent must be an int in \[0, 3\)"):
+        agent_acquisition(model, agent)
+    if agent is not None:
+        with pytest.raises(ValueError, match=r"agent must be an int in \[0, 3\) or None"):
+            RewardModelAdapter(model, agent)
+
+
+def test_the_adapter_refuses_a_bool_agent_and_a_non_model():
+    model = _fitted(fit=False)
+    with pytest.raises(ValueError, match=r"agent must be an int in \[0, 3\) or None, got True"):
+        RewardModelAdapter(model, True)  # the second positional argument is the agent
+    with pytest.raises(ValueError, match="model must be a RewardModel"):
+        RewardModelAdapter(True)
+    assert RewardModelAdapter(model, torch.tensor(1).item()).agent == 1
+
+
+@pytest.mark.parametrize("make", ["exact", "sparse", "neural"])
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+def test_adapter_posterior_refuses_non_finite_x(make, bad):
+    adapter = RewardModelAdapter(_fitted(make, fit=False))
+    X = torch.rand(2, A, 3, D, dtype=torch.float64)
+    X[1, 2, 0, 1] = bad
+    with pytest.raises(ValueError, match="X must be finite"):
+        adapter.posterior(X)
+
+
+def test_adapter_posterior_refuses_an_empty_q_dimension():
+    model = _fitted(fit=False)
+    with pytest.raises(ValueError, match="q >= 1"):
+        RewardModelAdapter(model).posterior(torch.rand(2, A, 0, D, dtype=torch.float64))
+    with pytest.raises(ValueError, match="q >= 1"):
+        RewardModelAdapter(model, agent=1).posterior(torch.rand(0, D, dtype=torch.float64))
+
+
+def test_adapter_refuses_a_reward_scale_whose_square_overflows():
+    model = ExactGPRewardModel(A, D, ExactGPConfig(reward_scale=1e200, fit_every=0))
+    x = torch.rand(A, 20, D, dtype=torch.float64)
+    model.observe(x, 1e200 * (1 + x[..., 0]))
+    assert torch.isfinite(model.predict(x)[0]).all()  # predictions are fine at this scale
+    with pytest.raises(ValueError, match="overflows float64 for this model's reward_scale"):
+        RewardModelAdapter(model).posterior(x[:, :2].unsqueeze(0))

@@ -73,3 +73,61 @@ def test_nan_estimates_are_refused_not_skipped(where):
     args[where] = args[where].clone().fill_(float("nan"))
     with pytest.raises(ValueError, match=f"{where} holds NaN"):
         algorithm1(args["g"], args["g_minus"], args["g_plus"], args["sigma"], 0.1)
+
+
+def _estimates():
+    return {
+        "g": torch.tensor([1.0]),
+        "g_minus": torch.tensor([[0.5]]),
+        "g_plus": torch.tensor([[[1.0, 2.0]]]),
+        "sigma": torch.tensor([[[0.5, 0.5]]]),
+    }
+
+
+@pytest.mark.parametrize(
+    "where, value",
+    [("g", "inf"), ("g_minus", "inf"), ("g_minus", "-inf"), ("g_plus", "inf"), ("sigma", "inf")],
+)
+def test_infinite_estimates_are_refused_like_nan(where, value):
+    args = _estimates()
+    args[where] = args[where].clone().fill_(float(value))
+    with pytest.raises(ValueError, match=f"{where} holds inf"):
+        algorithm1(args["g"], args["g_minus"], args["g_plus"], args["sigma"], 0.1)
+
+
+def test_minus_inf_in_g_plus_switches_stepping_stones_off():
+    args = _estimates()
+    args["g_plus"] = torch.tensor([[[float("-inf"), 3.0]]])  # D = 0.5, D++(2) = 1
+    out = algorithm1(args["g"], args["g_minus"], args["g_plus"], args["sigma"], 0.1)
+    assert out.partners.item() == 2
+    args["g_plus"] = torch.full((1, 1, 2), float("-inf"))
+    out = algorithm1(args["g"], args["g_minus"], args["g_plus"], args["sigma"], 0.1)
+    assert out.partners.item() == 0 and out.reward.item() == 0.5  # D
+
+
+@pytest.mark.parametrize("threshold", [float("nan"), float("inf"), float("-inf")])
+def test_threshold_must_be_finite(threshold):
+    a = _estimates()
+    with pytest.raises(ValueError, match="threshold must be a finite number"):
+        algorithm1(a["g"], a["g_minus"], a["g_plus"], a["sigma"], threshold)
+
+
+def test_no_partners_is_refused():
+    with pytest.raises(ValueError, match="K >= 1"):
+        algorithm1(torch.ones(2), torch.ones(2, 3), torch.ones(2, 3, 0), None, 0.0)
+
+
+@pytest.mark.parametrize(
+    "where, shape",
+    [("g", (2,)), ("g_minus", (1, 2)), ("g_minus", (1,)), ("sigma", (1, 1, 1)), ("sigma", (1, 2))],
+)
+def test_inconsistent_shapes_are_refused_naming_the_argument(where, shape):
+    args = _estimates()
+    args[where] = torch.ones(shape)
+    with pytest.raises(ValueError, match=rf"{where} must have shape .* to match g_plus"):
+        algorithm1(args["g"], args["g_minus"], args["g_plus"], args["sigma"], 0.1)
+
+
+def test_g_plus_must_be_three_dimensional():
+    with pytest.raises(ValueError, match=r"g_plus must be \[B, A, K\]"):
+        algorithm1(torch.ones(1), torch.ones(1, 1), torch.ones(1, 2), None, 0.0)
