@@ -30,7 +30,12 @@ from torch import Tensor
 from egr_gp.models.base import RewardModel
 from egr_gp.shaping.acquisition import optimistic_value
 from egr_gp.shaping.counterfactuals import Counterfactuals, Rollout
-from egr_gp.shaping.features import FeatureConfig, counterfactual_features
+from egr_gp.shaping.features import (
+    FeatureConfig,
+    PoiSites,
+    counterfactual_features,
+    feature_map_class,
+)
 from egr_gp.shaping.stepping_stones import ShapingConfig
 
 
@@ -63,6 +68,7 @@ def model_posterior(
     min_dist: float = 1.0,
     max_partners: int | None = None,
     with_z: bool = False,
+    layout=None,
 ) -> ModelEstimates:
     """A learned model's estimates at ``z_{-i}``, ``z_{+n}`` and, with ``with_z``, ``z``
     (see :class:`ModelEstimates`).
@@ -72,11 +78,13 @@ def model_posterior(
         positions: ``[B, A, 2]``; obs: ``[B, A, 8]``.
         max_partners: K; None means ``shaping.max_partners`` or else A - 1.
         with_z: also query ``z`` itself (eq. 4 needs ``G_hat(z)``; one more query per rover-step).
+        layout: the POIs, batch ``[B]`` (:class:`~egr_gp.shaping.features.PoiSites`; maps that
+            read them, ``poi_relative``).
     """
     b, a = positions.shape[:2]
     k = max_partners or shaping.max_partners or max(a - 1, 1)
     x, x_minus, x_plus = counterfactual_features(
-        features, positions, obs, k, world=world, min_dist=min_dist
+        features, positions, obs, k, world=world, min_dist=min_dist, layout=layout
     )
     # agent-first queries [A, B (1 [+ 1] + K), D]: the fast path (no gradients, chunked), whose
     # mean and std are those of the BoTorch posterior at q = 1 (tested)
@@ -157,6 +165,16 @@ class ModelCounterfactuals:
         self.model, self.shaping, self.features = model, shaping, features
         self.max_partners, self.world, self.min_dist = max_partners, world, min_dist
 
+    def _sites(self, rollout: Rollout) -> PoiSites | None:
+        """The rollout's POIs per world-step (``[B T, P, ...]``), for maps that read them."""
+        if not feature_map_class(self.features.kind).needs_layout:
+            return None
+        if rollout.layout is None:
+            raise ValueError(
+                f"features.kind={self.features.kind!r} needs the rollout's layout (Rollout.layout)"
+            )
+        return PoiSites.from_layout(rollout.layout, rollout.g.shape[1])
+
     def observe(self, rollout: Rollout) -> dict[str, float]:
         """Every step's features with the broadcast G: Algorithm 1's "update the posterior",
         once per batch of rollouts; the model refits on its own schedule. Returns the model's
@@ -170,6 +188,7 @@ class ModelCounterfactuals:
             self.max_partners,
             world=self.world,
             min_dist=self.min_dist,
+            layout=self._sites(rollout),
         )
         y = rollout.g.reshape(1, b * steps).expand(n, -1)
         self.model.observe(x.transpose(0, 1).double(), y.double())
@@ -191,6 +210,7 @@ class ModelCounterfactuals:
             min_dist=self.min_dist,
             max_partners=self.max_partners,
             with_z=self.shaping.estimated_g,
+            layout=self._sites(rollout),
         )
         g = rollout.g.reshape(-1).double()[:, None]  # [B T, 1]
         g_minus, g_plus, g_plus_mean = est.g_minus, est.g_plus, est.g_plus_mean

@@ -1,0 +1,438 @@
+"""The additive team GP: one model of the team reward over the joint state, fitted centrally.
+
+``G_t = sum_i f(s_{t,i}) + eps_t``, ``f ~ GP(0, s2 c)`` shared by all rovers over a rover's local
+state (the unit cube of a feature map's team states, :mod:`egr_gp.shaping.features`),
+``eps ~ N(0, sigma^2)``. A sum of GP values is a GP (``cov(G_t, G_u) = s2 sum_ij c(s_{t,i},
+s_{u,j})``); with one shared set of M inducing inputs ``U`` and ``u = f(U)``, ``G_t`` is the
+linear-Gaussian model ``phi_t^T u + eps_t`` with the summed features
+``phi_t = C_UU^{-1} a_t``, ``a_t = sum_i c(U, s_{t,i})`` (``shared/notes/team-gp.md``). So:
+
+* **Streaming statistics** (float64): ``S = sum_t a_t a_t^T`` and ``r = sum_t a_t G_t``. These
+  are the phi-space sums ``A = sum phi phi^T = C^{-1} S C^{-1}``, ``b = sum phi G = C^{-1} r``
+  held in the kernel's own coordinates (no ``C^{-1}`` in the running sums). ``observe`` costs
+  ``O(n N M + n M^2)``.
+* **Posterior of u** (:meth:`TeamGPRewardModel.posterior_u`): with ``Q = C_UU + (s2 / sigma^2)
+  S``, ``mean = (s2 / sigma^2) C Q^{-1} r``, ``cov = s2 C Q^{-1} C`` (reward units).
+* **Predictions of sums** ``sum_j w_j f(s_j)`` over any set of states (:meth:`predict`):
+  ``a = sum_j w_j c(U, s_j)``, mean ``(s2 / sigma^2) a^T Q^{-1} r``, variance
+  ``s2 (w^T C_SS w - a^T (C^{-1} - Q^{-1}) a)``: the collapsed-bound (SGPR) predictive of a
+  linear functional, ``phi^T Sigma_u phi`` plus the part of the prior the inducing inputs do not
+  explain (so far from ``U`` the std returns to the prior's, not to 0). With ``U`` at the data
+  and N = 1 it is the exact GP posterior (tested).
+* **Refits** (``fit()``, or on the ``fit_every`` / ``fit_growth`` schedule of observe calls) of
+  the lengthscales, outputscale, noise and (``learn_inducing``) ``U`` to Titsias' collapsed bound
+  over a bounded reservoir of steps (:mod:`egr_gp.models.team_bound`, through BoTorch's
+  ``fit_gpytorch_mll``), optional hyperparameter priors; then the statistics are rebuilt from
+  the reservoir, each step weighted by ``n_seen / n_held``.
+* **Groups**: G independent problems (e.g. one per training seed), batch dimension first; every
+  parameter, statistic, reservoir, reward scale and random stream is per group, so a group's
+  results equal those of a model holding only that group (with the same seed; tested).
+
+Shapes: G groups, n steps, N rovers (terms per step), q queries, J terms per query, M inducing
+inputs, D state dimensions.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+from botorch.exceptions.errors import ModelFittingError
+from linear_operator.utils.errors import NotPSDError
+from torch import Tensor
+
+from egr_gp.models.gp import (
+    GPHyperConfig,
+    fit_due,
+    flat_targets,
+    parameters_snapshot,
+    restore_parameters,
+    rms,
+    robust_cholesky,
+    validate_gp_config,
+)
+from egr_gp.models.team_bound import (
+    PRIORS,
+    TeamHypers,
+    fit_team_bound,
+    initial_inducing,
+    reservoir_insert,
+)
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class TeamGPConfig(GPHyperConfig):
+    """Configuration of :class:`TeamGPRewardModel` (the Hydra ``model=team`` schema).
+
+    Attributes:
+        n_inducing: M, inducing inputs shared by all rovers of a group.
+        fit_capacity: reservoir steps per group kept for refits.
+        fit_points: steps of the reservoir the bound uses (a random subset per group).
+        learn_inducing: fit the inducing inputs too (else they stay at the Sobol set).
+        priors: hyperparameter priors, ``none``, ``botorch`` or ``gamma``
+            (:class:`~egr_gp.models.team_bound.TeamHypers`).
+        query_chunk: sums per block in ``predict``.
+        outputscale_init: f's prior variance in unit reward scale; 0.1 puts the prior std of a
+            sum of 10 terms with independent states at about the reward scale.
+        the rest: see :class:`~egr_gp.models.gp.GPHyperConfig` (``fit_steps`` are L-BFGS
+            iterations at most or Adam steps exactly).
+    """
+
+    kind: str = "team"
+    outputscale_init: float = 0.1
+    n_inducing: int = 64
+    fit_capacity: int = 1000
+    fit_points: int = 1000
+    learn_inducing: bool = True
+    priors: str = "none"
+    query_chunk: int = 512
+
+
+def validate_team_config(cfg: TeamGPConfig) -> None:
+    """Raise a ValueError naming the first out-of-range field."""
+    validate_gp_config(cfg)
+    if cfg.priors not in PRIORS:
+        raise ValueError(f"model.priors must be one of {PRIORS}, got {cfg.priors!r}")
+    for name in ("n_inducing", "fit_capacity", "query_chunk"):
+        if getattr(cfg, name) < 1:
+            raise ValueError(f"model.{name} must be >= 1, got {getattr(cfg, name)!r}")
+
+
+class TeamGPRewardModel:
+    """G independent additive team GPs (see the module docstring).
+
+    Args:
+        n_groups: G.
+        dim: D, the local-state dimension (states in [0, 1]^D).
+        config: :class:`TeamGPConfig`.
+        seeds: one seed per group (reservoir, fit subsets); None: ``config.seed + g``.
+        inducing: ``[M, D]`` or ``[G, M, D]`` initial inducing inputs (default: a scrambled
+            Sobol set drawn from ``config.seed``, the same for every group).
+        device: where everything lives.
+    """
+
+    has_uncertainty = True
+
+    def __init__(
+        self,
+        n_groups: int,
+        dim: int,
+        config: TeamGPConfig | None = None,
+        *,
+        seeds: Sequence[int] | None = None,
+        inducing: Tensor | None = None,
+        device: torch.device | str = "cpu",
+    ) -> None:
+        for name, value in (("n_groups", n_groups), ("dim", dim)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        self.config = cfg = config or TeamGPConfig()
+        validate_team_config(cfg)
+        self.n_groups, self.dim, self.device = n_groups, dim, torch.device(device)
+        seeds = [cfg.seed + g for g in range(n_groups)] if seeds is None else list(seeds)
+        if len(seeds) != n_groups:
+            raise ValueError(f"seeds must have one seed per group ({n_groups}), got {len(seeds)}")
+        self.generators = [torch.Generator().manual_seed(int(s)) for s in seeds]
+        inducing = initial_inducing(inducing, n_groups, dim, cfg.n_inducing, cfg.seed)
+        self.hypers = TeamHypers(
+            cfg.kernel,
+            n_groups,
+            dim,
+            inducing,
+            noise_floor=cfg.noise_floor,
+            lengthscale_floor=cfg.lengthscale_floor,
+            priors=cfg.priors,
+            init=(
+                max(cfg.noise_init, 2 * cfg.noise_floor),
+                cfg.outputscale_init,
+                cfg.lengthscale_init,
+            ),
+        ).to(self.device)
+        m = inducing.shape[1]
+        self.S = torch.zeros(n_groups, m, m, dtype=torch.float64, device=self.device)
+        self.r = torch.zeros(n_groups, m, dtype=torch.float64, device=self.device)
+        self.y_scale = torch.ones(n_groups, dtype=torch.float64, device=self.device)
+        if cfg.reward_scale is not None:
+            self.y_scale.fill_(cfg.reward_scale)
+        self.x_held: Tensor | None = None  # [G, n_held, N, D]
+        self.y_held: Tensor | None = None  # [G, n_held]
+        self.n_seen = self.n_fits = self._observe_calls = 0
+        self._cache: tuple[Tensor, Tensor] | None = None
+
+    # -- accessors ------------------------------------------------------------------------------
+
+    @property
+    def inducing(self) -> Tensor:
+        """``[G, M, D]`` the inducing inputs."""
+        return self.hypers.inducing.detach()
+
+    @property
+    def n_held(self) -> int:
+        return 0 if self.y_held is None else self.y_held.shape[1]
+
+    @property
+    def reward_scale(self) -> Tensor:
+        """``[G]`` the unit each group measures rewards in (targets are divided by it)."""
+        return self.y_scale
+
+    def prior_std(self) -> Tensor:
+        """``[G]`` the prior std of f at one state (reward units)."""
+        return self.hypers.outputscale().detach().sqrt() * self.y_scale
+
+    def noise_variance(self) -> Tensor:
+        """``[G]`` the fitted noise variance of G (reward units)."""
+        return self.hypers.noise().detach() * self.y_scale.square()
+
+    # -- data -----------------------------------------------------------------------------------
+
+    def _check_states(self, states: Tensor, name: str, ndim: int = 4) -> Tensor:
+        states = torch.as_tensor(states).to(self.device, torch.float64)
+        if states.ndim != ndim or states.shape[0] != self.n_groups or states.shape[-1] != self.dim:
+            raise ValueError(
+                f"{name} must have shape [G, ..., D] ({ndim} dimensions) with G = {self.n_groups}, "
+                f"D = {self.dim}, got {tuple(states.shape)}"
+            )
+        if not bool(torch.isfinite(states).all()):
+            raise ValueError(f"{name} must be finite (no NaN or inf)")
+        return states
+
+    @torch.no_grad()
+    def summed_features(self, states: Tensor, weights: Tensor | None = None) -> Tensor:
+        """``a = sum_j w_j c(U, s_j)``: ``[G, M, q]`` for ``states [G, q, J, D]``, ``weights
+        [G, q, J]`` (None: every term once). ``phi = C_UU^{-1} a``."""
+        g, q, j, d = states.shape
+        c = self.hypers.corr(states.reshape(g, q * j, d)).reshape(g, -1, q, j)
+        return c.sum(-1) if weights is None else (c * weights.unsqueeze(1)).sum(-1)
+
+    @torch.no_grad()
+    def observe(self, states: Tensor, g: Tensor) -> None:
+        """Ingest n steps per group (and refit on the schedule).
+
+        Args:
+            states: ``[G, n, N, D]`` every rover's local state; g: ``[G, n]`` the team reward.
+        """
+        states = self._check_states(states, "states")
+        g = torch.as_tensor(g).to(self.device, torch.float64)
+        if g.shape != states.shape[:2]:
+            raise ValueError(
+                f"g must have shape [G, n] = {tuple(states.shape[:2])}, got {tuple(g.shape)}"
+            )
+        if not bool(torch.isfinite(g).all()):
+            raise ValueError(
+                "g must be finite (no NaN or inf): the team model refuses such targets"
+            )
+        if self.x_held is not None and states.shape[2] != self.x_held.shape[2]:
+            raise ValueError(
+                f"states must have N = {self.x_held.shape[2]} rovers per step (as before), got "
+                f"{states.shape[2]}"
+            )
+        a = self.summed_features(states)  # [G, M, n]
+        self.S.baddbmm_(a, a.transpose(-1, -2))
+        self.r.add_((a @ g.unsqueeze(-1)).squeeze(-1))
+        self.x_held, self.y_held = reservoir_insert(
+            self.x_held,
+            self.y_held,
+            states,
+            g,
+            self.n_seen,
+            self.config.fit_capacity,
+            self.generators,
+        )
+        self.n_seen += states.shape[1]
+        self._cache = None
+        self._observe_calls += 1
+        if fit_due(self._observe_calls, self.config.fit_every, self.config.fit_growth):
+            self.fit()
+
+    # -- hyperparameters ------------------------------------------------------------------------
+
+    def fit(self) -> None:
+        """Refit every group with informative data to the collapsed bound of its reservoir
+        (groups whose held rewards are all equal keep their hyperparameters unless
+        ``fit_flat_targets``), then rebuild the statistics. A failed fit keeps the previous."""
+        self.n_fits += 1
+        if self.n_held == 0:
+            return
+        cfg = self.config
+        before = (parameters_snapshot(self.hypers), self.y_scale.clone())
+        if cfg.reward_scale is None:
+            scale = torch.tensor([rms(y) for y in self.y_held], dtype=torch.float64)
+            self.y_scale = torch.where(scale > 0, scale.to(self.device), self.y_scale)
+        x, y = self.x_held, self.y_held / self.y_scale[:, None]
+        if self.n_held > cfg.fit_points:
+            idx = torch.stack(
+                [
+                    torch.randperm(self.n_held, generator=gen)[: cfg.fit_points]
+                    for gen in self.generators
+                ]
+            ).to(self.device)
+            x = x.gather(1, idx[..., None, None].expand(-1, -1, *x.shape[2:]))
+            y = y.gather(1, idx)
+        flat = (
+            flat_targets(y)
+            if not cfg.fit_flat_targets
+            else torch.zeros_like(y[:, 0], dtype=torch.bool)
+        )
+        if cfg.fit_steps and not bool(flat.all()):
+            self.hypers.inducing.requires_grad_(cfg.learn_inducing)
+            try:
+                fit_team_bound(
+                    self.hypers,
+                    x,
+                    y,
+                    ~flat,
+                    steps=cfg.fit_steps,
+                    optimizer=cfg.fit_optimizer,
+                    lr=cfg.fit_lr,
+                )
+            except (ModelFittingError, NotPSDError, torch.linalg.LinAlgError) as err:
+                log.warning("team GP: the fit failed (%s); the previous fit is kept", err)
+                restore_parameters(self.hypers, before[0])
+            self.hypers.eval()
+            restore_parameters(self.hypers, before[0], flat)
+        self._rebuild_statistics()
+        try:  # a fit the optimiser accepts may still leave factors we cannot compute
+            self._factors()
+        except torch.linalg.LinAlgError:
+            log.warning("team GP: the fitted kernel is not positive definite; the previous kept")
+            restore_parameters(self.hypers, before[0])
+            self.y_scale = before[1]
+            self._rebuild_statistics()
+
+    @torch.no_grad()
+    def _rebuild_statistics(self) -> None:
+        """The statistics from the reservoir under the current kernel and inducing inputs, each
+        step weighted by ``n_seen / n_held``."""
+        weight = self.n_seen / self.n_held
+        a = self.summed_features(self.x_held)
+        self.S = weight * (a @ a.transpose(-1, -2))
+        self.r = weight * (a @ self.y_held.unsqueeze(-1)).squeeze(-1)
+        self._cache = None
+
+    # -- posterior ------------------------------------------------------------------------------
+
+    @torch.no_grad()
+    def _factors(self) -> tuple[Tensor, Tensor]:
+        """``(delta = C^{-1} - Q^{-1} [G, M, M], w = (s2 / sigma^2) Q^{-1} r [G, M])``."""
+        if self._cache is None:
+            snr = self.hypers.outputscale() / self.hypers.noise()
+            c_uu = self.hypers.corr(self.hypers.inducing)
+            l_uu = robust_cholesky(c_uu)
+            l_q = robust_cholesky(c_uu + snr[:, None, None] * self.S)
+            w = torch.cholesky_solve(self.r.unsqueeze(-1), l_q).squeeze(-1) * snr[:, None]
+            delta = torch.cholesky_inverse(l_uu) - torch.cholesky_inverse(l_q)
+            self._cache = (delta, w)
+        return self._cache
+
+    @torch.no_grad()
+    def posterior_u(self) -> tuple[Tensor, Tensor]:
+        """``(mean [G, M], covariance [G, M, M])`` of ``u = f(U)`` (reward units)."""
+        delta, w = self._factors()
+        c_uu = self.hypers.corr(self.hypers.inducing)
+        s2 = self.hypers.outputscale() * self.y_scale.square()
+        # C Q^{-1} C = C - C delta C
+        return (c_uu @ w.unsqueeze(-1)).squeeze(-1), s2[:, None, None] * (
+            c_uu - c_uu @ delta @ c_uu
+        )
+
+    def _weights(self, states: Tensor, weights: Tensor | None) -> Tensor:
+        if weights is None:
+            return torch.ones(states.shape[:3], dtype=torch.float64, device=self.device)
+        weights = torch.as_tensor(weights).to(self.device, torch.float64)
+        if weights.shape != states.shape[:3]:
+            raise ValueError(
+                f"mask must have shape [G, q, J] = {tuple(states.shape[:3])}, "
+                f"got {tuple(weights.shape)}"
+            )
+        return weights
+
+    @torch.no_grad()
+    def predict(self, states: Tensor, mask: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """Posterior mean and std of ``sum_j w_j f(s_j)`` for each of q sums per group.
+
+        Args:
+            states: ``[G, q, J, D]``.
+            mask: ``[G, q, J]`` which terms are present (bool), or each term's multiplicity
+                (a float ``w_j >= 0``; ``n + 1`` for a rover with n copies); None: all once.
+
+        Returns:
+            ``(mean [G, q], std [G, q])`` in reward units.
+        """
+        states = self._check_states(states, "states")
+        w_terms = self._weights(states, mask)
+        delta, w = self._factors()
+        sd = (self.hypers.outputscale().sqrt() * self.y_scale)[:, None]  # [G, 1]
+        means, stds = [], []
+        step = self.config.query_chunk
+        for lo in range(0, states.shape[1], step):  # blocks of queries bound the memory
+            x, wt = states[:, lo : lo + step], w_terms[:, lo : lo + step]
+            a = self.summed_features(x, wt)  # [G, M, c]
+            means.append((w.unsqueeze(-2) @ a).squeeze(-2))
+            prior = (wt.unsqueeze(-1) * self.hypers.within(x) * wt.unsqueeze(-2)).sum((-1, -2))
+            var = (prior - (a * (delta @ a)).sum(-2)).clamp_min(0.0)
+            stds.append(sd * var.sqrt())
+        if not means:
+            empty = states.new_zeros(self.n_groups, 0)
+            return empty, empty.clone()
+        return torch.cat(means, dim=1), torch.cat(stds, dim=1)
+
+    @torch.no_grad()
+    def prior_std_at(self, states: Tensor, mask: Tensor | None = None) -> Tensor:
+        """``[G, q]`` the prior std of each sum (arguments as in :meth:`predict`)."""
+        states = self._check_states(states, "states")
+        wt = self._weights(states, mask)
+        prior = (wt.unsqueeze(-1) * self.hypers.within(states) * wt.unsqueeze(-2)).sum((-1, -2))
+        return (self.hypers.outputscale().sqrt() * self.y_scale)[:, None] * prior.sqrt()
+
+    def predict_f(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """f's posterior mean and std at single states ``x [G, Q, D]`` -> ``[G, Q]`` each."""
+        return self.predict(self._check_states(x, "x", ndim=3).unsqueeze(-2))
+
+    # -- state ----------------------------------------------------------------------------------
+
+    def state_dict(self) -> dict:
+        """Everything needed to continue exactly (tensors and numbers: ``weights_only`` loads)."""
+        return {
+            "hypers": {k: v.detach().clone() for k, v in self.hypers.state_dict().items()},
+            "S": self.S,
+            "r": self.r,
+            "y_scale": self.y_scale,
+            "x_held": self.x_held,
+            "y_held": self.y_held,
+            "generators": [gen.get_state() for gen in self.generators],
+            "n_seen": self.n_seen,
+            "n_fits": self.n_fits,
+            "observe_calls": self._observe_calls,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.hypers.load_state_dict(state["hypers"])
+        self.hypers.eval()
+        dev = self.device
+        self.S, self.r, self.y_scale = (state[k].to(dev) for k in ("S", "r", "y_scale"))
+        self.x_held = None if state["x_held"] is None else state["x_held"].to(dev)
+        self.y_held = None if state["y_held"] is None else state["y_held"].to(dev)
+        for gen, s in zip(self.generators, state["generators"], strict=True):
+            gen.set_state(s)
+        self.n_seen, self.n_fits = int(state["n_seen"]), int(state["n_fits"])
+        self._observe_calls = int(state["observe_calls"])
+        self._cache = None
+
+    @torch.no_grad()
+    def stats(self) -> dict[str, float]:
+        """Means over the groups: steps seen and held, lengthscale, outputscale, noise (unit
+        reward scale), inducing inputs."""
+        h = self.hypers
+        return {
+            "n_seen": float(self.n_seen),
+            "n_held": float(self.n_held),
+            "n_inducing": float(self.inducing.shape[1]),
+            "lengthscale": float(h.covar_module.base_kernel.lengthscale.mean()),
+            "outputscale": float(h.outputscale().mean()),
+            "noise": float(h.noise().mean()),
+            "reward_scale": float(self.y_scale.mean()),
+        }

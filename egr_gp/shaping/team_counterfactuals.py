@@ -1,0 +1,227 @@
+"""The team counterfactual source: each rover's counterfactuals from one additive team GP
+(:class:`~egr_gp.models.team.TeamGPRewardModel`), fitted centrally and used by every rover.
+
+For every rover-step the team's estimate is a sum of one learned term per rover over the rovers'
+local states (a feature map's team states, :meth:`~egr_gp.shaping.features.FeatureMap.team_states`):
+
+* ``G_hat(z)``: the sum over the N rovers as they are;
+* ``G_hat(z_{-i})``: rover ``i``'s term dropped and every other rover's state recomputed
+  without it (their counts drop where ``i`` counted);
+* ``G_hat(z_{+n})``: ``n`` more terms at rover ``i``'s state (its copies) and every state that
+  sees its place recomputed with them; ``G_hat'(z_{+n}) = mean + alpha * sigma'`` is eq. 12's
+  optimistic value from the team posterior's std there
+  (:func:`~egr_gp.shaping.acquisition.optimistic_value`).
+
+``anchored`` (default) keeps the observed ``G(z)`` and models only the differences:
+``g_minus = G(z) - (G_hat(z) - G_hat(z_{-i}))``, ``g_plus = G(z) + (G_hat'(z_{+n}) - G_hat(z))``
+(and ``g_plus_mean`` likewise without optimism); with no data the means are 0 and these are
+exactly ``G(z)`` (plus the optimism). Unanchored, they are the model's own values. Stepping
+stones only near POIs (``reward.stones_near_pois``) as in
+:class:`~egr_gp.shaping.model_counterfactuals.ModelCounterfactuals`.
+
+Groups: the rollouts' B worlds are G groups of B / G worlds, group-major (world ``b`` belongs to
+group ``b // (B / G)``), one team model each (the model's groups); ``groups = 1`` is the plain
+case.
+
+Shapes: B worlds, T steps, N rovers, K partners, D local-state dimensions, G groups.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from egr_gp.models.team import TeamGPRewardModel
+from egr_gp.shaping.acquisition import optimistic_value
+from egr_gp.shaping.counterfactuals import Counterfactuals, Rollout
+from egr_gp.shaping.features import FeatureConfig, PoiSites, make_feature_map
+from egr_gp.shaping.stepping_stones import ShapingConfig
+
+
+class TeamCounterfactuals:
+    """An additive team GP's estimates of every rover's counterfactuals (module docstring).
+
+    Args:
+        model: the G groups' :class:`~egr_gp.models.team.TeamGPRewardModel` over ``features``.
+        shaping: optimism, std and variant settings
+            (:class:`~egr_gp.shaping.stepping_stones.ShapingConfig`; ``estimated_g`` is not read:
+            ``anchored`` is the team's form of eq. 4).
+        features: a map with team states (``position_count``, ``poi_relative``).
+        max_partners: K.
+        world: ``(W, H)``; min_dist: the sensors' distance clamp.
+        groups: G (must divide B and equal the model's groups).
+        anchored: the anchored estimates (default) or the model's own values.
+        chunk: world-steps per group per block (bounds the memory of the ``z_{+n}`` states,
+            ``G * chunk * N * K * N * D`` floats).
+    """
+
+    def __init__(
+        self,
+        model: TeamGPRewardModel,
+        shaping: ShapingConfig,
+        features: FeatureConfig,
+        *,
+        max_partners: int,
+        world: tuple[float, float],
+        min_dist: float = 1.0,
+        groups: int = 1,
+        anchored: bool = True,
+        chunk: int = 256,
+    ) -> None:
+        self.fmap = make_feature_map(features, world=world, min_dist=min_dist)
+        if not self.fmap.has_team_states:
+            self.fmap.team_states(torch.zeros(1, 1, 2), None, 1)  # raises, naming the kinds
+        if model.dim != self.fmap.dim:
+            raise ValueError(
+                f"the team model's dim ({model.dim}) must be features.kind={features.kind!r}'s "
+                f"dimension ({self.fmap.dim})"
+            )
+        if isinstance(groups, bool) or not isinstance(groups, int) or groups < 1:
+            raise ValueError(f"groups must be an integer >= 1, got {groups!r}")
+        if model.n_groups != groups:
+            raise ValueError(
+                f"groups ({groups}) must equal the team model's groups ({model.n_groups})"
+            )
+        if chunk < 1:
+            raise ValueError(f"chunk must be >= 1, got {chunk!r}")
+        if max_partners < 1:
+            raise ValueError(f"max_partners must be >= 1, got {max_partners!r}")
+        self.model, self.shaping, self.features = model, shaping, features
+        self.max_partners, self.groups = max_partners, groups
+        self.anchored, self.chunk = anchored, chunk
+
+    def _steps(self, rollout: Rollout) -> tuple[Tensor, Tensor, PoiSites | None]:
+        """``(positions [G, S, N, 2], obs [G, S, N, 8], sites [G, S, P, ...] or None)`` with S =
+        (B / G) T world-steps per group."""
+        b, steps = rollout.g.shape
+        if b % self.groups:
+            raise ValueError(f"groups ({self.groups}) must divide the number of worlds B = {b}")
+        n = rollout.positions.shape[-2]
+        shape = (self.groups, b * steps // self.groups)
+        positions = rollout.positions[:, 1:].reshape(*shape, n, 2)
+        obs = rollout.obs.reshape(*shape, n, -1)
+        sites = None
+        if self.fmap.needs_layout:
+            if rollout.layout is None:
+                raise ValueError(
+                    f"features.kind={self.features.kind!r} needs the rollout's layout "
+                    "(Rollout.layout)"
+                )
+            sites = PoiSites(
+                *(
+                    x.reshape(*shape, *x.shape[1:])
+                    for x in PoiSites.from_layout(rollout.layout, steps)
+                )
+            )
+        return positions, obs, sites
+
+    def observe(self, rollout: Rollout) -> dict[str, float]:
+        """Every step's local states with the broadcast G into the group's team model (which
+        refits on its own schedule). Returns the model's stats as ``model_*`` metrics."""
+        positions, obs, sites = self._steps(rollout)
+        x, _, _ = self.fmap(
+            positions.flatten(0, 1),
+            obs.flatten(0, 1),
+            self.max_partners,
+            layout=None if sites is None else PoiSites(*(s.flatten(0, 1) for s in sites)),
+        )
+        states = x.reshape(*positions.shape[:3], -1)
+        self.model.observe(states.double(), rollout.g.reshape(positions.shape[:2]).double())
+        return {f"model_{k}": v for k, v in self.model.stats().items()}
+
+    def _block(self, positions, obs, sites, minus: bool, plus: bool):
+        """The model's means and stds for one block ``[G, c, ...]`` of world-steps:
+        ``(g_hat [G, c], minus [G, c, N], plus (mean, std, prior std or None) [G, c, N, K])``."""
+        g, c, n = positions.shape[:3]
+        k = self.max_partners
+        ts = self.fmap.team_states(
+            positions.flatten(0, 1),
+            obs.flatten(0, 1),
+            k,
+            layout=None if sites is None else PoiSites(*(s.flatten(0, 1) for s in sites)),
+        )
+        d = ts.z.shape[-1]
+        parts = [(ts.z.reshape(g, c, n, d), ts.z.new_ones(g, c, n))]
+        if minus:
+            parts.append(
+                (
+                    ts.minus.reshape(g, c * n, n, d),
+                    ts.minus_weight.expand(g, c, n, n).reshape(g, c * n, n),
+                )
+            )
+        if plus:
+            parts.append(
+                (
+                    ts.plus.reshape(g, c * n * k, n, d),
+                    ts.plus_weight.expand(g, c, n, k, n).reshape(g, c * n * k, n),
+                )
+            )
+        states = torch.cat([p[0] for p in parts], dim=1).double()
+        weights = torch.cat([p[1] for p in parts], dim=1).double()
+        mean, std = self.model.predict(states, weights)
+        g_hat = mean[:, :c]
+        g_minus = mean[:, c : c + c * n].reshape(g, c, n) if minus else None
+        if not plus:
+            return g_hat, g_minus, None
+        lo = c + (c * n if minus else 0)
+        prior = None
+        if self.shaping.std_transform == "normalize":
+            prior = self.model.prior_std_at(states[:, lo:], weights[:, lo:]).reshape(g, c, n, k)
+        return (
+            g_hat,
+            g_minus,
+            (mean[:, lo:].reshape(g, c, n, k), std[:, lo:].reshape(g, c, n, k), prior),
+        )
+
+    def __call__(
+        self, rollout: Rollout, *, minus: bool = True, plus: bool = True
+    ) -> Counterfactuals:
+        """``Counterfactuals(g [B, T], g_minus [B, T, N] or None, g_plus [B, T, N, K] or None,
+        std [B, T, N, K] or None, estimated=True, g_plus_mean)`` (module docstring)."""
+        b, steps = rollout.g.shape
+        positions, obs, sites = self._steps(rollout)
+        n, per = positions.shape[2], positions.shape[1]
+        blocks = []
+        for lo in range(0, per, self.chunk):  # blocks of world-steps bound the memory
+            part = slice(lo, lo + self.chunk)
+            blocks.append(
+                self._block(
+                    positions[:, part],
+                    obs[:, part],
+                    None if sites is None else PoiSites(*(s[:, part] for s in sites)),
+                    minus,
+                    plus,
+                )
+            )
+        g = rollout.g.reshape(self.groups, per).double()
+        g_hat = torch.cat([blk[0] for blk in blocks], dim=1)
+        g_minus = g_plus = g_plus_mean = std = None
+        if minus:
+            est = torch.cat([blk[1] for blk in blocks], dim=1)
+            g_minus = g.unsqueeze(-1) - (g_hat.unsqueeze(-1) - est) if self.anchored else est
+            g_minus = g_minus.reshape(b, steps, n)
+        if plus:
+            mean, std, prior = (
+                None if blocks[0][2][j] is None else torch.cat([blk[2][j] for blk in blocks], dim=1)
+                for j in range(3)
+            )
+            s = self.shaping
+            unit = (
+                self.model.reward_scale[:, None, None, None]
+                if s.std_units == "reward_scale"
+                else 1.0
+            )
+            opt = optimistic_value(
+                mean, std, s.alpha, s.std_transform, tuple(s.std_range), prior, unit
+            )
+            if self.anchored:  # G(z) + (G_hat'(z_{+n}) - G_hat(z))
+                g4, g_hat4 = g[..., None, None], g_hat[..., None, None]
+                opt, mean = g4 + (opt - g_hat4), g4 + (mean - g_hat4)
+            if s.stones_near_pois > 0:
+                near = obs[..., :4].amax(-1) >= s.stones_near_pois  # [G, S, N]
+                opt = torch.where(near.unsqueeze(-1), opt, float("-inf"))
+            k = self.max_partners
+            g_plus, g_plus_mean, std = (x.reshape(b, steps, n, k) for x in (opt, mean, std))
+        return Counterfactuals(
+            rollout.g.double(), g_minus, g_plus, std, estimated=True, g_plus_mean=g_plus_mean
+        )
