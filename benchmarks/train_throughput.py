@@ -8,14 +8,29 @@ median (a steady iteration), ``*_mean_s_per_it`` their mean, which includes the 
 hyperparameter refits (every 10 iterations) amortised. ``egr_*_over_dpp`` compares medians,
 ``egr_*_mean_over_dpp`` means, all in this run. ``*_diagnostics_over_plain``: the mean
 iteration with ``trainer.diagnostics=true`` (the counterfactual-fidelity metrics) over the mean
-without, per reward (issue 12 asks at most 1.5). Usage: ``python benchmarks/train_throughput.py``.
+without, per reward (issue 12 asks at most 1.5).
+
+The seed axis (issue 17): ``seeds10_<reward>_batched_s`` is the wall time of ``egr-train
+trainer.seed=0 trainer.seed_batch=10 trainer.threads=2`` (10 seeds in one process on both cores),
+``seeds10_<reward>_separate_s`` that of the same 10 seeds as separate runs, ``egr-train -m
+hydra/launcher=local hydra.launcher.n_jobs=2 trainer.seed=range(0,10) trainer.threads=1`` (two
+workers, as egr-reproduce ran them), both whole commands (``--seed-iterations`` iterations each,
+default 30, the world above, checkpoints every 10), for D++ and EGR with the sparse GP;
+``seeds10_batched_over_separate_<reward>`` their ratio, ``seeds10_batched_over_separate`` the
+larger of the two (goal at most 0.25).
+
+Usage: ``python benchmarks/train_throughput.py`` (``--quick``: a few iterations of each, for the
+smoke test).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 
@@ -57,10 +72,47 @@ def iteration_times(
     return times
 
 
+SEED_AXIS = {"dpp": ["reward=dpp"], "egr_sparse": ["method=egr_sparse"]}
+WORLD = [
+    "env.n_rovers=10",
+    "env.layout.n_pois=18",
+    "env.episode_length=50",
+    "trainer.batch_size=32",
+    "trainer.progress=false",
+    "trainer.posterior_maps=[]",
+]
+
+
+def seed_axis_wall(method: list[str], seeds: int, iterations: int, batched: bool) -> float:
+    """Wall seconds of ``seeds`` seeds of ``method`` by the command line, as one process
+    (the seed axis, both cores) or as separate runs on two workers."""
+    common = [*WORLD, *method, f"trainer.iterations={iterations}"]
+    with tempfile.TemporaryDirectory() as out:
+        if batched:
+            args = [*common, "trainer.seed=0", f"trainer.seed_batch={seeds}", "trainer.threads=2"]
+            args.append(f"hydra.run.dir={out}/run")
+        else:
+            args = ["-m", "hydra/launcher=local", "hydra.launcher.n_jobs=2", *common]
+            args += [f"trainer.seed=range(0,{seeds})", "trainer.threads=1"]
+            args.append(f"hydra.sweep.dir={out}/sweep")
+        start = time.perf_counter()
+        subprocess.run(
+            [sys.executable, "-m", "egr_gp.training.cli", *args],
+            check=True,
+            stdout=subprocess.DEVNULL,
+            env={**os.environ, "HYDRA_FULL_ERROR": "1"},
+        )
+        return time.perf_counter() - start
+
+
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--iterations", type=int, default=20)
+    p.add_argument("--seed-iterations", type=int, default=30)
+    p.add_argument("--quick", action="store_true", help="a few iterations of everything")
     args = p.parse_args()
+    if args.quick:
+        args.iterations, args.seed_iterations = 2, 2
     out: dict[str, object] = {
         "benchmark": "train_throughput",
         "torch": torch.__version__,
@@ -89,6 +141,16 @@ def main() -> None:
         diag = statistics.fmean(iteration_times(reward, model, iters, diagnostics=True))
         out[f"{name}_diagnostics_s_per_it"] = round(diag, 4)
         out[f"{name}_diagnostics_over_plain"] = round(diag / plain, 2)
+    ratios = []
+    for name, method in SEED_AXIS.items():
+        seeds = 2 if args.quick else 10
+        separate = seed_axis_wall(method, seeds, args.seed_iterations, batched=False)
+        batched = seed_axis_wall(method, seeds, args.seed_iterations, batched=True)
+        out[f"seeds10_{name}_separate_s"] = round(separate, 2)
+        out[f"seeds10_{name}_batched_s"] = round(batched, 2)
+        ratios.append(batched / separate)
+        out[f"seeds10_batched_over_separate_{name}"] = round(ratios[-1], 3)
+    out["seeds10_batched_over_separate"] = round(max(ratios), 3)
     print(json.dumps(out))
 
 

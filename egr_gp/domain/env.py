@@ -11,6 +11,7 @@ Shapes: B worlds, N rovers, P POIs, T steps per episode.
 from __future__ import annotations
 
 import dataclasses
+import numbers
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
@@ -82,13 +83,18 @@ class StepResult(NamedTuple):
 
 
 class RoverEnv:
-    """B independent rover worlds.
+    """B independent rover worlds, optionally in G groups of B / G (one per training seed).
 
     State after :meth:`reset` (all batch first):
         positions ``[B, N, 2]``, pois ``[B, P, 2]``, values ``[B, P]``, radius ``[B, P]``,
         coupling ``[B, P]`` (long), t (the step counter, shared by all worlds), best_scores
         ``[B, P]`` (running best score of each POI), heading ``[B, N]`` and trajectory
         ``[B, T+1, N, 2]`` (index 0 the start positions).
+
+    Groups (``groups=G``): worlds ``g * B/G .. (g+1) * B/G - 1`` form group g, which has its own
+    layout generator, seeded by ``reset(seed=[s_0, .., s_{G-1}])``; group g's worlds are exactly
+    those of an environment of ``B / G`` worlds reset with ``seed=s_g`` (the seed axis of the
+    trainer batches seeds this way).
 
     Example:
         >>> env = RoverEnv(batch_size=64)
@@ -103,6 +109,7 @@ class RoverEnv:
         batch_size: int = 1,
         dtype: torch.dtype = torch.float32,
         device: torch.device | str = "cpu",
+        groups: int = 1,
         **overrides: Any,
     ) -> None:
         config = config if config is not None else RoverEnvConfig()
@@ -112,13 +119,18 @@ class RoverEnv:
         validate_env_config(config)
         if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
             raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
+        if isinstance(groups, bool) or not isinstance(groups, int) or groups < 1:
+            raise ValueError(f"groups must be an integer >= 1, got {groups!r}")
+        if batch_size % groups:
+            raise ValueError(f"batch_size ({batch_size}) must be a multiple of groups ({groups})")
         self.config = config
         self.batch_size = batch_size
         self.n_rovers = config.n_rovers
         self.dtype = dtype
         self.device = torch.device(device)
         # layouts are drawn on the host (same seed, same world on every device), then moved
-        self.generator = torch.Generator(device="cpu")
+        self.groups = groups
+        self.generators = [torch.Generator(device="cpu") for _ in range(groups)]
         self.layout: Layout | None = None
         self.t = 0
         self._hi = torch.tensor(
@@ -136,6 +148,11 @@ class RoverEnv:
         self._zero = torch.zeros((), dtype=dtype, device=device)
         self._cpu = self.device.type == "cpu"  # where a host check costs nothing
 
+    @property
+    def generator(self) -> torch.Generator:
+        """The layout generator (of the first group)."""
+        return self.generators[0]
+
     # -- episode --------------------------------------------------------------------------------
 
     @torch.no_grad()
@@ -144,30 +161,38 @@ class RoverEnv:
 
         Args:
             seed: seeds the environment's generator and draws the layout anew from it (same seed,
-                same world). Without a seed the current layout is kept (unless ``redraw_layout``),
-                and a never-seeded environment seeds itself from the OS.
+                same world); with groups, one seed per group. Without a seed the current layout
+                is kept (unless ``redraw_layout``), and a never-seeded environment seeds itself
+                from the OS.
 
         Returns:
             ``[B, N, 8]`` observations at the start positions.
         """
         cfg = self.config
         if seed is not None:
-            self.generator.manual_seed(int(seed))
+            seeds = [seed] if isinstance(seed, numbers.Integral) else list(seed)
+            if len(seeds) != self.groups:
+                raise ValueError(f"seed must be one seed per group ({self.groups}), got {seed!r}")
+            for gen, s in zip(self.generators, seeds, strict=True):
+                gen.manual_seed(int(s))
         elif self.layout is None:
-            self.generator.seed()
+            for gen in self.generators:
+                gen.seed()
         if seed is not None or self.layout is None or cfg.redraw_layout:
-            self._set_layout(
+            draws = [
                 layouts.draw_layout(
                     cfg.layout,
-                    batch_size=self.batch_size,
+                    batch_size=self.batch_size // self.groups,
                     n_rovers=cfg.n_rovers,
                     world=(cfg.world_width, cfg.world_height),
-                    generator=self.generator,
+                    generator=gen,
                     shared=cfg.shared_layout,
                     dtype=self.dtype,
                     device=self.device,
                 )
-            )
+                for gen in self.generators  # a loop over seeds, once per layout draw
+            ]
+            self._set_layout(draws[0] if self.groups == 1 else layouts.concatenate(draws))
         b, n, steps = self.batch_size, cfg.n_rovers, cfg.episode_length
         self.t = 0
         self.trajectory = torch.zeros(b, steps + 1, n, 2, dtype=self.dtype, device=self.device)

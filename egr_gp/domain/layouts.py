@@ -168,6 +168,18 @@ def draw_layout(
     )
 
 
+def concatenate(layouts: list[Layout]) -> Layout:
+    """Layouts of ``B_1, .., B_G`` worlds (the same P and N) as one of ``sum B_g`` worlds."""
+    known = [lay.max_coupling for lay in layouts]
+    return Layout(
+        *(
+            torch.cat([getattr(lay, name) for lay in layouts])
+            for name in ("pois", "values", "radius", "coupling", "rover_start")
+        ),
+        max_coupling=None if None in known else max(known),
+    )
+
+
 def layout_config(cfg: Any) -> UniformLayoutConfig | ConcentricLayoutConfig | FileLayoutConfig:
     """Turn a mapping (or OmegaConf node) with a ``kind`` key into its config dataclass."""
     if isinstance(cfg, (UniformLayoutConfig, ConcentricLayoutConfig, FileLayoutConfig)):

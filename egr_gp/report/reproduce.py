@@ -149,7 +149,18 @@ def merge_overrides(*lists: list[str]) -> list[str]:
 def sweep_command(
     root: Path, name: str, sweep: dict[str, Any], n_jobs: int, launcher: str = "local"
 ) -> list[str]:
-    """The ``egr-train -m`` command line of one sweep."""
+    """The ``egr-train -m`` command line of one sweep: its seeds as batches of the seed axis
+    (``sweep["seed_batch"]`` seeds per job, default all of them: ``trainer.seed`` the batch's
+    first seed, ``trainer.seed_batch`` its size), or one job per seed with a batch of 1."""
+    first, seeds = sweep.get("first_seed", 0), sweep["seeds"]
+    batch = min(sweep.get("seed_batch") or seeds, seeds)
+    if seeds % batch:
+        raise ValueError(f"sweep {name}: --seed-batch {batch} must divide its {seeds} seeds")
+    if batch == 1:
+        seed_args = [f"trainer.seed=range({first},{first + seeds})"]
+    else:
+        starts = ",".join(str(k) for k in range(first, first + seeds, batch))
+        seed_args = [f"trainer.seed={starts}", f"trainer.seed_batch={batch}"]
     return [
         sys.executable,
         "-m",
@@ -159,8 +170,7 @@ def sweep_command(
         *([f"hydra.launcher.n_jobs={n_jobs}"] if launcher == "local" else []),
         f"hydra.sweep.dir={root / name}",
         *sweep["overrides"],
-        f"trainer.seed=range({sweep.get('first_seed', 0)},"
-        f"{sweep.get('first_seed', 0) + sweep['seeds']})",
+        *seed_args,
         "resume=auto",
     ]
 
@@ -184,6 +194,12 @@ def main(argv: list[str] | None = None) -> int:
         default=0,
         help="seeds first_seed .. first_seed + seeds - 1 (default 0: the reported seeds; tune "
         "on 1000 and up)",
+    )
+    parser.add_argument(
+        "--seed-batch",
+        type=int,
+        help="seeds per process (the seed axis, trainer.seed_batch; default: all of a sweep's "
+        "seeds in one; 1: one process per seed)",
     )
     parser.add_argument("--no-report", action="store_true", help="run the sweeps only")
     parser.add_argument("--dry-run", action="store_true", help="print the commands only")
@@ -219,8 +235,22 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
-    for sweep in profile["sweeps"].values():
+    if args.seed_batch is not None and args.seed_batch < 1:
+        print(
+            f"egr-reproduce: error: --seed-batch must be >= 1, got {args.seed_batch}",
+            file=sys.stderr,
+        )
+        return 2
+    for name, sweep in profile["sweeps"].items():
         sweep["first_seed"] = args.first_seed
+        sweep["seed_batch"] = args.seed_batch
+        if args.seed_batch and sweep["seeds"] % min(args.seed_batch, sweep["seeds"]):
+            print(
+                f"egr-reproduce: error: --seed-batch {args.seed_batch} must divide the "
+                f"{sweep['seeds']} seeds of sweep {name}",
+                file=sys.stderr,
+            )
+            return 2
     n_jobs = args.n_jobs if args.n_jobs is not None else profile["n_jobs"]
     if args.dry_run:
         return _run_sweeps(args, profile, root, names, label, n_jobs)
@@ -285,7 +315,12 @@ def sweep_size(sweep: dict[str, Any]) -> int:
 
 def finished_runs(sweep_dir: Path) -> int:
     """Runs of a sweep that have finished (a run writes eval_trajectory.pt last)."""
-    return sum(1 for _ in sweep_dir.glob("*/eval_trajectory.pt")) if sweep_dir.exists() else 0
+    if not sweep_dir.exists():
+        return 0
+    return sum(1 for _ in sweep_dir.glob("*/eval_trajectory.pt")) + sum(
+        1
+        for _ in sweep_dir.glob("*/seed*/eval_trajectory.pt")  # the seed axis's runs
+    )
 
 
 def _bar(total: int, desc: str, position: int, initial: int = 0, disable: bool = False) -> tqdm:

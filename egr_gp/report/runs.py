@@ -28,6 +28,8 @@ IGNORED = {"trainer.seed", "resume", "trainer.threads", "trainer.progress"}
 METHOD_LABELS = {
     "egr_exact": "EGR (exact GP)",
     "egr_sparse": "EGR (sparse GP)",
+    "egr_local": "EGR (sparse GP, poi_relative features)",
+    "egr_team": "EGR (team GP, fitted centrally)",
     "nn": "NN baseline",
     "dpp": "D++ (functional form)",
     "d": "D",

@@ -4,9 +4,9 @@
   enter it.
 * :mod:`~egr_gp.shaping.acquisition`: UCB-style optimism on BoTorch's model API.
 * :mod:`~egr_gp.shaping.stepping_stones`: eqs. 11-13 and Algorithm 1.
-* :mod:`~egr_gp.shaping.counterfactuals`, :mod:`~egr_gp.shaping.model_counterfactuals`: the
-  counterfactual sources (the functional form, a learned model), the one seam every reward goes
-  through.
+* :mod:`~egr_gp.shaping.counterfactuals`, :mod:`~egr_gp.shaping.model_counterfactuals`,
+  :mod:`~egr_gp.shaping.team_counterfactuals`: the counterfactual sources (the functional form,
+  a learned model per rover, one team model), the one seam every reward goes through.
 * :mod:`~egr_gp.shaping.rules`: the table from reward kind to source and rule.
 """
 
@@ -25,6 +25,7 @@ from egr_gp.shaping.stepping_stones import (
     algorithm1,
     validate_shaping_config,
 )
+from egr_gp.shaping.team_counterfactuals import TeamCounterfactuals
 
 __all__ = [
     "REWARD_KINDS",
@@ -37,6 +38,7 @@ __all__ = [
     "Rollout",
     "Shaped",
     "ShapingConfig",
+    "TeamCounterfactuals",
     "TrueCounterfactuals",
     "algorithm1",
     "model_estimates",

@@ -50,6 +50,24 @@ class Rollout:
     g: Tensor
     layout: Layout | None = None
 
+    def group(self, s: int, groups: int) -> Rollout:
+        """The rollouts of group ``s`` of ``groups`` equal groups of worlds (a seed's)."""
+        if groups == 1:
+            return self
+        sl = _group_slice(self.positions.shape[0], s, groups)
+        lay = self.layout
+        if lay is not None:
+            lay = Layout(
+                lay.pois[sl],
+                lay.values[sl],
+                lay.radius[sl],
+                lay.coupling[sl],
+                lay.rover_start[sl],
+                max_coupling=lay.max_coupling,
+            )
+        obs, g = (None if x is None else x[sl] for x in (self.obs, self.g))
+        return Rollout(self.positions[sl], obs, g, lay)
+
 
 class Counterfactuals(NamedTuple):
     """Per-step system rewards of a batch of rollouts and of each rover's counterfactuals.
@@ -70,6 +88,34 @@ class Counterfactuals(NamedTuple):
     std: Tensor | None
     estimated: bool = False
     g_plus_mean: Tensor | None = None
+
+    def group(self, s: int, groups: int) -> Counterfactuals:
+        """The counterfactuals of group ``s`` of ``groups`` equal groups of worlds."""
+        if groups == 1:
+            return self
+        sl = _group_slice(self.g.shape[0], s, groups)
+        return self._replace(
+            **{k: v[sl] for k, v in self._asdict().items() if isinstance(v, Tensor)}
+        )
+
+    @classmethod
+    def cat(cls, parts: list[Counterfactuals]) -> Counterfactuals:
+        """The counterfactuals of consecutive groups of worlds as one batch."""
+        if len(parts) == 1:
+            return parts[0]
+        first = parts[0]
+        return first._replace(
+            **{
+                k: torch.cat([getattr(p, k) for p in parts])
+                for k, v in first._asdict().items()
+                if isinstance(v, Tensor)
+            }
+        )
+
+
+def _group_slice(n_worlds: int, s: int, groups: int) -> slice:
+    b = n_worlds // groups
+    return slice(s * b, (s + 1) * b)
 
 
 class CounterfactualSource(Protocol):
@@ -149,12 +195,41 @@ class TrueCounterfactuals:
         )
         # kernels are POI-major; per rover: removed [B, T, N, P], added [B, T, N, K, P]
         removed = None if cf.removed is None else cf.removed.movedim(-2, -1)
-        added = None if cf.added is None else cf.added.full().movedim(-3, -1)
         signal = _increments if increment else _instantaneous
         g = signal(cf.base, start)
-        g_plus = None if added is None else signal(added, start)
+        # (summing head and tail over POIs before spreading n out would save memory, but sums
+        # in another order: 1 ulp off the results of earlier runs)
+        g_plus = None if cf.added is None else signal(cf.added.full().movedim(-3, -1), start)
         g_minus = None if removed is None else signal(removed, start)
         return Counterfactuals(g, g_minus, g_plus, None, g_plus_mean=g_plus)
+
+
+class GroupedCounterfactuals:
+    """S independent sources over S equal groups of worlds (the seed axis): group s's rollouts
+    go to source s alone, so a learned model sees exactly what it would in a run of its own seed
+    (its own draws, fits and statistics), and the functional form (one source S times) computes
+    each group as a run of it alone (to the bit, and in blocks that stay in the cache: all S x B
+    worlds at once were slower per world, measured). ``model`` is None; ``models`` lists the S
+    models (None for the functional form). ``observe`` returns one stats dict per group."""
+
+    model = None
+
+    def __init__(self, sources: list) -> None:
+        self.sources = list(sources)
+        self.models = [src.model for src in self.sources]
+
+    def observe(self, rollout: Rollout) -> list[dict[str, float]]:
+        groups = len(self.sources)
+        return [src.observe(rollout.group(s, groups)) for s, src in enumerate(self.sources)]
+
+    def __call__(self, rollout: Rollout, *, minus: bool = True, plus: bool = True):
+        groups = len(self.sources)
+        return Counterfactuals.cat(
+            [
+                src(rollout.group(s, groups), minus=minus, plus=plus)
+                for s, src in enumerate(self.sources)  # a loop over seeds: one model each
+            ]
+        )
 
 
 def _instantaneous(per_poi: Tensor, start: int) -> Tensor:

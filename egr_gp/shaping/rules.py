@@ -12,10 +12,14 @@ kind          source      shaped reward                                model
 ``dpp``       true        Algorithm 1 on the true counterfactuals      -
 ``nn``        model       Algorithm 1 on the model's mean (eq. 4)      the neural baseline
 ``egr``       model       Algorithm 1 with optimism (eqs. 11-13)       the ``model`` group's GP
+``egr_team``  team        Algorithm 1 with optimism, counterfactuals   ``model=team``: one
+                          from one additive team GP (fitted            additive GP of G over
+                          centrally, used by every rover)              the joint state
 ============  ==========  ===========================================  =====================
 
 A new reward kind is one more entry; the trainer, the config checks and the report read this
-table and never compare reward names.
+table and never compare reward names. :func:`check_reward_model` (run by the config checks)
+gives each rule the ``model`` group option its ``model`` names.
 
 Shapes: B worlds, T steps, N rovers, K partners.
 """
@@ -24,11 +28,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from torch import Tensor
 
+from egr_gp.models import GP_MODELS, ROVER_GP_KINDS
 from egr_gp.shaping.counterfactuals import TIMINGS, Counterfactuals
+from egr_gp.shaping.features import FEATURE_MAPS
 from egr_gp.shaping.stepping_stones import algorithm1
 
 
@@ -72,10 +78,20 @@ def stepping_stones(cf: Counterfactuals, n_rovers: int, threshold: float) -> Sha
         threshold,
         check=cf.estimated,  # the functional form is never NaN (and a check syncs a device)
     )
-    stats = {"partners_mean": float(out.partners.float().mean())}
+    partners = out.partners.reshape(b, steps, n)
+    shaped = Shaped(out.reward.reshape(b, steps, n).float(), partners, {})
+    return shaped._replace(stats=shaped_stats(shaped, cf))
+
+
+def shaped_stats(shaped: Shaped, cf: Counterfactuals) -> dict[str, float]:
+    """A rule's metrics of (a group of worlds of) its output: the mean n Algorithm 1 chose and
+    the mean std at ``z_{+n}``; none for rules without stepping stones."""
+    if shaped.partners is None:
+        return {}
+    stats = {"partners_mean": float(shaped.partners.float().mean())}
     if cf.std is not None:
         stats["posterior_std_mean"] = float(cf.std.mean())
-    return Shaped(out.reward.reshape(b, steps, n).float(), out.partners.reshape(b, steps, n), stats)
+    return stats
 
 
 @dataclass(frozen=True)
@@ -83,11 +99,13 @@ class RewardRule:
     """How one reward kind is computed.
 
     Attributes:
-        source: ``true`` (the functional form) or ``model`` (a learned reward model).
+        source: ``true`` (the functional form), ``model`` (a learned reward model per rover,
+            :class:`~egr_gp.shaping.model_counterfactuals.ModelCounterfactuals`) or ``team``
+            (one team model, :class:`~egr_gp.shaping.team_counterfactuals.TeamCounterfactuals`).
         minus, plus: whether the rule needs ``G(z_{-i})`` and ``G(z_{+n})``.
         shape: ``(counterfactuals, n_rovers, threshold) ->`` :class:`Shaped`.
         model: for model sources, ``neural`` (``reward.neural``) or ``gp`` (the ``model``
-            group: exact or sparse).
+            group: exact or sparse); for team sources ``team`` (``model=team``).
         timings: the ``reward.timing`` values it supports.
     """
 
@@ -112,5 +130,57 @@ REWARD_RULES: dict[str, RewardRule] = {
     "dpp": RewardRule("true", minus=True, plus=True, shape=stepping_stones),
     "nn": RewardRule("model", True, True, stepping_stones, model="neural", timings=_MODEL_TIMINGS),
     "egr": RewardRule("model", True, True, stepping_stones, model="gp", timings=_MODEL_TIMINGS),
+    "egr_team": RewardRule(
+        "team", True, True, stepping_stones, model="team", timings=_MODEL_TIMINGS
+    ),
 }
 REWARD_KINDS = tuple(REWARD_RULES)
+
+
+def check_reward_model(reward: Any, model: Any) -> None:
+    """Raise a ValueError naming the field where the ``model`` group does not fit the reward:
+    ``model=team`` exactly for the rules whose model is ``team`` (with features that give team
+    states), a GP per rover (``model=exact|sparse``) for ``gp`` rules; the per-rover and the
+    team forms of eq. 4 (``reward.estimated_g``, ``reward.anchored``) only where they are read.
+
+    Args:
+        reward: the reward config (``kind``, ``features.kind``, ``estimated_g``, ``anchored``;
+            :class:`~egr_gp.training.config.RewardConfig`).
+        model: the ``model`` group's config (one of :data:`egr_gp.models.GP_MODELS`' configs).
+    """
+    spec = GP_MODELS.get(getattr(model, "kind", None))
+    if spec is None or type(model) is not spec.config:
+        raise ValueError(
+            f"model must be the config of one of the GP models {sorted(GP_MODELS)} "
+            f"(model={'|'.join(GP_MODELS)}), got {type(model).__name__}"
+        )
+    spec.validate(model)
+    rule, kind = REWARD_RULES[reward.kind], reward.kind
+    team = rule.model == "team"
+    team_kinds = "|".join(k for k, x in REWARD_RULES.items() if x.model == "team")
+    if team and model.kind != "team":
+        raise ValueError(
+            f"reward.kind={kind} needs model=team (its additive team GP), got "
+            f"model.kind={model.kind!r}"
+        )
+    if rule.uses_gp and model.kind not in ROVER_GP_KINDS:
+        raise ValueError(
+            f"reward.kind={kind} needs a GP per rover, model={'|'.join(ROVER_GP_KINDS)}, got "
+            f"model.kind={model.kind!r} (the team GP of reward.kind={team_kinds})"
+        )
+    if team and not FEATURE_MAPS[reward.features.kind].has_team_states:
+        kinds = tuple(k for k, c in FEATURE_MAPS.items() if c.has_team_states)
+        raise ValueError(
+            f"reward.features.kind must be one of {kinds} for reward.kind={kind} (maps that "
+            f"give team states), got {reward.features.kind!r}"
+        )
+    if team and reward.estimated_g:
+        raise ValueError(
+            f"reward.estimated_g=true is eq. 4 of the per-rover models; reward.kind={kind}'s "
+            "form of it is reward.anchored (default true)"
+        )
+    if not team and not reward.anchored:
+        raise ValueError(
+            f"reward.anchored=false is read only by reward.kind={team_kinds}, not by "
+            f"reward.kind={kind}"
+        )

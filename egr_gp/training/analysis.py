@@ -4,7 +4,13 @@ For the paper's claim that optimism comes from the posterior std (sec. 5), the u
 the std (and mean) of rover ``i``'s model at every point of the world when the rover stands there
 alone with ``n = 0 .. n_max`` imagined partners (``z_{+n}`` of eq. 12). The other rovers are
 taken out of the picture (moved far outside the world), so the map shows the rover's own
-coordinate and partner axes and not where its teammates happen to be.
+coordinate and partner axes and not where its teammates happen to be. Maps that read the POIs
+(``poi_relative``) read the env's first world's.
+
+The team model (:class:`~egr_gp.models.team.TeamGPRewardModel`, one ``f`` shared by every
+rover) has one map, ``A = 1``: ``f``'s posterior mean and std at the rover's local state with
+``n`` partners (``predict_f``; the team's estimate of that rover and its ``n`` copies alone is
+``(n + 1) f``, whose mean and std are these times ``n + 1``).
 
 Shapes: A = N agents, R grid points per axis (``resolution``), K partners, D features.
 """
@@ -18,7 +24,8 @@ from torch import Tensor
 
 from egr_gp.domain.env import RoverEnv
 from egr_gp.domain.sensors import rover_sensors
-from egr_gp.shaping.features import FeatureConfig, counterfactual_features
+from egr_gp.models.team import TeamGPRewardModel
+from egr_gp.shaping.features import FeatureConfig, PoiSites, counterfactual_features
 
 # where absent rovers stand: far enough that 1/d sensor densities vanish and no count sees them
 _FAR = -1.0e4
@@ -30,7 +37,8 @@ class PosteriorMaps:
 
     Attributes:
         xs: ``[R]`` grid x coordinates; ys: ``[R]`` grid y coordinates.
-        mean, std: ``[A, n_max + 1, R, R]`` (agent, imagined partners, y index, x index).
+        mean, std: ``[A, n_max + 1, R, R]`` (agent, imagined partners, y index, x index);
+            ``A = 1`` for the team model (its ``f``).
     """
 
     xs: Tensor
@@ -51,8 +59,10 @@ def posterior_maps(
     """Every agent's posterior mean and std at each grid point with 0 .. ``n_max`` partners.
 
     Args:
-        model: a :class:`~egr_gp.models.base.RewardModel` over ``features``.
-        env: an env with the run's config (its layout gives the POI sensor readings).
+        model: a :class:`~egr_gp.models.base.RewardModel` over ``features``, or the team model
+            (one group: a seed's).
+        env: an env with the run's config (its layout gives the POI sensor readings and the
+            POIs of ``poi_relative``).
         features: the model's feature map.
         max_partners: K, what the model's features were built with (the trainer's), which fixes
             the count normalisation of ``position_count``.
@@ -87,11 +97,18 @@ def posterior_maps(
         max_partners,
         world=(cfg.world_width, cfg.world_height),
         min_dist=cfg.min_dist,
+        layout=PoiSites(env.pois[:1], env.radius[:1], env.coupling[:1]),
     )
     own_x = x.reshape(n, g, n, -1)[agents, :, agents]  # [A, R * R, D]
     own_plus = x_plus.reshape(n, g, n, max_partners, -1)[agents, :, agents, :n_max]
     queries = torch.cat([own_x.unsqueeze(2), own_plus], dim=2)  # [A, R * R, n_max + 1, D]
-    mean, std = model.predict(queries.reshape(n, g * (n_max + 1), -1).double())
+    if isinstance(model, TeamGPRewardModel):  # one f for every rover: rover 0's states
+        if model.n_groups != 1:
+            raise ValueError(f"the team model must have one group (a seed's), got {model.n_groups}")
+        n = 1
+        mean, std = model.predict_f(queries[:1].reshape(1, g * (n_max + 1), -1).double())
+    else:
+        mean, std = model.predict(queries.reshape(n, g * (n_max + 1), -1).double())
     shape = (n, resolution, resolution, n_max + 1)
     mean = mean.reshape(shape).permute(0, 3, 1, 2).float()
     std = std.reshape(shape).permute(0, 3, 1, 2).float()

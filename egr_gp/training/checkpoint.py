@@ -23,6 +23,7 @@ FROZEN_SECTIONS = ("env", "reward", "model", "trainer")
 RESUMABLE_FIELDS = {
     "trainer": {
         "iterations",
+        "seed_batch",
         "checkpoint_every",
         "progress",
         "threads",
@@ -176,12 +177,34 @@ def check_progress(state: dict[str, Any], path: Path, iterations: int, metrics: 
 
 
 def config_diff(theirs: dict[str, Any], ours: dict[str, Any]) -> list[str]:
-    """The dotted fields where two frozen configs differ."""
+    """The dotted fields where two frozen configs differ. A field ``theirs`` lacks (a record
+    made before the field existed) counts as the field's default."""
+    return _diff(_with_defaults(theirs, ours, frozen_config(_default_config())), ours)
+
+
+def _diff(theirs: dict[str, Any], ours: dict[str, Any]) -> list[str]:
     out = []
     for key in sorted(set(theirs) | set(ours)):
         a, b = theirs.get(key), ours.get(key)
         if isinstance(a, dict) and isinstance(b, dict):
-            out += [f"{key}.{d}" for d in config_diff(a, b)]
+            out += [f"{key}.{d}" for d in _diff(a, b)]
         elif a != b:
             out.append(key)
     return out
+
+
+def _with_defaults(record: Any, ours: Any, defaults: Any) -> Any:
+    """``record`` with the fields ``ours`` has and it lacks set to their schema defaults."""
+    if not (isinstance(record, dict) and isinstance(ours, dict) and isinstance(defaults, dict)):
+        return record
+    filled = {k: _with_defaults(v, ours.get(k), defaults.get(k)) for k, v in record.items()}
+    for key in ours.keys() - filled.keys():
+        if key in defaults and not isinstance(defaults[key], dict):
+            filled[key] = defaults[key]
+    return filled
+
+
+def _default_config():
+    from egr_gp.training.config import Config  # the schema's defaults (imported when needed)
+
+    return Config()

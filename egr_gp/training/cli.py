@@ -23,9 +23,7 @@ a finished run); the sweep goes on and exits 1 at the end.
 
 from __future__ import annotations
 
-import csv
 import logging
-import math
 import os
 import sys
 import tempfile
@@ -33,211 +31,25 @@ import traceback
 from pathlib import Path
 
 import hydra
-import yaml
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
-from egr_gp.training import metrics as M
-from egr_gp.training.checkpoint import config_diff, frozen_config
-from egr_gp.training.config import (  # importing it registers the schemas
-    RENAMED_KEYS,
-    Config,
-    validate_config,
+from egr_gp.training.config import RENAMED_KEYS  # importing it registers the schemas
+from egr_gp.training.launch import (  # noqa: F401 - run, plan, RunError: egr-train's API
+    PRELOCKED,
+    RunError,
+    check_resume_target,
+    plan,
+    read_metric_rows,
+    resume_mode,
+    run,
 )
-from egr_gp.training.rundir import (
-    RUN_FILES,
-    DirectoryLock,
-    LockedError,
-    holds_run,
-    read_finished,
-    write_finished,
-)
+from egr_gp.training.rundir import DirectoryLock, LockedError, holds_run, read_finished
 
-LOG_FORMAT = "[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"  # Hydra's job log format
-
-RESUME_FLAGS = {"true": "yes", "false": "no", "auto": "auto"}
 # where multirun jobs report failures to the parent process (a file it made)
 _FAILURES_ENV = "EGR_TRAIN_FAILURES"
 log = logging.getLogger(__name__)
-# a run directory this process locked in main() before Hydra (an explicit hydra.run.dir)
-_PRELOCKED: DirectoryLock | None = None
-
-
-class RunError(ValueError):
-    """A run that must not start (its directory or its resume request is wrong)."""
-
-
-def resume_mode(resume) -> tuple[str, Path | None]:
-    """``("no" | "yes" | "auto" | "path", run directory or None)`` of a ``resume`` value."""
-    if isinstance(resume, bool):
-        return ("yes" if resume else "no"), None
-    flag = str(resume).strip()
-    if flag.lower() in RESUME_FLAGS:
-        return RESUME_FLAGS[flag.lower()], None
-    return "path", Path(flag)
-
-
-def check_resume_target(resume) -> None:
-    """A ``resume=<dir>`` must name a run directory with a checkpoint (checked before anything
-    is created)."""
-    mode, target = resume_mode(resume)
-    if mode == "path" and not (target / "checkpoints" / "last.pt").is_file():
-        raise RunError(
-            f"resume must be true, false, auto or a run directory holding checkpoints/last.pt; "
-            f"{str(resume)!r} is none of these (no checkpoint at {target / 'checkpoints'})"
-        )
-
-
-def plan(config: Config, out_dir: Path, mode: str) -> str:
-    """What a run in ``out_dir`` with resume mode ``mode`` does: ``"fresh"``, ``"resume"`` (from
-    the checkpoint) or ``"finished"`` (nothing: the run is done with these settings). Raises
-    :class:`RunError` (or ``CheckpointError``) for a run that must not start; reads only."""
-    from egr_gp.training.trainer import CheckpointError
-
-    checkpoint_file = out_dir / "checkpoints" / "last.pt"
-    if mode == "no":
-        if holds_run(out_dir):
-            raise RunError(
-                f"{out_dir} already holds a run; continue it with resume=true (or "
-                f"resume={out_dir}), or give the new run its own hydra.run.dir"
-            )
-        return "fresh"
-    finished = read_finished(out_dir)
-    if finished is not None:
-        diff = config_diff(finished["config"], frozen_config(config))
-        if diff:
-            raise RunError(
-                f"{out_dir} holds a finished run made with a different config (fields "
-                f"{', '.join(diff)}); it is left as it is: give the new run its own hydra.run.dir"
-            )
-        done, wanted = finished["iterations"], config.trainer.iterations
-        if wanted == done:
-            return "finished"
-        if wanted < done:
-            raise RunError(
-                f"trainer.iterations={wanted} is below the {done} iterations {out_dir} has "
-                "finished; a run cannot be shortened (its rows stay as they are)"
-            )
-        if not checkpoint_file.is_file():
-            raise RunError(
-                f"{out_dir} holds a finished run of {done} iterations without "
-                f"checkpoints/last.pt, so it cannot be continued to {wanted}"
-            )
-        return "resume"
-    if checkpoint_file.is_file():
-        return "resume"
-    if mode in ("yes", "path"):
-        raise CheckpointError(f"no checkpoint to resume at {checkpoint_file}")
-    if holds_run(out_dir):  # auto, an unfinished run whose checkpoint is gone
-        present = [f for f in RUN_FILES if (out_dir / f).exists()]
-        raise RunError(
-            f"{out_dir} holds an unfinished run ({', '.join(present)}) without "
-            "checkpoints/last.pt: it cannot be continued, and resume=auto does not start over "
-            "it; move it away or give the new run its own hydra.run.dir"
-        )
-    return "fresh"
-
-
-def run(
-    cfg: DictConfig,
-    out_dir: str | Path,
-    overrides: list[str] | None = None,
-    hydra_cfg: DictConfig | None = None,
-) -> list[dict]:
-    """Validate ``cfg`` and train in ``out_dir`` (resuming if asked); returns the metric rows.
-
-    The directory is locked for this process first (:class:`DirectoryLock`; another process
-    there is refused). Nothing in it is written before the config is valid, the resume plan
-    accepted and, on resume, the checkpoint accepted; a refused run that created the directory
-    removes it again. A finished run with the same settings is left untouched (its rows are
-    returned). ``hydra_cfg``: Hydra's config, saved as ``.hydra/hydra.yaml``.
-    """
-    from egr_gp.training.trainer import Trainer
-
-    config: Config = OmegaConf.to_object(cfg)
-    validate_config(config)
-    check_resume_target(config.resume)
-    mode, target = resume_mode(config.resume)
-    out_dir = Path(target if target is not None else out_dir)
-    lock = _lock(out_dir)
-    try:
-        what = plan(config, out_dir, mode)
-        if what == "finished":
-            log.info(
-                "run %s has finished its %d iterations: nothing to do",
-                out_dir,
-                config.trainer.iterations,
-            )
-            lock.release()
-            return read_metric_rows(out_dir)
-        trainer = Trainer(config, out_dir)
-        if what == "resume":
-            trainer.load_checkpoint(out_dir / "checkpoints" / "last.pt")
-    except BaseException:
-        lock.discard()
-        raise
-    lock.stamp(" ".join(["egr-train", *(overrides or [])]))
-    handler = _job_log(out_dir, hydra_cfg)
-    try:
-        (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
-        if overrides is not None:
-            (out_dir / "overrides.yaml").write_text(yaml.safe_dump(list(overrides)))
-        _save_hydra_files(out_dir, cfg, overrides, hydra_cfg)
-        rows = trainer.run()
-        write_finished(out_dir, trainer.iteration_index, frozen_config(config))
-        (out_dir / "error.txt").unlink(missing_ok=True)  # an earlier failed attempt's
-        return rows
-    finally:
-        if handler is not None:
-            logging.getLogger().removeHandler(handler)
-            handler.close()
-        lock.release()
-
-
-def _lock(out_dir: Path) -> DirectoryLock:
-    global _PRELOCKED
-    if _PRELOCKED is not None and _PRELOCKED.directory.resolve() == out_dir.resolve():
-        lock, _PRELOCKED = _PRELOCKED, None
-        return lock
-    try:
-        return DirectoryLock(out_dir).acquire()
-    except LockedError as e:
-        raise RunError(str(e)) from None
-
-
-def _job_log(out_dir: Path, hydra_cfg: DictConfig | None) -> logging.Handler | None:
-    """The job log Hydra would have opened (``<run dir>/<job name>.log``), opened now that the
-    run's checks passed (conf/hydra/job_logging/egr.yaml leaves it out)."""
-    if hydra_cfg is None:
-        return None
-    handler = logging.FileHandler(out_dir / f"{hydra_cfg.hydra.job.name}.log")
-    handler.setFormatter(logging.Formatter(LOG_FORMAT))
-    logging.getLogger().addHandler(handler)
-    return handler
-
-
-def _save_hydra_files(out_dir, cfg, overrides, hydra_cfg) -> None:
-    """Hydra's ``.hydra/`` files, written after the checks (``hydra.output_subdir`` is null)."""
-    if hydra_cfg is None:
-        return
-    hydra_dir = out_dir / ".hydra"
-    hydra_dir.mkdir(exist_ok=True)
-    (hydra_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
-    (hydra_dir / "hydra.yaml").write_text(OmegaConf.to_yaml(hydra_cfg))
-    (hydra_dir / "overrides.yaml").write_text(OmegaConf.to_yaml(list(overrides or [])))
-
-
-def read_metric_rows(out_dir: Path) -> list[dict]:
-    """``metrics.csv`` as rows of numbers (blanks as nan)."""
-    path = out_dir / "metrics.csv"
-    if not path.is_file():
-        return []
-    with open(path, newline="") as f:
-        rows = [
-            {k: float(v) if v != "" else math.nan for k, v in r.items()} for r in csv.DictReader(f)
-        ]
-    return [{**r, M.ITERATION: int(r[M.ITERATION])} for r in rows]
 
 
 def renamed_keys_in(overrides: list[str]) -> list[str]:
@@ -253,7 +65,6 @@ def renamed_keys_in(overrides: list[str]) -> list[str]:
 def preflight(argv: list[str]) -> list[str]:
     """Problems found in the command line before Hydra creates or writes anything. An explicit
     run or sweep directory is locked here, before Hydra makes it (and kept for the process)."""
-    global _PRELOCKED
     problems = renamed_keys_in(argv)
     values = {a.split("=", 1)[0].lstrip("+~"): a.split("=", 1)[1] for a in argv if "=" in a}
     if any(a in ("-m", "--multirun") for a in argv):
@@ -287,13 +98,13 @@ def preflight(argv: list[str]) -> list[str]:
             "its own hydra.run.dir"
         ]
     try:
-        _PRELOCKED = DirectoryLock(run_dir).acquire()
+        lock = DirectoryLock(run_dir).acquire()
     except LockedError as e:
         return [str(e)]
     if mode == "no" and holds_run(Path(run_dir)):  # a run that started before we locked
-        _PRELOCKED.discard()
-        _PRELOCKED = None
+        lock.discard()
         return [f"{run_dir} already holds a run; give the new run its own hydra.run.dir"]
+    PRELOCKED.append(lock)
     return problems
 
 
@@ -372,7 +183,6 @@ def _job_failed(hc, out_dir: str, message: str, detail: str = "") -> None:
 
 
 def main() -> None:
-    global _PRELOCKED
     argv = sys.argv[1:]
     for message in preflight(argv):
         print(f"egr-train: error: {message}", file=sys.stderr)
@@ -384,9 +194,8 @@ def main() -> None:
         failed = Path(f.name).read_text()
     finally:
         Path(f.name).unlink(missing_ok=True)
-        if _PRELOCKED is not None:  # never reached run() (e.g. --cfg job, --help)
-            _PRELOCKED.discard()
-            _PRELOCKED = None
+        while PRELOCKED:  # never reached run() (e.g. --cfg job, --help)
+            PRELOCKED.pop().discard()
         for lock in _SWEEP_LOCKS:
             lock.release()
     if failed:

@@ -5,8 +5,9 @@ Importing this module registers every schema in Hydra's ConfigStore, so the conf
 
 * ``schema``: :class:`Config`, the whole run; its ``model`` and ``env.layout`` are left to the
   groups below, so that each option brings its own typed schema;
-* ``model/exact_schema``, ``model/sparse_schema``: :class:`~egr_gp.models.ExactGPConfig` and
-  :class:`~egr_gp.models.SparseGPConfig`, the schemas of ``conf/model/{exact,sparse}.yaml``;
+* ``model/{exact,sparse,team}_schema``: :class:`~egr_gp.models.ExactGPConfig`,
+  :class:`~egr_gp.models.SparseGPConfig` and :class:`~egr_gp.models.TeamGPConfig`, the schemas
+  of ``conf/model/{exact,sparse,team}.yaml``;
 * ``env/layout/{uniform,concentric,file}_schema``: the layout configs of
   :mod:`egr_gp.domain.layouts`, the schemas of ``conf/env/layout/*.yaml``.
 
@@ -40,7 +41,8 @@ from egr_gp.domain.layouts import (
 )
 from egr_gp.models import GP_MODELS, NeuralConfig, SparseGPConfig
 from egr_gp.shaping import REWARD_KINDS, REWARD_RULES, ShapingConfig, validate_shaping_config
-from egr_gp.shaping.features import FEATURE_MAPS, FeatureConfig
+from egr_gp.shaping.features import FeatureConfig, validate_feature_config
+from egr_gp.shaping.rules import check_reward_model
 
 # `${egr_ceil_div:18,${env.layout.coupling}}`: experiment/coupling_sweep scales the POI count.
 if not OmegaConf.has_resolver("egr_ceil_div"):
@@ -74,13 +76,17 @@ class RewardConfig(ShapingConfig):
     Attributes:
         kind: a key of :data:`egr_gp.shaping.REWARD_RULES`: ``g`` (system reward), ``d``
             (difference), ``dpp`` (D++ with the functional form), ``nn`` (the neural baseline
-            through Algorithm 1), ``egr`` (a GP model, the ``model`` group).
+            through Algorithm 1), ``egr`` (a GP per rover, ``model=exact|sparse``),
+            ``egr_team`` (one additive team GP, ``model=team``, fitted centrally).
         timing: ``instantaneous`` (reward ``G(z_t)`` and its counterfactuals at every step) or
             ``increment`` (the increase of the running episode objective, which sums to the episode
             objective; for the kinds of the functional form, whose counterfactuals are exact;
             learned models model the instantaneous G).
         features: the learned models' input (:class:`~egr_gp.shaping.features.FeatureConfig`).
         neural: the neural baseline's settings (``kind=nn``).
+        anchored: ``egr_team`` only: keep the observed ``G(z)`` and take only the differences
+            from the team model (``G(z) - (G_hat(z) - G_hat(z_{-i}))``, the team's form of
+            eq. 4); false: the model's own values. (``estimated_g`` is the per-rover models'.)
         alpha, std_transform, std_range, threshold, max_partners, std_units: inherited from
             :class:`~egr_gp.shaping.ShapingConfig`.
     """
@@ -89,6 +95,7 @@ class RewardConfig(ShapingConfig):
     timing: str = "instantaneous"
     features: FeatureConfig = field(default_factory=FeatureConfig)
     neural: NeuralConfig = field(default_factory=NeuralConfig)
+    anchored: bool = True
 
     def shaping(self) -> ShapingConfig:
         """The Algorithm-1 part alone."""
@@ -113,6 +120,12 @@ class TrainerConfig:
             per-step, per-rover mean return over the batch).
         checkpoint_every: save a checkpoint every this many iterations (and at the end).
         seed: seeds the world, the policies, the sampling and the models.
+        seed_batch: S, the seed axis: train seeds ``seed .. seed + S - 1`` in this process as
+            one batch of ``S x batch_size`` worlds and ``S x N`` policies (each seed its own
+            layout, generators, policies, optimiser state and reward model), each into its own
+            run directory ``<run dir>/seed<k>`` with the files a separate run writes. 1: one
+            seed, the run directory itself. A bookkeeping setting: it never changes a seed's
+            results (tests/training/test_seed_axis.py).
         threads: ``torch.set_num_threads`` (null: torch's default; joblib workers get one).
         progress: show a tqdm progress bar.
         posterior_maps: for GP rewards (egr), save each rover's posterior mean and std over a
@@ -137,6 +150,7 @@ class TrainerConfig:
     normalize_advantages: bool = True
     checkpoint_every: int = 10
     seed: int = 0
+    seed_batch: int = 1
     threads: int | None = None
     progress: bool = True
     posterior_maps: list[float] = field(default_factory=lambda: [0.0, 0.1, 0.5, 1.0])
@@ -157,7 +171,8 @@ class Config:
         env: the rover domain (:class:`~egr_gp.domain.env.RoverEnvConfig`).
         reward: which reward and its settings (:class:`RewardConfig`).
         model: the GP of ``reward=egr``: :class:`~egr_gp.models.SparseGPConfig` (default) or
-            :class:`~egr_gp.models.ExactGPConfig`; under Hydra the ``model`` group sets it.
+            :class:`~egr_gp.models.ExactGPConfig`; of ``reward=egr_team``:
+            :class:`~egr_gp.models.TeamGPConfig`; under Hydra the ``model`` group sets it.
         trainer: REINFORCE and the run's outputs (:class:`TrainerConfig`).
         resume: false, true (continue the checkpoint in this run's directory, e.g. with
             ``hydra.run.dir=<old run>``), ``auto`` (continue if that checkpoint exists, else
@@ -244,29 +259,13 @@ def validate_config(cfg: Config) -> None:
         )
     validate_shaping_config(r.shaping())
     check_stones_reachable(r.stones_near_pois, cfg.env, total_value)
-    if r.features.kind not in FEATURE_MAPS:
-        raise ValueError(
-            f"reward.features.kind must be one of {FEATURE_MAPS}, got {r.features.kind!r}"
-        )
-    if not r.features.count_radius > 0:
-        raise ValueError(
-            f"reward.features.count_radius must be > 0, got {r.features.count_radius!r}"
-        )
-    if not isinstance(r.features.count_cap, int) or r.features.count_cap < 0:
-        raise ValueError(
-            f"reward.features.count_cap must be an integer >= 0 (0: no cap), got "
-            f"{r.features.count_cap!r}"
-        )
-    m = cfg.model
-    spec = GP_MODELS.get(getattr(m, "kind", None))
-    if spec is None or type(m) is not spec.config:
-        raise ValueError(
-            f"model must be the config of one of the GP models {sorted(GP_MODELS)} "
-            f"(model=exact|sparse), got {type(m).__name__}"
-        )
-    spec.validate(m)
+    try:
+        validate_feature_config(r.features)
+    except ValueError as e:  # the features module names features.<field>
+        raise ValueError(f"reward.{e}") from None
+    check_reward_model(r, cfg.model)
     t = cfg.trainer
-    for name in ("iterations", "batch_size", "hidden", "layers", "checkpoint_every"):
+    for name in ("iterations", "batch_size", "hidden", "layers", "checkpoint_every", "seed_batch"):
         if getattr(t, name) < 1:
             raise ValueError(f"trainer.{name} must be >= 1, got {getattr(t, name)!r}")
     if any(not 0 <= f <= 1 for f in t.posterior_maps):
@@ -293,6 +292,11 @@ def validate_config(cfg: Config) -> None:
         raise ValueError(
             f"trainer.seed must be an integer in [0, 2^63 - 3] (its generators are seeded with "
             f"seed, seed + 1 and seed + 2, each an int64), got {t.seed!r}"
+        )
+    if t.seed + t.seed_batch - 1 > MAX_SEED:
+        raise ValueError(
+            f"trainer.seed + trainer.seed_batch - 1 must be <= 2^63 - 3 (the last seed of the "
+            f"batch), got {t.seed} + {t.seed_batch} - 1"
         )
     check_memory(cfg, validate_device(t.device), n_pois)
     if not (isinstance(cfg.resume, bool) or isinstance(cfg.resume, str)):
@@ -334,8 +338,13 @@ def memory_estimates(cfg: Config, n_pois: int) -> list[tuple[str, int, str]]:
     """
     t, n, steps = cfg.trainer, cfg.env.n_rovers, cfg.env.episode_length
     targets = n_pois + n
-    rollout = t.batch_size * n * (2 * 8 * (steps + 1) + 2 * 32 * steps + 24 * targets)
-    out = [(f"trainer.batch_size={t.batch_size}", rollout, "its rollouts")]
+    rollout = (
+        t.seed_batch * t.batch_size * n * (2 * 8 * (steps + 1) + 2 * 32 * steps + 24 * targets)
+    )
+    worlds = f"trainer.batch_size={t.batch_size}" + (
+        f" x trainer.seed_batch={t.seed_batch}" if t.seed_batch > 1 else ""
+    )
+    out = [(worlds, rollout, "its rollouts")]
     if not REWARD_RULES[cfg.reward.kind].uses_gp:
         return out
     if isinstance(cfg.model, SparseGPConfig):

@@ -5,7 +5,8 @@ Columns, in the order a row has them: ``iteration``; the batch's episode objecti
 the mean shaped reward and mean ``G(z_t)``; the policy loss and std; POIs observed per episode;
 where POI values differ, the objective earned from the POIs of each value; the shaping stats
 (Algorithm 1's mean n, the mean posterior std at ``z_{+n}``); the reward model's stats
-(``model_*``); with ``trainer.diagnostics``, the ``diag_*`` columns; the wall time.
+(``model_*``; the team model's are :data:`TEAM_MODEL_COLUMNS`); with ``trainer.diagnostics``,
+the ``diag_*`` columns; the wall time.
 """
 
 from __future__ import annotations
@@ -23,6 +24,21 @@ POIS_OBSERVED = "pois_observed"
 PARTNERS = "partners_mean"
 POSTERIOR_STD = "posterior_std_mean"
 MODEL_PREFIX = "model_"
+# the team model's stats (reward.kind=egr_team, TeamGPRewardModel.stats; one model per seed, so
+# its own values): steps seen and held in its reservoir, inducing inputs, the mean lengthscale,
+# the outputscale and noise variance (unit reward scale), the reward scale
+TEAM_MODEL_COLUMNS = tuple(
+    MODEL_PREFIX + name
+    for name in (
+        "n_seen",
+        "n_held",
+        "n_inducing",
+        "lengthscale",
+        "outputscale",
+        "noise",
+        "reward_scale",
+    )
+)
 WALL_TIME = "wall_time"
 
 # counterfactual-fidelity diagnostics (trainer.diagnostics; egr_gp.training.diagnostics)

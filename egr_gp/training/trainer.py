@@ -18,7 +18,16 @@ TensorBoard events (``tb/``), ``checkpoints/last.pt`` every ``checkpoint_every``
 at the end ``eval_trajectory.pt`` with ``trajectory.png`` and ``learning_curve.png``; for GP
 rewards ``posterior_maps.pt`` at ``trainer.posterior_maps``.
 
-Shapes: B worlds, T steps, N = A rovers, P POIs, K partners, D features.
+The seed axis (``trainer.seed_batch = S``): the S seeds ``seed .. seed + S - 1`` train as one
+batch, a batch dimension and not a second trainer: ``S x B`` worlds (seed-major groups of B, each
+group its seed's layout and generator), ``S x N`` stacked policies with one Adam, one sampling
+generator per seed, and per seed its own reward model (a learned source is one per seed,
+:class:`~egr_gp.shaping.counterfactuals.GroupedCounterfactuals`), advantages, loss, metrics
+row, checkpoint, evaluation and run directory (``<run dir>/seed<k>``). Every per-seed quantity is
+computed on the seed's own slice of the batch with the same operations as a run of that seed
+alone, so each seed gets its separate run's results (tests/training/test_seed_axis.py).
+
+Shapes: B worlds (S seed groups of b), T steps, N = A rovers, P POIs, K partners, D features.
 """
 
 from __future__ import annotations
@@ -28,27 +37,27 @@ import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import torch
 from torch import Tensor
 from tqdm import tqdm
 
 from egr_gp.domain.env import RoverEnv
-from egr_gp.models import GP_MODELS, NeuralRewardModel, RewardModel
+from egr_gp.models import GP_MODELS, NeuralRewardModel, RewardModel, TeamGPRewardModel
 from egr_gp.shaping import REWARD_RULES, ModelCounterfactuals, Rollout, TrueCounterfactuals
+from egr_gp.shaping.counterfactuals import GroupedCounterfactuals
 from egr_gp.shaping.features import feature_dim
+from egr_gp.shaping.rules import Shaped, shaped_stats
+from egr_gp.shaping.team_counterfactuals import TeamCounterfactuals
 from egr_gp.training import checkpoint
 from egr_gp.training import metrics as M
 from egr_gp.training.config import Config, validate_device
 from egr_gp.training.diagnostics import counterfactual_diagnostics, per_rover_cosine
 from egr_gp.training.outputs import (
     MetricsLog,
-    append_posterior_maps,
-    rewrite_metrics,
-    save_evaluation,
 )
 from egr_gp.training.policies import PolicyEnsemble
+from egr_gp.training.trainer_io import TrainerIO
 
 CheckpointError = checkpoint.CheckpointError
 log = logging.getLogger(__name__)  # Hydra's job log (<run dir>/<job>.log) receives these
@@ -85,7 +94,7 @@ class Batch:
     entropy: Tensor
 
 
-class Trainer:
+class Trainer(TrainerIO):
     """Trains N rover policies under the configured reward (see the module docstring).
 
     Args:
@@ -93,54 +102,88 @@ class Trainer:
         out_dir: the run directory.
     """
 
-    def __init__(self, cfg: Config, out_dir: str | Path) -> None:
+    def __init__(self, cfg: Config, out_dir: str | Path, seeds: list[int] | None = None) -> None:
         self.cfg = cfg
-        self.out = Path(out_dir)
-        self.out.mkdir(parents=True, exist_ok=True)
         t = cfg.trainer
+        # the seed axis: seed_batch consecutive seeds (or the given ones), each its own directory
+        self.seeds = list(seeds) if seeds is not None else [t.seed + k for k in range(t.seed_batch)]
+        self.n_seeds = s = len(self.seeds)
+        self.out = Path(out_dir)
+        batch_dirs = t.seed_batch > 1  # a seed axis writes <run dir>/seed<k>, even for one seed
+        self.outs = [self.out / f"seed{k}" for k in self.seeds] if batch_dirs else [self.out]
+        for out in self.outs:
+            out.mkdir(parents=True, exist_ok=True)
         if t.threads is not None:
             torch.set_num_threads(t.threads)
-        torch.manual_seed(t.seed)
+        torch.manual_seed(self.seeds[0])
         self.device = validate_device(t.device)
-        self.env = RoverEnv(cfg.env, batch_size=t.batch_size, device=self.device)
-        self.env.reset(seed=t.seed)
+        self.env = RoverEnv(cfg.env, batch_size=t.batch_size * s, device=self.device, groups=s)
+        self.env.reset(seed=self.seeds[0] if s == 1 else self.seeds)
         self.n = cfg.env.n_rovers
         self.k = cfg.reward.max_partners or max(self.n - 1, 1)
         self.world = (cfg.env.world_width, cfg.env.world_height)
-        gen = torch.Generator(device="cpu").manual_seed(t.seed + 1)
+        gens = [torch.Generator(device="cpu").manual_seed(k + 1) for k in self.seeds]
         self.policy = PolicyEnsemble(
             self.n,
             hidden=t.hidden,
             layers=t.layers,
             init_log_std=t.init_log_std,
-            generator=gen,
+            generator=gens[0] if s == 1 else gens,
             device=self.device,
         )
         self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=t.lr)
-        self.sampler = torch.Generator(device=self.device).manual_seed(t.seed + 2)
+        self.samplers = [torch.Generator(device=self.device).manual_seed(k + 2) for k in self.seeds]
+        self.sampler = self.samplers[0]
         self.rule = REWARD_RULES[cfg.reward.kind]
         self.source = self._make_source()
-        self.model = self.source.model
-        self._map_at = set(t.map_iterations()) if self.rule.uses_gp else set()
+        # one reward model per seed (None for the functional form)
+        self.models = getattr(self.source, "models", None) or [self.source.model] * self.n_seeds
+        self.model = self.models[0]
+        maps = self.rule.model in ("gp", "team")  # posterior maps of the GP reward models
+        self._map_at = set(t.map_iterations()) if maps else set()
         # the diagnostics' functional form (same timing as the rule, so that dpp is a self-check)
         self._diag_source = TrueCounterfactuals.for_env(
             cfg.env, max_partners=self.k, timing=cfg.reward.timing
         )
+        if s > 1:
+            self._diag_source = GroupedCounterfactuals([self._diag_source] * s)
         self._diag_reuses_cf = self.rule.source == "true" and self.rule.minus and self.rule.plus
         self._cuda = self.device.type == "cuda"
         self.iteration_index = 0
-        self.rows: list[dict[str, float]] = []
+        self.seed_rows: list[list[dict[str, float]]] = [[] for _ in self.seeds]
         self.elapsed = 0.0
 
-    def _make_source(self) -> TrueCounterfactuals | ModelCounterfactuals:
-        return _SOURCES[self.rule.source](self)
+    @property
+    def rows(self) -> list[dict[str, float]]:
+        """The metric rows of the first seed (the only one without a seed axis)."""
+        return self.seed_rows[0]
+
+    def seed_config(self, s: int) -> Config:
+        """The config of seed ``s``'s run alone (``trainer.seed`` its seed, no seed axis)."""
+        trainer = dataclasses.replace(self.cfg.trainer, seed=self.seeds[s], seed_batch=1)
+        return dataclasses.replace(self.cfg, trainer=trainer)
+
+    def _worlds(self, s: int) -> slice:
+        b = self.cfg.trainer.batch_size
+        return slice(s * b, (s + 1) * b)
+
+    def _agents(self, s: int) -> slice:
+        return slice(s * self.n, (s + 1) * self.n)
+
+    def _make_source(self):
+        if self.n_seeds == 1:
+            return _SOURCES[self.rule.source](self)
+        if self.rule.source != "true":  # a learned source: one model per seed
+            return GroupedCounterfactuals([_SOURCES[self.rule.source](self, k) for k in self.seeds])
+        return GroupedCounterfactuals([_SOURCES[self.rule.source](self)] * self.n_seeds)
 
     def _true_source(self) -> TrueCounterfactuals:
         timing = self.cfg.reward.timing
         return TrueCounterfactuals.for_env(self.cfg.env, max_partners=self.k, timing=timing)
 
-    def _model_source(self) -> ModelCounterfactuals:
-        r, seed = self.cfg.reward, self.cfg.trainer.seed
+    def _model_source(self, seed: int | None = None) -> ModelCounterfactuals:
+        r = self.cfg.reward
+        seed = self.seeds[0] if seed is None else seed
         dim = feature_dim(r.features.kind)
         model = _MODELS[self.rule.model](self.cfg, self.n, dim, seed, self.device)
         return ModelCounterfactuals(
@@ -152,14 +195,23 @@ class Trainer:
             min_dist=self.cfg.env.min_dist,
         )
 
+    def _team_source(self, seed: int | None = None) -> TeamCounterfactuals:
+        """The team GP's source: one model of G (this seed's, one group), fitted centrally."""
+        r, seed = self.cfg.reward, self.seeds[0] if seed is None else seed
+        config, dim = dataclasses.replace(self.cfg.model, seed=seed), feature_dim(r.features.kind)
+        model = TeamGPRewardModel(1, dim, config, seeds=[seed], device=self.device)
+        kw = dict(max_partners=self.k, world=self.world, min_dist=self.cfg.env.min_dist, groups=1)
+        return TeamCounterfactuals(model, r.shaping(), r.features, anchored=r.anchored, **kw)
+
     # -- the loop -------------------------------------------------------------------------------
 
     def run(self) -> list[dict[str, float]]:
-        """Train from the current iteration to ``trainer.iterations``; returns the metric rows."""
+        """Train from the current iteration to ``trainer.iterations``; returns the metric rows
+        (of the first seed; every seed's are in :attr:`seed_rows`)."""
         t = self.cfg.trainer
-        metrics = MetricsLog(self.out, self.iteration_index)
+        logs = [MetricsLog(out, self.iteration_index) for out in self.outs]
         log.info(
-            "run %s: reward=%s%s, %d rovers, B=%d, iterations %d..%d, seed %d, device %s",
+            "run %s: reward=%s%s, %d rovers, B=%d, iterations %d..%d, seed%s %s, device %s",
             self.out,
             self.cfg.reward.kind,
             f" ({self.cfg.model.kind} GP)" if self.rule.uses_gp else "",
@@ -167,7 +219,8 @@ class Trainer:
             t.batch_size,
             self.iteration_index,
             t.iterations,
-            t.seed,
+            "s" if self.n_seeds > 1 else "",
+            ",".join(map(str, self.seeds)),
             self.device,
         )
         bar = tqdm(
@@ -180,72 +233,96 @@ class Trainer:
         try:
             for it in bar:
                 start = time.perf_counter()
-                fits = self.model.n_fits if self.model is not None else 0
-                row = self.iteration()
+                fits = [m.n_fits if m is not None else 0 for m in self.models]
+                rows = self.iteration()
                 self.elapsed += time.perf_counter() - start
-                row = {M.ITERATION: it, **row, M.WALL_TIME: round(self.elapsed, 4)}
-                self.rows.append(row)
+                for k, (row, metrics) in enumerate(zip(rows, logs, strict=True)):
+                    row = {M.ITERATION: it, **row, M.WALL_TIME: round(self.elapsed, 4)}
+                    self.seed_rows[k].append(row)
+                    metrics.append(row)
+                    model = self.models[k]
+                    if model is not None and model.n_fits > fits[k]:
+                        stats = {c: v for c, v in row.items() if c.startswith(M.MODEL_PREFIX)}
+                        log.info("iteration %d: reward model refit: %s", it + 1, _fmt(stats))
                 self.iteration_index = it + 1
-                metrics.append(row)
-                if self.model is not None and self.model.n_fits > fits:
-                    stats = {k: v for k, v in row.items() if k.startswith(M.MODEL_PREFIX)}
-                    log.info("iteration %d: reward model refit: %s", it + 1, _fmt(stats))
                 if self.iteration_index in self._map_at:
                     self.save_posterior_maps()
-                bar.set_postfix(objective=f"{row[M.OBJECTIVE]:.3f}")
+                bar.set_postfix(objective=f"{self.seed_rows[0][-1][M.OBJECTIVE]:.3f}")
                 done = self.iteration_index == t.iterations
                 if self.iteration_index % t.checkpoint_every == 0 or done:
                     self.save_checkpoint()
-            metrics.add_hparams(checkpoint.plain(dataclasses.asdict(self.cfg)), self.rows)
+            for k, metrics in enumerate(logs):
+                config = checkpoint.plain(dataclasses.asdict(self.seed_config(k)))
+                metrics.add_hparams(config, self.seed_rows[k])
         finally:
-            metrics.close()
-        path = self.evaluate()
-        last = self.rows[-1] if self.rows else {}
-        log.info(
-            "run %s done: %d iterations in %.1f s, last objective %.4f, evaluation in %s",
-            self.out,
-            len(self.rows),
-            self.elapsed,
-            last.get(M.OBJECTIVE, float("nan")),
-            path,
-        )
+            for metrics in logs:
+                metrics.close()
+        paths = self.evaluate()
+        for k, out in enumerate(self.outs):
+            last = self.seed_rows[k][-1] if self.seed_rows[k] else {}
+            log.info(
+                "run %s done: %d iterations in %.1f s, last objective %.4f, evaluation in %s",
+                out,
+                len(self.seed_rows[k]),
+                self.elapsed,
+                last.get(M.OBJECTIVE, float("nan")),
+                paths[k],
+            )
         return self.rows
 
-    def iteration(self) -> dict[str, float]:
-        """One iteration: roll out, observe, counterfactuals, rule, policy-gradient step."""
+    def iteration(self) -> list[dict[str, float]]:
+        """One iteration of every seed: roll out, observe, counterfactuals, rule, policy-gradient
+        step. Returns one metrics row per seed."""
         batch = self.rollout()
         model_stats = self.source.observe(batch.rollout)
+        if isinstance(model_stats, dict):  # one source for every seed (the functional form)
+            model_stats = [model_stats] * self.n_seeds
         cf = self.source(batch.rollout, minus=self.rule.minus, plus=self.rule.plus)
         shaped = self.rule.shape(cf, self.n, self.cfg.reward.threshold)
-        diag, reference = {}, None
+        true = reference = None
         if self.cfg.trainer.diagnostics:  # the functional form's view of the same rollouts
             true = cf if self._diag_reuses_cf else self._diag_source(batch.rollout)
             reference = REWARD_RULES["dpp"].shape(true, self.n, 0.0)
-            diag = counterfactual_diagnostics(cf, shaped, true, reference)
-        loss, cosine = self.policy_gradient(
+        losses, cosines = self.policy_gradient(
             batch, shaped.reward, None if reference is None else reference.reward
         )
-        if reference is not None:
-            diag[M.DIAG_GRAD_COSINE] = cosine
-        objective = batch.objective
-        return {
-            M.OBJECTIVE: float(objective.mean()),
-            M.OBJECTIVE_STD: float(objective.std()) if objective.numel() > 1 else 0.0,
-            M.SHAPED_REWARD: float(shaped.reward.mean()),
-            M.G_MEAN: float(batch.rollout.g.mean()),
-            M.LOSS: float(loss),
-            M.POLICY_STD: float(self.policy.log_std.detach().exp().mean()),
-            **self._poi_stats(batch.poi_best),
-            **shaped.stats,
-            **model_stats,
-            **diag,
-        }
+        log_std = self.policy.log_std.detach()
+        rows = []
+        for k in range(self.n_seeds):  # a seed's metrics from its own slice of the batch
+            worlds, groups = self._worlds(k), self.n_seeds
+            objective = batch.objective[worlds]
+            cf_k = cf.group(k, groups)
+            shaped_k = shaped if groups == 1 else _group_shaped(shaped, worlds)
+            stats = shaped.stats if groups == 1 else shaped_stats(shaped_k, cf_k)
+            diag = {}
+            if reference is not None:
+                diag = counterfactual_diagnostics(
+                    cf_k,
+                    shaped_k,
+                    true.group(k, groups),
+                    reference if groups == 1 else _group_shaped(reference, worlds),
+                )
+                diag[M.DIAG_GRAD_COSINE] = cosines[k]
+            rows.append(
+                {
+                    M.OBJECTIVE: float(objective.mean()),
+                    M.OBJECTIVE_STD: float(objective.std()) if objective.numel() > 1 else 0.0,
+                    M.SHAPED_REWARD: float(shaped.reward[worlds].mean()),
+                    M.G_MEAN: float(batch.rollout.g[worlds].mean()),
+                    M.LOSS: float(losses[k]),
+                    M.POLICY_STD: float(log_std[self._agents(k)].exp().mean()),
+                    **self._poi_stats(batch.poi_best[worlds], self.env.values[worlds]),
+                    **stats,
+                    **model_stats[k],
+                    **diag,
+                }
+            )
+        return rows
 
-    def _poi_stats(self, poi_best: Tensor) -> dict[str, float]:
+    def _poi_stats(self, poi_best: Tensor, values: Tensor) -> dict[str, float]:
         """POIs observed per episode and, where POI values differ (the concentric rings), the
         objective earned from the POIs of each value."""
         stats = {M.POIS_OBSERVED: float((poi_best > 0).sum(-1).float().mean())}
-        values = self.env.values
         distinct = torch.unique(values)
         if distinct.numel() > 1:
             for v in distinct.tolist():
@@ -254,11 +331,12 @@ class Trainer:
         return stats
 
     def rollout(self) -> Batch:
-        """B episodes of T steps with actions sampled from the policies."""
+        """B episodes of T steps (b per seed) with actions sampled from the policies."""
         obs = self.env.reset()
         obs_after, g, log_probs = [], [], []
+        samplers = self.sampler if self.n_seeds == 1 else self.samplers
         for _ in range(self.cfg.env.episode_length):
-            actions, log_prob, entropy = self.policy.sample(obs, self.sampler)
+            actions, log_prob, entropy = self.policy.sample(obs, samplers)
             out = self.env.step(actions)
             obs = out.obs
             obs_after.append(obs)
@@ -280,27 +358,43 @@ class Trainer:
 
     def advantages(self, rewards: Tensor) -> Tensor:
         """Discounted per-rover returns of ``rewards [B, T, N]`` minus the per-step, per-rover
-        mean over the batch, optionally normalised."""
+        mean over the seed's worlds, optionally normalised per seed."""
         t = self.cfg.trainer
         returns = torch.zeros_like(rewards)
         running = torch.zeros_like(rewards[:, 0])
         for step in range(rewards.shape[1] - 1, -1, -1):  # a loop over time, not over rovers
             running = rewards[:, step] + t.gamma * running
             returns[:, step] = running
-        advantages = returns - returns.mean(0, keepdim=True)
-        if t.normalize_advantages:
-            advantages = advantages / (advantages.std() + 1e-8)
-        return advantages
+        parts = []
+        for k in range(self.n_seeds):  # the baseline and the normalisation are each seed's own
+            seed_returns = returns[self._worlds(k)]
+            advantages = seed_returns - seed_returns.mean(0, keepdim=True)
+            if t.normalize_advantages:
+                advantages = advantages / (advantages.std() + 1e-8)
+            parts.append(advantages)
+        return parts[0] if self.n_seeds == 1 else torch.cat(parts)
+
+    def _losses(self, batch: Batch, advantages: Tensor, entropy_coef: float) -> list[Tensor]:
+        """Each seed's REINFORCE loss (the mean over its own worlds, steps and rovers)."""
+        weighted = batch.log_prob * advantages
+        if self.n_seeds == 1:
+            return [-weighted.mean() - entropy_coef * batch.entropy.mean()]
+        return [
+            -weighted[self._worlds(k)].mean() - entropy_coef * batch.entropy[self._agents(k)].mean()
+            for k in range(self.n_seeds)
+        ]
 
     def policy_gradient(
         self, batch: Batch, shaped: Tensor, reference: Tensor | None = None
-    ) -> tuple[Tensor, float]:
-        """REINFORCE step on ``shaped`` ``[B, T, N]``. Returns the loss and, given
-        ``reference`` rewards (the functional form's D++), the mean per-rover cosine between the
-        two policy gradients (nan otherwise)."""
-        pg_loss = -(batch.log_prob * self.advantages(shaped)).mean()
-        loss = pg_loss - self.cfg.trainer.entropy_coef * batch.entropy.mean()
-        cosine = float("nan")
+    ) -> tuple[list[Tensor], list[float]]:
+        """REINFORCE step on ``shaped`` ``[B, T, N]``. Returns each seed's loss and, given
+        ``reference`` rewards (the functional form's D++), each seed's mean per-rover cosine
+        between the two policy gradients (nan otherwise). The seeds' losses are summed: a
+        seed's parameters get exactly the gradient of its own loss."""
+        coef = self.cfg.trainer.entropy_coef
+        losses = self._losses(batch, self.advantages(shaped), coef)
+        loss = losses[0] if self.n_seeds == 1 else torch.stack(losses).sum()
+        cosines = [float("nan")] * self.n_seeds
         self.optimizer.zero_grad()
         loss.backward(retain_graph=reference is not None)
         if reference is not None:
@@ -308,110 +402,39 @@ class Trainer:
             # (a function of log_std alone, a tiny graph) is added back, so the diagnostics cost
             # one extra pass through the policies (the reference's), not two.
             params = list(self.policy.parameters())
-            coef = self.cfg.trainer.entropy_coef
-            g_entropy = torch.autograd.grad(batch.entropy.mean(), params, allow_unused=True)
+            entropy = sum(
+                batch.entropy[self._agents(k)].mean() if self.n_seeds > 1 else batch.entropy.mean()
+                for k in range(self.n_seeds)
+            )
+            g_entropy = torch.autograd.grad(entropy, params, allow_unused=True)
             g_pg = [
                 (p.grad if p.grad is not None else torch.zeros_like(p))
                 + (coef * e if e is not None else 0.0)
                 for p, e in zip(params, g_entropy, strict=True)
             ]
-            ref_loss = -(batch.log_prob * self.advantages(reference)).mean()
+            ref = self._losses(batch, self.advantages(reference), 0.0)
+            ref_loss = ref[0] if self.n_seeds == 1 else torch.stack(ref).sum()
             g_ref = torch.autograd.grad(ref_loss, params, allow_unused=True)
             g_ref = [
                 torch.zeros_like(p) if g is None else g for p, g in zip(params, g_ref, strict=True)
             ]
-            cosine = per_rover_cosine(g_pg, g_ref)
+            cosines = [
+                per_rover_cosine(
+                    [g[self._agents(k)] for g in g_pg], [g[self._agents(k)] for g in g_ref]
+                )
+                for k in range(self.n_seeds)
+            ]
         self.optimizer.step()
-        return loss.detach(), cosine
-
-    # -- outputs -------------------------------------------------------------------------------
-
-    @torch.no_grad()
-    def evaluate(self) -> Path:
-        """One episode with the policies' mean actions; saves its trajectory and the plots."""
-        env = RoverEnv(self.cfg.env, batch_size=1, device=self.device)
-        obs = env.reset(seed=self.cfg.trainer.seed)
-        for _ in range(self.cfg.env.episode_length):
-            out = env.step(self.policy(obs))
-            obs = out.obs
-        return save_evaluation(
-            self.out,
-            env,
-            float(out.objective[0]),
-            self.rows,
-            world=self.world,
-            label=self.cfg.reward.kind,
-        )
-
-    def save_posterior_maps(self) -> Path:
-        """Append this iteration's posterior maps to ``posterior_maps.pt``."""
-        from egr_gp.training.analysis import posterior_maps
-
-        n_max = min(int(self.env.coupling.max()) - 1, self.k)
-        maps = posterior_maps(
-            self.model,
-            self.env,
-            self.cfg.reward.features,
-            self.k,
-            n_max,
-            self.cfg.trainer.map_resolution,
-        )
-        return append_posterior_maps(self.out, self.iteration_index, maps, self.env)
-
-    # -- checkpoints ----------------------------------------------------------------------------
-
-    def state(self) -> dict[str, Any]:
-        return {
-            "iteration": self.iteration_index,
-            "elapsed": self.elapsed,
-            "config": checkpoint.frozen_config(self.cfg),
-            "policy": self.policy.state_dict(),
-            "optimizer": self.optimizer.state_dict(),
-            "model": None if self.model is None else self.model.state_dict(),
-            "rng": {
-                "sampler": self.sampler.get_state(),
-                "env": self.env.generator.get_state(),
-                "torch": torch.get_rng_state(),
-                **({"cuda": torch.cuda.get_rng_state(self.device)} if self._cuda else {}),
-            },
-            "rows": self.rows,
-        }
-
-    def save_checkpoint(self) -> Path:
-        """Write ``checkpoints/last.pt`` atomically."""
-        path = checkpoint.save(self.out / "checkpoints" / "last.pt", self.state())
-        log.info("iteration %d: checkpoint %s", self.iteration_index, path)
-        return path
-
-    def load_checkpoint(self, path: str | Path) -> None:
-        """Continue from a checkpoint; raises :class:`CheckpointError` with a clear message."""
-        # on the host: RNG states must stay there; modules and models copy to their device
-        state = checkpoint.load(path, self.cfg, map_location="cpu")
-        checkpoint.check_progress(
-            state, Path(path), self.cfg.trainer.iterations, self.out / "metrics.csv"
-        )
-        try:
-            self.policy.load_state_dict(state["policy"])
-            self.optimizer.load_state_dict(state["optimizer"])
-            if self.model is not None:
-                self.model.load_state_dict(state["model"])
-            self.sampler.set_state(state["rng"]["sampler"])
-            self.env.generator.set_state(state["rng"]["env"])
-            torch.set_rng_state(state["rng"]["torch"])
-            if self._cuda:
-                torch.cuda.set_rng_state(state["rng"]["cuda"], self.device)
-            self.iteration_index, self.elapsed = int(state["iteration"]), float(state["elapsed"])
-            self.rows = list(state["rows"])
-        except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as e:
-            first = (str(e).strip().splitlines() or [""])[0][:200]
-            raise CheckpointError(
-                f"{path} does not fit this run ({type(e).__name__}: {first})"
-            ) from None
-        rewrite_metrics(self.out, self.rows)  # drop rows a killed run wrote after its checkpoint
-        log.info("resumed %s at iteration %d", path, self.iteration_index)
+        return [x.detach() for x in losses], cosines
 
 
-_SOURCES = {"true": Trainer._true_source, "model": Trainer._model_source}
+def _group_shaped(shaped: Shaped, worlds: slice) -> Shaped:
+    """A rule's output for one seed's worlds (its stats are recomputed by the caller)."""
+    partners = None if shaped.partners is None else shaped.partners[worlds]
+    return Shaped(shaped.reward[worlds], partners, {})
+
+
+_SOURCES = dict(true=Trainer._true_source, model=Trainer._model_source, team=Trainer._team_source)
 
 
 def _fmt(stats: dict[str, float]) -> str:

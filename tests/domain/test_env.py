@@ -203,7 +203,7 @@ def test_bad_actions():
         ({"sensor_density": "cube"}, "env.sensor_density must be one of"),
         ({"sensor_frame": "polar"}, "env.sensor_frame must be one of"),
         ({"layout": UniformLayoutConfig(coupling=0)}, "layout.coupling must be >= 1"),
-        ({"layout": UniformLayoutConfig(n_pois=0)}, "layout.n_pois must be >= 1"),
+        ({"layout": UniformLayoutConfig(n_pois=0)}, r"layout.n_pois must be in \[1, 10000\]"),
         ({"layout": UniformLayoutConfig(radius_range=[0.0, 2.0])}, "layout.radius_range"),
         ({"layout": UniformLayoutConfig(radius_range=[3.0, 2.0])}, "layout.radius_range"),
         ({"layout": ConcentricLayoutConfig(outer_ring_radius=20.0)}, "layout.outer_ring_radius"),

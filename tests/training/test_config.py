@@ -240,3 +240,29 @@ def test_stones_near_pois_no_sensor_can_reach_is_refused(overrides, top):
 def test_seeds_beyond_int64_are_refused(seed):
     with pytest.raises(ValueError, match=r"trainer.seed must be an integer in \[0, 2\^63 - 3\]"):
         _validated([f"trainer.seed={seed}"])
+
+
+@pytest.mark.parametrize("experiment", sorted(p.stem for p in (CONF / "experiment").glob("*.yaml")))
+@pytest.mark.parametrize("method", ["egr_team", "egr_local"])
+def test_every_experiment_passes_the_checks_with_the_team_and_poi_relative_methods(
+    experiment, method
+):
+    config = _validated([f"experiment={experiment}", f"method={method}"])
+    assert config.reward.features.kind == "poi_relative"
+    team = method == "egr_team"
+    assert config.model.kind == ("team" if team else "sparse")
+
+
+def test_the_team_model_option_sets_only_what_differs_from_its_schema():
+    from egr_gp.models import TeamGPConfig
+
+    data = yaml.safe_load((CONF / "model" / "team.yaml").read_text())
+    assert data == {"defaults": ["team_schema"]}
+    cfg = _compose(["reward=egr_team", "model=team"])
+    assert OmegaConf.to_container(cfg.model) == dataclasses.asdict(TeamGPConfig())
+    assert type(OmegaConf.to_object(cfg).model) is TeamGPConfig
+
+
+def test_the_reward_config_documents_and_defaults_anchored():
+    assert RewardConfig().anchored is True
+    assert "anchored:" in RewardConfig.__doc__

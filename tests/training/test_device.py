@@ -13,6 +13,7 @@ from omegaconf import OmegaConf
 
 from egr_gp.domain.env import RoverEnv
 from egr_gp.shaping import Rollout, TrueCounterfactuals
+from egr_gp.shaping.counterfactuals import GroupedCounterfactuals
 from egr_gp.training.config import validate_device
 from egr_gp.training.policies import PolicyEnsemble
 from egr_gp.training.trainer import Trainer
@@ -51,6 +52,27 @@ def test_the_domain_policies_and_functional_form_pass_their_device_everywhere(ba
         assert t.device.type == "cpu"
 
 
+def test_the_seed_axis_passes_its_device_everywhere():
+    """The same under "meta" for the seed axis: grouped worlds (one layout generator each), the
+    stacked policies of two seeds with one sampler each, and the grouped functional form."""
+    with torch.device("meta"):
+        env = RoverEnv(batch_size=6, n_rovers=4, episode_length=5, device="cpu", groups=2)
+        obs = env.reset(seed=[3, 4])
+        gens = [torch.Generator(device="cpu").manual_seed(k) for k in (4, 5)]
+        policy = PolicyEnsemble(4, generator=gens, device="cpu")
+        samplers = [torch.Generator(device="cpu").manual_seed(k) for k in (5, 6)]
+        for _ in range(5):
+            actions, log_prob, _ = policy.sample(obs, samplers)
+            out = env.step(actions)
+            obs = out.obs
+        rollout = Rollout(env.trajectory, obs, out.reward, env.layout)
+        source = GroupedCounterfactuals([TrueCounterfactuals(max_partners=3)] * 2)
+        cf = source(rollout)
+    for t in (out.obs, log_prob, cf.g, cf.g_minus, cf.g_plus, policy.group(1).log_std):
+        assert t.device.type == "cpu"
+    assert cf.g_plus.shape == (6, 5, 4, 3)
+
+
 def test_a_cpu_run_keeps_every_tensor_on_the_cpu(tmp_path):
     with initialize_config_module("egr_gp.conf", version_base="1.3"):
         cfg = compose("config", overrides=[*TINY, "trainer.device=cpu"])
@@ -72,6 +94,23 @@ def test_a_cpu_run_keeps_every_tensor_on_the_cpu(tmp_path):
     assert trainer.sampler.device == model.memory.generator.device == torch.device("cpu")
     saved = torch.load(tmp_path / "eval_trajectory.pt", weights_only=True)
     assert saved["trajectory"].device.type == "cpu"
+
+
+def test_a_cpu_run_of_the_seed_axis_keeps_every_seeds_model_on_the_cpu(tmp_path):
+    with initialize_config_module("egr_gp.conf", version_base="1.3"):
+        cfg = compose("config", overrides=[*TINY, "trainer.device=cpu", "trainer.seed_batch=2"])
+    trainer = Trainer(OmegaConf.to_object(cfg), tmp_path)
+    trainer.run()
+    assert len(trainer.models) == 2 and trainer.models[0] is not trainer.models[1]
+    tensors = [*trainer.policy.parameters(), trainer.env.trajectory]
+    for model in trainer.models:
+        tensors += [model.S, model.r, model.inducing, model.memory.x, *model.gp.parameters()]
+    assert {t.device for t in tensors} == {torch.device("cpu")}
+    assert {g.device for g in trainer.samplers} == {torch.device("cpu")}
+    for seed in (0, 1):
+        saved = torch.load(tmp_path / f"seed{seed}" / "eval_trajectory.pt", weights_only=True)
+        assert saved["trajectory"].device.type == "cpu"
+        assert (tmp_path / f"seed{seed}" / "posterior_maps.pt").is_file()
 
 
 @pytest.mark.parametrize("spec", ["gpu", "xla", "cuda:x"])

@@ -209,8 +209,15 @@ def test_reproduce_command_line_errors(capsys):
         )
         == 0
     )
-    out = capsys.readouterr().out
-    assert "trainer.seed=range(0,2)" in out and "resume=auto" in out
+    out = capsys.readouterr().out  # the seed axis: both seeds in one process per job
+    assert "trainer.seed=0 trainer.seed_batch=2" in out and "resume=auto" in out
+    argv = ["--profile", "quick", "--only", "uniform", "--dry-run", "--root", "/tmp/egr-dry"]
+    assert reproduce.main([*argv, "--seed-batch", "1"]) == 0  # one process per seed
+    assert "trainer.seed=range(0,2)" in capsys.readouterr().out
+    assert reproduce.main([*argv, "--seed-batch", "3"]) == 0  # more than a sweep has: all
+    assert "trainer.seed=0 trainer.seed_batch=2" in capsys.readouterr().out
+    assert reproduce.main([*argv, "--seed-batch", "0"]) == 2
+    assert "--seed-batch must be >= 1, got 0" in capsys.readouterr().err
 
 
 def test_posterior_maps_equal_direct_queries_of_a_lone_rover():
@@ -266,6 +273,7 @@ def test_egr_run_saves_posterior_maps_at_the_requested_fractions(tmp_path):
     assert last < first
 
 
+@pytest.mark.slow
 def test_uniform_tight_is_calibrated_the_untrained_policy_rarely_observes_a_poi():
     """Criterion 1 of experiment=uniform_tight (egr_gp.training.calibration), on the reported
     seeds: at most 0.05 POIs observed per episode by the untrained policies (B = 256)."""
@@ -311,6 +319,7 @@ def _grid(overrides: list[str]) -> list[list[str]]:
 
 
 @pytest.mark.parametrize("name", ["paper", "ablations"])
+@pytest.mark.slow
 def test_every_run_of_the_shipped_profiles_composes_and_validates(name):
     """Each egr-train run the profile would launch composes to a valid config (no training), and
     the variants sweep changes exactly what its variant says."""
@@ -339,7 +348,7 @@ def test_first_seed_shifts_the_seeds_into_their_own_directory(capsys, tmp_path, 
     argv = ["--profile", "quick", "--only", "uniform", "--dry-run", "--first-seed", "1000"]
     assert reproduce.main(argv) == 0
     out = capsys.readouterr().out
-    assert "trainer.seed=range(1000,1002)" in out
+    assert "trainer.seed=1000 trainer.seed_batch=2" in out
     # tuning runs never land in (or get reported with) the reported seeds' sweep
     assert "multirun/reproduce/quick_seeds1000/uniform" in out
     assert "multirun/reproduce/quick/" not in out

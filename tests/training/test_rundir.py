@@ -82,6 +82,7 @@ def test_a_locked_directory_is_refused_naming_the_holder(tmp_path):
     DirectoryLock(tmp_path / "run").acquire().release()  # free once its holder lets go
 
 
+@pytest.mark.slow
 def test_two_runs_racing_into_one_directory_one_trains_the_other_exits_2(tmp_path):
     """Three pairs at once, each pair into its own directory: in every pair exactly one process
     trains and the other is refused with exit 2 naming the directory, and the directory holds
@@ -105,6 +106,7 @@ def test_two_runs_racing_into_one_directory_one_trains_the_other_exits_2(tmp_pat
         assert json.loads((run / "finished.json").read_text())["iterations"] == 400
 
 
+@pytest.mark.slow
 def test_two_sweeps_into_one_sweep_directory_leave_only_clean_runs(tmp_path):
     sweep = tmp_path / "sweep"
     args = ["-m", *SLOW, "trainer.iterations=200", f"hydra.sweep.dir={sweep}", "trainer.seed=0,1"]
@@ -147,6 +149,7 @@ def test_an_unfinished_run_without_its_checkpoint_is_refused_never_restarted(tmp
     assert _snapshot(tmp_path) == before
 
 
+@pytest.mark.slow
 def test_a_refused_run_leaves_the_existing_runs_files_hydras_included_byte_identical(tmp_path):
     run = tmp_path / "run"
     rc, _, err = _finish(_start(*TINY, f"hydra.run.dir={run}"))
@@ -159,12 +162,14 @@ def test_a_refused_run_leaves_the_existing_runs_files_hydras_included_byte_ident
         assert _snapshot(run) == before
 
 
+@pytest.mark.slow
 def test_a_refused_run_with_a_default_name_leaves_no_directory(tmp_path):
     rc, _, err = _finish(_start(*TINY, "env.n_rovers=0", cwd=tmp_path))
     assert rc == 2 and "env.n_rovers" in err
     assert list(tmp_path.iterdir()) == []  # neither outputs/<date>/<run> nor its parents
 
 
+@pytest.mark.slow
 def test_a_finished_job_refused_on_a_sweeps_rerun_gets_no_error_file(tmp_path):
     sweep = tmp_path / "sweep"
     args = [*TINY, f"hydra.sweep.dir={sweep}", "trainer.seed=0,1"]
@@ -248,6 +253,7 @@ def test_a_full_disk_keeps_the_last_good_checkpoint_and_the_suggested_resume_wor
     assert _rows(tmp_path) == ["0", "1", "2", "3"]
 
 
+@pytest.mark.slow
 def test_a_file_size_limit_while_checkpointing_is_one_line_and_exit_2(tmp_path):
     run = tmp_path / "run"
     rc, _, err = _finish(_start(*TINY, f"hydra.run.dir={run}", pre="ulimit -f 16"))
@@ -261,3 +267,21 @@ def test_a_finished_record_that_is_not_one_is_named(tmp_path):
     (tmp_path / rundir.FINISHED_NAME).write_text("[1, 2]")
     with pytest.raises(ValueError, match="finished.json is not a finished record"):
         rundir.read_finished(tmp_path)
+
+
+def test_a_checkpoint_from_before_a_new_field_resumes_with_its_default(tmp_path):
+    """Records made before a field existed (reward.anchored, features.distance_cap) count the
+    field as its default; any field they do hold must still match."""
+    ckpt, state = _state(tmp_path)
+    del state["config"]["reward"]["anchored"]
+    del state["config"]["reward"]["features"]["distance_cap"]
+    torch.save(state, ckpt)
+    rows = cli.run(_compose([*TINY, "trainer.iterations=3", "resume=true"]), tmp_path)
+    assert [r["iteration"] for r in rows] == [0, 1, 2]
+    state = torch.load(ckpt, weights_only=True)
+    (tmp_path / "finished.json").unlink()
+    state["config"]["reward"]["features"].pop("distance_cap", None)
+    state["config"]["reward"]["features"]["count_radius"] = 9.0
+    torch.save(state, ckpt)
+    with pytest.raises(CheckpointError, match=r"fields reward.features.count_radius\)"):
+        cli.run(_compose([*TINY, "trainer.iterations=4", "resume=true"]), tmp_path)
