@@ -5,7 +5,11 @@ observe a POI, and how the functional form's methods end after training.
 experiment's config and REPRODUCTION.md before any EGR run on it) are that the untrained policy
 observes at most 0.05 POIs per episode (mean over B = 256 episodes; :func:`untrained_observations`)
 and that after training D++ with the functional form ends at least 1.5x D and 1.5x G (10 seeds;
-the report's calibration claims).
+the report's calibration claims). Criterion 2 is judged with a margin (issue 18) by
+:mod:`egr_gp.report.calibrate`, which trains D++, D and G on the seeds: the LOWER end of the
+bootstrap 95 % interval of each ratio must reach :data:`MIN_RATIO_LOWER_END` (a mean above it is
+not enough: round 2's world passed at a mean of 1.57 on its tuning seeds and failed on the
+reporting seeds, 1.23 [0.98, 1.48]).
 
 Shapes: B episodes, P POIs.
 """
@@ -21,6 +25,11 @@ from egr_gp.training.config import Config
 MAX_UNTRAINED_POIS = 0.05
 CALIBRATION_BATCH = 256
 MIN_DPP_OVER_D_AND_G = 1.5
+# criterion 2 with a margin, written before any run judged by it: the lower end of the bootstrap
+# 95 % interval of D++ / D and of D++ / G (final scores over the seeds) must be >= this
+MIN_RATIO_LOWER_END = 1.5
+# tuning seeds are these and up; seeds below are the reporting seeds (0-9)
+FIRST_TUNING_SEED = 1000
 
 
 def untrained_observations(cfg: Config, batch_size: int = CALIBRATION_BATCH) -> float:
@@ -34,6 +43,23 @@ def untrained_observations(cfg: Config, batch_size: int = CALIBRATION_BATCH) -> 
     with tempfile.TemporaryDirectory(prefix="egr-calibration-") as out:
         batch = Trainer(run, out).rollout()
     return float((batch.poi_best > 0).sum(-1).float().mean())
+
+
+def criterion_1(overrides: list[str], seeds: range) -> dict:
+    """Criterion 1 of the world ``overrides`` on ``seeds``: ``{"mean", "max", "worst_seed",
+    "per_seed": {seed: POIs per episode}, "holds"}``; it holds when the worst seed observes at
+    most :data:`MAX_UNTRAINED_POIS` POIs per episode (:func:`untrained_observations`)."""
+    rates = {}
+    for seed in seeds:
+        rates[seed] = untrained_observations(compose_config([*overrides, f"trainer.seed={seed}"]))
+    worst = max(rates, key=rates.get)
+    return {
+        "mean": sum(rates.values()) / len(rates),
+        "max": rates[worst],
+        "worst_seed": worst,
+        "per_seed": rates,
+        "holds": rates[worst] <= MAX_UNTRAINED_POIS,
+    }
 
 
 def compose_config(overrides: list[str]) -> Config:
@@ -115,24 +141,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("overrides", nargs="*", help="egr-train overrides (experiment=...)")
     args = parser.parse_args(argv)
     try:
-        seeds = parse_seeds(args.seeds)
-        rates = {}
-        for seed in seeds:
-            config = compose_config([*args.overrides, f"trainer.seed={seed}"])
-            rates[seed] = untrained_observations(config)
+        found = criterion_1(args.overrides, parse_seeds(args.seeds))
     except (ValueError, HydraException, OmegaConfBaseException) as e:
         print(f"{parser.prog}: error: {one_line(e)}", file=sys.stderr)
         raise SystemExit(2) from None
-    values = list(rates.values())
     print(
         json.dumps(
             {
                 "overrides": args.overrides,
-                "mean": sum(values) / len(values),
-                "max": max(values),
-                "per_seed": rates,
+                "mean": found["mean"],
+                "max": found["max"],
+                "per_seed": found["per_seed"],
                 "criterion": f"max <= {MAX_UNTRAINED_POIS}",
-                "holds": max(values) <= MAX_UNTRAINED_POIS,
+                "holds": found["holds"],
             }
         )
     )
