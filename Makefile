@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 # torch is pinned to the local CPU wheel; letting pip choose torch pulls a multi-GB CUDA build.
 PIP    := $(BIN)/python -m pip install --quiet --disable-pip-version-check -c constraints.txt
 
-.PHONY: install test demo reproduce report rollout lint bench clean
+.PHONY: install test test-all demo reproduce report rollout lint bench clean
 
 install: $(STAMP)
 
@@ -17,7 +17,12 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PIP) -e '.[dev]' 2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
 	touch $(STAMP)
 
+# `make test`: the fast set (tests marked slow left out), a couple of minutes on 2 cores.
+# `make test-all`: every test, slow ones included (subprocess CLIs, sweeps, notebooks); CI runs it.
 test: install
+	$(BIN)/python -m pytest -m "not slow"
+
+test-all: install
 	$(BIN)/python -m pytest
 
 # EGR (sparse GP) on a small uniform world (conf/experiment/demo.yaml), about a minute or two;

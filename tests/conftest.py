@@ -1,5 +1,6 @@
 import os
 
+import pytest
 import torch
 from hypothesis import HealthCheck, settings
 
@@ -17,3 +18,13 @@ settings.register_profile(
     suppress_health_check=[HealthCheck.too_slow],
 )
 settings.load_profile("ci" if os.environ.get("CI") else "default")
+
+# Notebooks collected by nbmake take no decorator: the ones executed only by the full suite.
+SLOW_NOTEBOOKS = {"results.ipynb"}
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark the notebooks in SLOW_NOTEBOOKS slow (`make test` runs -m "not slow")."""
+    for item in items:
+        if item.path.suffix == ".ipynb" and item.path.name in SLOW_NOTEBOOKS:
+            item.add_marker(pytest.mark.slow)

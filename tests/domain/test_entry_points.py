@@ -6,6 +6,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from egr_gp.domain import demo
 
 
@@ -36,6 +38,7 @@ def test_demo_bad_input_exits_non_zero(tmp_path, capsys):
     assert "layout.coupling must be >= 1" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_env_benchmark_prints_one_json_line():
     out = subprocess.run(
         [sys.executable, "benchmarks/env_throughput.py", "--quick"],

@@ -6,7 +6,10 @@ import json
 import subprocess
 import sys
 
+import pytest
 
+
+@pytest.mark.slow
 def test_reward_model_benchmark_compares_gpytorch_three_ways():
     out = subprocess.run(
         [sys.executable, "benchmarks/reward_model_cost.py", "--quick"],

@@ -52,6 +52,7 @@ def _final_rows(out):
     return {r["group"]: r for r in csv.DictReader(open(out / "uniform" / "final_scores.csv"))}
 
 
+@pytest.mark.slow
 def test_bad_and_unfinished_runs_are_named_and_left_out(tmp_path, capsys):
     runs = _sweep(tmp_path / "sweeps")
     out = tmp_path / "out"
@@ -73,6 +74,7 @@ def test_bad_and_unfinished_runs_are_named_and_left_out(tmp_path, capsys):
     assert abs(float(rows["D++ (functional form)"]["final_mean"]) - sum(finals) / 2) < 1e-3
 
 
+@pytest.mark.slow
 def test_allow_partial_keeps_unfinished_runs_with_their_row_counts(tmp_path, capsys):
     _sweep(tmp_path / "sweeps")
     out = tmp_path / "out"
@@ -84,6 +86,7 @@ def test_allow_partial_keeps_unfinished_runs_with_their_row_counts(tmp_path, cap
     assert "unfinished runs kept" in (out / "summary.md").read_text()
 
 
+@pytest.mark.slow
 def test_nothing_usable_is_exit_2_and_writes_nothing(tmp_path, capsys):
     runs = _sweep(tmp_path / "sweeps")
     for s in (0, 5):

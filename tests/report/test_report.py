@@ -156,6 +156,7 @@ def test_claims_on_synthetic_concentric_and_coupling_sweeps(tmp_path):
     )
 
 
+@pytest.mark.slow
 def test_egr_report_on_a_small_real_sweep(tmp_path):
     """Two methods x two seeds trained for real; the table is recomputed from metrics.csv."""
     tiny = [
@@ -256,14 +257,38 @@ def test_calibration_claims_on_synthetic_tight_sweeps(tmp_path):
         "uniform_tight calibration: the untrained policies observe at most 0.05 POIs per episode"
     )
     assert v[untrained] == "holds"
-    assert v["uniform_tight calibration: D++ (functional form) ends at least 1.5x D"] == "holds"
-    assert v["uniform_tight calibration: D++ (functional form) ends at least 1.5x G"] == "holds"
+    assert (
+        v[
+            "uniform_tight calibration: D++ (functional form) ends at least 1.5x D "
+            "(the lower end of the ratio's 95 % interval)"
+        ]
+        == "holds"
+    )
+    assert (
+        v[
+            "uniform_tight calibration: D++ (functional form) ends at least 1.5x G "
+            "(the lower end of the ratio's 95 % interval)"
+        ]
+        == "holds"
+    )
     means["d"] = 5.0
     _sweep(tmp_path / "bad", "uniform_tight", means, extra={m: pois(0.2) for m in means})
     v = _verdicts(tmp_path / "bad")
     assert v[untrained] == "fails"
-    assert v["uniform_tight calibration: D++ (functional form) ends at least 1.5x D"] == "fails"
-    assert v["uniform_tight calibration: D++ (functional form) ends at least 1.5x G"] == "holds"
+    assert (
+        v[
+            "uniform_tight calibration: D++ (functional form) ends at least 1.5x D "
+            "(the lower end of the ratio's 95 % interval)"
+        ]
+        == "fails"
+    )
+    assert (
+        v[
+            "uniform_tight calibration: D++ (functional form) ends at least 1.5x G "
+            "(the lower end of the ratio's 95 % interval)"
+        ]
+        == "holds"
+    )
 
 
 def test_mechanism_claims_read_the_diagnostics(tmp_path):

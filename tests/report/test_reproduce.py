@@ -20,6 +20,7 @@ def test_sweep_size_counts_the_multirun_grid():
     assert reproduce.sweep_size(paper["sweeps"]["variants_tight"]) == 6 * 5
 
 
+@pytest.mark.slow
 def test_progress_is_shown_while_the_sweep_logs_to_a_file(tmp_path):
     profile = tmp_path / "tiny.yaml"
     tiny = [
@@ -53,9 +54,10 @@ def test_progress_is_shown_while_the_sweep_logs_to_a_file(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "4/4" in proc.stderr and "all sweeps" in proc.stderr  # runs done / total
     log = (tmp_path / "runs" / "s.log").read_text()
-    assert "Launching jobs" in log and "0_g_seed0 done" in log  # the sweep logs to its file
+    assert "Launching jobs" in log and "0_g_seed0/seed0 done" in log  # the sweep logs to its file
     assert "Launching jobs" not in proc.stderr
-    assert len(list((tmp_path / "runs" / "s").glob("*/eval_trajectory.pt"))) == 4
+    # the seed axis: one process per method, each seed in its own directory
+    assert len(list((tmp_path / "runs" / "s").glob("*/seed*/eval_trajectory.pt"))) == 4
 
 
 def _profile(tmp_path, names):

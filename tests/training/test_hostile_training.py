@@ -58,6 +58,7 @@ def _snapshot(directory: Path) -> dict[str, bytes]:
     }
 
 
+@pytest.mark.slow
 def test_two_runs_started_together_write_two_directories(tmp_path):
     procs = [_egr_train(*TINY, f"trainer.seed={s}", cwd=tmp_path, wait=False) for s in (0, 1)]
     for p in procs:
@@ -69,6 +70,7 @@ def test_two_runs_started_together_write_two_directories(tmp_path):
         assert len((run / "metrics.csv").read_text().splitlines()) == 1 + 2
 
 
+@pytest.mark.slow
 def test_a_directory_holding_a_run_is_refused_and_left_byte_identical(tmp_path):
     run = tmp_path / "run"
     rc, _, err = _egr_train(*TINY, f"hydra.run.dir={run}")
@@ -113,6 +115,7 @@ def test_resume_may_change_length_and_bookkeeping(tmp_path):
 
 
 @pytest.mark.parametrize("target", ["typo_dir", "yes", "runs/missing"])
+@pytest.mark.slow
 def test_resume_of_a_missing_run_is_refused_and_creates_nothing(tmp_path, target):
     rc, _, err = _egr_train(*TINY, f"resume={target}", cwd=tmp_path)
     assert rc == 2
@@ -123,6 +126,7 @@ def test_resume_of_a_missing_run_is_refused_and_creates_nothing(tmp_path, target
 @pytest.mark.parametrize(
     "override, name", [("experiment=unifrom", "unifrom"), ("method=egr_sprase", "egr_sprase")]
 )
+@pytest.mark.slow
 def test_misspelt_group_options_are_refused_by_name(tmp_path, override, name):
     rc, _, err = _egr_train(*TINY, override, cwd=tmp_path)
     assert rc != 0 and name in err
@@ -201,6 +205,7 @@ def test_unreadable_checkpoints_are_one_clear_error(tmp_path, damage):
         cli.run(_compose([*TINY, "resume=true"]), tmp_path)
 
 
+@pytest.mark.slow
 def test_an_empty_checkpoint_on_the_command_line_is_one_line_and_exit_2(tmp_path):
     ckpt = _real_checkpoint(tmp_path)
     ckpt.write_bytes(b"")
@@ -226,6 +231,7 @@ def test_an_unwritable_run_directory_is_one_line_and_exit_2(tmp_path):
     assert rc == 2 and len(lines) == 1 and "cannot write the run directory" in lines[0], err
 
 
+@pytest.mark.slow
 def test_a_sweep_goes_on_past_an_invalid_job_and_exits_1(tmp_path):
     rc, _, err = _egr_train(
         "-m",

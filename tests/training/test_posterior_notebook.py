@@ -8,11 +8,13 @@ import json
 from pathlib import Path
 
 import nbformat
+import pytest
 from nbclient import NotebookClient
 
 NOTEBOOK = Path(__file__).resolve().parents[2] / "notebooks" / "posterior_variance.ipynb"
 
 
+@pytest.mark.slow
 def test_the_executed_notebook_shows_its_figures(tmp_path, monkeypatch):
     # ipykernel picks matplotlib's inline backend unless MPLBACKEND says otherwise (CI sets Agg)
     monkeypatch.delenv("MPLBACKEND", raising=False)

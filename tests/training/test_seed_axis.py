@@ -27,9 +27,10 @@ TINY = [
     "trainer.threads=1",
     "trainer.diagnostics=true",
 ]
-# what the batched arithmetic cannot keep to the bit (within 1e-6, float32 gradients): the diagnostics' second backward pass (the
-# reference gradient; MKL's results depend on the buffers' alignment) and means over the
-# models' strided outputs; every other column, the training itself, is equal to the bit
+# what the batched arithmetic cannot keep to the bit (within 1e-6: float32 gradients): the
+# diagnostics' second backward pass (the reference gradient; MKL's results depend on the
+# buffers' alignment) and means over the models' strided outputs; every other column, the
+# training itself, is equal to the bit
 METRIC_TOLERANCE = {"diag_grad_cosine", "diag_gminus_rmse", "diag_gplus_rmse", "posterior_std_mean"}
 
 

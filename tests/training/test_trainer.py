@@ -103,6 +103,7 @@ def test_increment_timing_matches_the_episode_objective(tmp_path):
     torch.testing.assert_close(shaped[..., 0].sum(1), batch.objective, atol=1e-5, rtol=1e-5)
 
 
+@pytest.mark.slow
 def test_learning_beats_the_random_policy(tmp_path):
     overrides = [
         "env.n_rovers=3",
@@ -169,6 +170,7 @@ def _egr_train(*args, **kw):
     )
 
 
+@pytest.mark.slow
 def test_resume_after_sigkill_reaches_the_uninterrupted_metrics(tmp_path):
     full, killed = tmp_path / "full", tmp_path / "killed"
     ref = _egr_train(*RESUMABLE, f"hydra.run.dir={full}")
@@ -240,6 +242,7 @@ def test_bad_values_stop_before_training(tmp_path, override, match):
     assert not (tmp_path / "metrics.csv").exists()
 
 
+@pytest.mark.slow
 def test_bad_config_on_the_command_line_exits_non_zero(tmp_path):
     bad_range = _egr_train("env.layout.coupling=0", f"hydra.run.dir={tmp_path / 'a'}")
     _, err = bad_range.communicate(timeout=120)
@@ -253,6 +256,7 @@ def test_bad_config_on_the_command_line_exits_non_zero(tmp_path):
     assert unknown.returncode != 0 and "learning_rate" in err
 
 
+@pytest.mark.slow
 def test_joblib_multirun_writes_two_run_directories(tmp_path):
     proc = _egr_train(
         "-m", "hydra/launcher=local", "reward=g,d", *TINY, f"hydra.sweep.dir={tmp_path}"
@@ -271,6 +275,7 @@ def test_experiment_presets_do_not_override_the_reward_choice():
         assert config.reward.kind == reward and config.env.n_rovers == 6
 
 
+@pytest.mark.slow
 def test_the_run_logs_through_logging_and_writes_tensorboard_hparams(tmp_path):
     run = tmp_path / "run"
     proc = _egr_train(*TINY, "trainer.checkpoint_every=1", f"hydra.run.dir={run}")
