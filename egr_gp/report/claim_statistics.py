@@ -119,7 +119,7 @@ class ScoreRatio:
             p, _ = compare(sa, sb)
             out.append(
                 Measurement(
-                    {"ratio": r},
+                    {"ratio": r, "lo": lo, "hi": hi},
                     f"{r:.2f} [{lo:.2f}, {hi:.2f}], p = {p:.2g}",
                     {"a": pa[0], "b": pb[0]},
                 )

@@ -40,7 +40,7 @@ from egr_gp.report.claim_statistics import (
 )
 from egr_gp.report.runs import METHOD_LABELS
 from egr_gp.training import metrics as M
-from egr_gp.training.calibration import MAX_UNTRAINED_POIS, MIN_DPP_OVER_D_AND_G
+from egr_gp.training.calibration import MAX_UNTRAINED_POIS, MIN_RATIO_LOWER_END
 
 EGR = ("egr_exact", "egr_sparse")
 
@@ -54,7 +54,10 @@ HISTORY = (
     "tuning seeds (1000, 1001). After these rows were written, uniform_tight's "
     "reward.stones_near_pois (1.3) was chosen on tuning seeds 1000-1002, because EGR with "
     "stepping stones anywhere never observed a POI there; no criterion changed. A ratio whose "
-    "D++ mean is 0 is undefined (nan) and counts against the claim."
+    "D++ mean is 0 is undefined (nan) and counts against the claim. On 2026-12-15 (issue 18), "
+    "after round 2's world met D++ >= 1.5x D on its tuning seeds' mean (1.57) and failed on the "
+    "reporting seeds (1.23 [0.98, 1.48]), the calibration ratio rows judge the lower end of the "
+    "interval, not the mean; written before the calibration runs of the next world."
 )
 
 
@@ -130,9 +133,10 @@ def _calibration_claims(sweep: str) -> list[Claim]:
         *(
             Claim(
                 sweep,
-                f"{sweep} calibration: {{a}} ends at least {MIN_DPP_OVER_D_AND_G:g}x {{b}}",
+                f"{sweep} calibration: {{a}} ends at least {MIN_RATIO_LOWER_END:g}x {{b}} "
+                "(the lower end of the ratio's 95 % interval)",
                 ScoreRatio("dpp", other),
-                AtLeast(MIN_DPP_OVER_D_AND_G, labels=CHECK),
+                AtLeast(MIN_RATIO_LOWER_END, key="lo", labels=CHECK),
             )
             for other in ("d", "g")
         ),

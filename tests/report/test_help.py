@@ -23,6 +23,7 @@ def test_report_and_reproduce_help_show_examples(main, command, capsys):
     assert examples.count(command) >= 2, examples
 
 
+@pytest.mark.slow
 def test_train_help_lists_groups_and_examples():
     out = subprocess.run(
         [sys.executable, "-m", "egr_gp.training.cli", "--help"],

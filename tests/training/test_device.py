@@ -119,6 +119,7 @@ def test_devices_that_are_not_devices_are_named(spec):
         validate_device(spec)
 
 
+@pytest.mark.slow
 def test_a_cuda_device_stops_on_a_machine_without_one_and_trains_where_there_is(tmp_path):
     proc = subprocess.run(
         [

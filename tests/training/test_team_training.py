@@ -188,6 +188,7 @@ def test_a_team_run_resumes_to_the_bit(tmp_path):
     _assert_same_run(tmp_path / "parts", tmp_path / "whole")
 
 
+@pytest.mark.slow
 def test_team_seeds_on_the_seed_axis_train_and_resume_as_their_separate_runs(tmp_path):
     args = [*TEAM, "trainer.checkpoint_every=1", "trainer.seed=4"]
     batch = [*args, "trainer.seed_batch=2"]
