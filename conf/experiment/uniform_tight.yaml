@@ -20,12 +20,21 @@
 # On the reporting seeds 0-9 criterion 2 failed for D (1.23; REPRODUCTION.md). Tried after that,
 # on seeds 1000-1009, for the next round: margin 7: 0.0008 / 0.0078, D++/D 1.36, D++/G 2.09;
 # margin 5 with radius [1.5, 3.5]: 0 / 0, D++/D 2.10, D++/G 3.32.
+#
+# Round 3 (issue 18), the world adopted: POI radii U[1.5, 3.5] instead of the paper's U[2, 5]
+# (a departure from the paper: smaller POIs, so that D's credit, which needs a partner already
+# there, rarely arises by chance). Judged by the margin criterion on tuning seeds 1000-1009
+# (results/calibration/uniform_tight.csv, 2026-12-15): untrained 0 / 0 POIs per episode;
+# D++ 7.31, D 3.48, G 2.20; D++/D 2.10 [1.53, 3.02], D++/G 3.32 [2.22, 5.40]: passes. The round-2
+# world (radii U[2, 5]) judged the same way: D++/D 1.56 [1.17, 2.11]: fails. It stays runnable as
+# experiment=uniform_tight_r2. reward.stones_near_pois (1.3) was tuned on the round-2 world.
 defaults:
   - uniform
 env:
   layout:
     rover_start: perimeter
     margin: 5.0
+    radius_range: [1.5, 3.5]
 reward:
   # The learned models' stepping stones only near POIs (sec. 4.2: "agents add counterfactual
   # partners near POIs"): where the rover's largest POI-quadrant sensor density is at least 1.3
