@@ -191,6 +191,7 @@ class ExactGPRewardModel(RewardModel):
             lr=cfg.fit_lr,
             optimizer=cfg.fit_optimizer,
             keep_flat=not cfg.fit_flat_targets,
+            threads=cfg.fit_threads,
         ):
             log.warning("exact GP: the hyperparameter fit failed; the previous ones are kept")
         self._cache = None

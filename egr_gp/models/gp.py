@@ -8,6 +8,9 @@
 * :func:`fit_exact_mll`: GPyTorch's exact marginal likelihood fitted by BoTorch's
   ``fit_gpytorch_mll`` (L-BFGS-B by default; dense Cholesky below 800 points, not the CG that
   inflates small variances above it, gpytorch #728).
+* :func:`fitting_threads`: the thread settings every fit runs under (single-threaded BLAS for
+  SciPy's L-BFGS-B, ``fit_threads`` torch threads); :func:`run_mll_fit`: BoTorch's fitting with
+  them (the SGPR bound's fit is in :mod:`egr_gp.models.sgpr`).
 * :func:`robust_cholesky`: Cholesky with escalating jitter (NotPSD never ends a run).
 * :class:`GPHyperConfig`: the kernel, likelihood and fitting settings both GP models share, with
   the refit schedule (:func:`fit_due`) and their range checks (:func:`validate_gp_config`).
@@ -21,6 +24,8 @@ Shapes: A agents, S points, Q queries, D feature dimensions.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Iterator
+from contextlib import AbstractContextManager, contextmanager, nullcontext
 from dataclasses import dataclass
 from functools import partial
 
@@ -31,7 +36,8 @@ from botorch.exceptions.warnings import OptimizationWarning
 from botorch.fit import fit_gpytorch_mll
 from botorch.models.gpytorch import BatchedMultiOutputGPyTorchModel
 from botorch.optim.fit import fit_gpytorch_mll_torch
-from gpytorch.mlls import ExactMarginalLogLikelihood
+from gpytorch.mlls import ExactMarginalLogLikelihood, MarginalLogLikelihood
+from threadpoolctl import threadpool_limits  # a BoTorch dependency
 from torch import Tensor
 
 KERNELS = ("rbf", "matern52", "rq")
@@ -61,6 +67,8 @@ class GPHyperConfig:
             (``fit_lr`` its learning rate): see :func:`fit_exact_mll`.
         fit_points: at most this many held points (a random subset) enter the objective. 256
             points and 30 steps keep a refit of 10 agents near 1 s on one core.
+        fit_threads: torch intra-op threads while a fit runs, with single-threaded BLAS (None:
+            the process's settings, the former behaviour); see :func:`fitting_threads`.
         fit_every: refit after this many ``observe`` calls (the trainer observes once per
             iteration); 0 refits only when ``fit()`` is called.
         fit_growth: each interval between refits is this times the previous one (1: every
@@ -88,6 +96,7 @@ class GPHyperConfig:
     fit_optimizer: str = "lbfgs"
     fit_lr: float = 0.05
     fit_points: int = 256
+    fit_threads: int | None = 1
     fit_every: int = 10
     fit_growth: float = 1.0
     seed: int = 0
@@ -152,6 +161,8 @@ def validate_gp_config(cfg: GPHyperConfig, *, prefix: str = "model") -> None:
             f"{prefix}.lengthscale_floor must be > 0 and below {prefix}.lengthscale_init "
             f"({cfg.lengthscale_init!r}), got {cfg.lengthscale_floor!r}"
         )
+    if cfg.fit_threads is not None and not cfg.fit_threads >= 1:
+        raise ValueError(f"{prefix}.fit_threads must be >= 1 or null, got {cfg.fit_threads!r}")
     if not cfg.fit_growth >= 1:
         raise ValueError(f"{prefix}.fit_growth must be >= 1, got {cfg.fit_growth!r}")
     if cfg.reward_scale is not None and not cfg.reward_scale > 0:
@@ -292,6 +303,66 @@ def restore_parameters(
                 p[agents] = snapshot[name][agents]
 
 
+@contextmanager
+def fitting_threads(threads: int | None) -> Iterator[None]:
+    """Run a fit with ``threads`` torch intra-op threads and single-threaded BLAS (``None``: the
+    process's settings, unchanged); the previous thread count comes back afterwards.
+
+    L-BFGS-B takes many small sequential steps. SciPy >= 1.15's L-BFGS-B calls OpenBLAS, whose
+    idle threads spin against torch's (scipy issue #22438; BoTorch limits them in its own SciPy
+    calls, PR #2712, but not in the batched fit that ``fit_gpytorch_mll`` runs here), and on two
+    shared cores torch's OpenMP threads cost more than they give on a bound over 10 x 64 x 1000
+    kernel entries. Measured on refits of 10 agents x 1000 points (30 steps, GPyTorch's bound)
+    while the 2-core machine was shared (load 4), four refits each: 47-58 s with the process's
+    2 torch + 2 BLAS threads, 24-54 s with 2 + 1, 2.6-3.8 s with 1 + 1 (4.6 s with 2 + 2 when
+    it was idle; ``benchmarks/refit_cost.py``).
+    """
+    if threads is None:
+        yield
+        return
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        with threadpool_limits(limits=1, user_api="blas"):
+            yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def run_mll_fit(
+    mll: MarginalLogLikelihood,
+    *,
+    steps: int,
+    lr: float = 0.05,
+    optimizer: str = "lbfgs",
+    threads: int | None = 1,
+    context: AbstractContextManager | None = None,
+) -> bool:
+    """BoTorch's ``fit_gpytorch_mll`` on ``mll`` (L-BFGS-B with at most ``steps`` iterations, or
+    ``steps`` Adam steps at ``lr``) under :func:`fitting_threads` and ``context``; its warnings
+    (an optimiser that stopped at ``steps``) are silenced. Returns False where BoTorch gave up
+    (``ModelFittingError``, after its rollback and retries); the model is left in eval mode."""
+    if optimizer == "adam":
+        kwargs = {
+            "optimizer": fit_gpytorch_mll_torch,
+            "optimizer_kwargs": {
+                "step_limit": steps,
+                "optimizer": partial(torch.optim.Adam, lr=lr),
+            },
+        }
+    else:
+        kwargs = {"optimizer_kwargs": {"options": {"maxiter": steps}}}
+    try:
+        with fitting_threads(threads), context or nullcontext(), warnings.catch_warnings():
+            warnings.simplefilter("ignore", OptimizationWarning)
+            fit_gpytorch_mll(mll, **kwargs)
+    except ModelFittingError:
+        return False
+    finally:
+        mll.model.eval()
+    return True
+
+
 def fit_exact_mll(
     gp: BatchedExactGP,
     x: Tensor,
@@ -301,6 +372,7 @@ def fit_exact_mll(
     lr: float = 0.05,
     optimizer: str = "lbfgs",
     keep_flat: bool = True,
+    threads: int | None = 1,
 ) -> bool:
     """Maximise each agent's exact marginal likelihood, independently of the other agents:
     GPyTorch's ``ExactMarginalLogLikelihood`` (dense Cholesky below 800 points) fitted by
@@ -317,6 +389,7 @@ def fit_exact_mll(
             Measured in ``benchmarks/reward_model_cost.py`` (README, "Reward-model cost").
         keep_flat: agents whose targets are all equal keep their hyperparameters
             (:attr:`GPHyperConfig.fit_flat_targets`).
+        threads: :func:`fitting_threads` (:attr:`GPHyperConfig.fit_threads`).
 
     Returns:
         Whether the fit succeeded; on failure the previous hyperparameters are kept.
@@ -327,108 +400,7 @@ def fit_exact_mll(
     before = parameters_snapshot(gp)
     gp.set_train_data(x, y, strict=False)
     mll = ExactMarginalLogLikelihood(gp.likelihood, gp)
-    if optimizer == "adam":
-        kwargs = {
-            "optimizer": fit_gpytorch_mll_torch,
-            "optimizer_kwargs": {
-                "step_limit": steps,
-                "optimizer": partial(torch.optim.Adam, lr=lr),
-            },
-        }
-    else:
-        kwargs = {"optimizer_kwargs": {"options": {"maxiter": steps}}}
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", OptimizationWarning)
-            fit_gpytorch_mll(mll, **kwargs)
-    except ModelFittingError:
-        gp.eval()
+    if not run_mll_fit(mll, steps=steps, lr=lr, optimizer=optimizer, threads=threads):
         return False
-    gp.eval()
     restore_parameters(gp, before, flat)
     return True
-
-
-class CollapsedSGPR(gpytorch.models.ExactGP, BatchedMultiOutputGPyTorchModel):
-    """Titsias' collapsed variational bound as GPyTorch states it: an ``ExactGP`` whose kernel is
-    an ``InducingPointKernel`` over the given kernel, so that ``ExactMarginalLogLikelihood`` is
-    the SGPR bound (the trace term is the kernel's added loss). It shares ``covar_module`` and
-    ``likelihood`` with the sparse reward model's GP, so fitting it fits them in place.
-
-    Args:
-        x: ``[A, S, D]``; y: ``[A, S]``; gp: the :class:`BatchedExactGP` holding the kernel and
-            likelihood; inducing: ``[A, M, D]`` initial inducing inputs (learned).
-    """
-
-    def __init__(self, x: Tensor, y: Tensor, gp: BatchedExactGP, inducing: Tensor) -> None:
-        super().__init__(x, y, gp.likelihood)
-        batch = gp.covar_module.batch_shape
-        self.mean_module = gpytorch.means.ZeroMean(batch_shape=batch)
-        self.covar_module = gpytorch.kernels.InducingPointKernel(
-            gp.covar_module, inducing_points=inducing.clone(), likelihood=gp.likelihood
-        )
-        self._num_outputs = 1
-        self._input_batch_shape = self._aug_batch_shape = batch
-
-    def forward(self, x: Tensor) -> gpytorch.distributions.MultivariateNormal:
-        return gpytorch.distributions.MultivariateNormal(self.mean_module(x), self.covar_module(x))
-
-
-def fit_sgpr(
-    gp: BatchedExactGP,
-    inducing: Tensor,
-    x: Tensor,
-    y: Tensor,
-    *,
-    steps: int,
-    lr: float = 0.05,
-    optimizer: str = "lbfgs",
-    learn_inducing: bool = True,
-    keep_flat: bool = True,
-) -> tuple[bool, Tensor]:
-    """Fit the kernel, the noise and (with ``learn_inducing``) the inducing inputs of each agent
-    to Titsias' collapsed bound (:class:`CollapsedSGPR`), through BoTorch's ``fit_gpytorch_mll``,
-    independently per agent. The bound knows the inducing points, so it does not choose what they
-    cannot represent (lengthscales far below their spacing), which the exact marginal likelihood
-    of a reservoir did.
-
-    ``keep_flat``: as in :func:`fit_exact_mll` (those agents keep their inducing inputs too).
-
-    Returns:
-        ``(succeeded, inducing [A, M, D])``: the fitted inducing inputs (the given ones when the
-        fit failed or they are not learned).
-    """
-    flat = flat_targets(y) if keep_flat else torch.zeros(y.shape[0], dtype=torch.bool)
-    if bool(flat.all()):
-        return True, inducing
-    before = parameters_snapshot(gp)
-    model = CollapsedSGPR(x, y, gp, inducing)
-    model.covar_module.inducing_points.requires_grad_(learn_inducing)
-    mll = ExactMarginalLogLikelihood(gp.likelihood, model)
-    if optimizer == "adam":
-        kwargs = {
-            "optimizer": fit_gpytorch_mll_torch,
-            "optimizer_kwargs": {
-                "step_limit": steps,
-                "optimizer": partial(torch.optim.Adam, lr=lr),
-            },
-        }
-    else:
-        kwargs = {"optimizer_kwargs": {"options": {"maxiter": steps}}}
-    # BoTorch turns GPyTorch's fast computations off on import, which makes the bound build the
-    # dense S x S matrix; the low-rank (Woodbury) path is exact here and O(S M^2)
-    fast = gpytorch.settings.fast_computations(
-        covar_root_decomposition=False, log_prob=True, solves=True
-    )
-    try:
-        with fast, warnings.catch_warnings():
-            warnings.simplefilter("ignore", OptimizationWarning)
-            fit_gpytorch_mll(mll, **kwargs)
-    except ModelFittingError:
-        gp.eval()
-        return False, inducing
-    gp.eval()
-    restore_parameters(gp, before, flat)
-    fitted = model.covar_module.inducing_points.detach().clone()
-    fitted[flat] = inducing[flat]
-    return True, fitted

@@ -9,8 +9,9 @@ two ``M x M`` Cholesky factors (cached between observations) and ``O(M^2)`` per 
 inducing points at the data, the posterior is the exact GP's (tested).
 
 Refits (``fit()``, or on the ``fit_every`` schedule of observe calls) fit the kernel, the noise
-and the inducing inputs to Titsias' collapsed bound (GPyTorch's ``InducingPointKernel`` with its
-``ExactMarginalLogLikelihood``, through BoTorch's fitting; :func:`~egr_gp.models.gp.fit_sgpr`) on
+and the inducing inputs to Titsias' collapsed bound (computed directly in torch, the value of
+GPyTorch's ``InducingPointKernel`` with its ``ExactMarginalLogLikelihood``, through BoTorch's
+fitting; :func:`~egr_gp.models.sgpr.fit_sgpr`), warm-started from the last fit, on
 a bounded reservoir sample of the observations (``fit_capacity`` points per agent). The bound
 knows the inducing points: fitted instead by the exact likelihood of the reservoir
 (``fit_objective=exact``, the former behaviour, kept for ablation) the lengthscales fell to
@@ -37,7 +38,6 @@ from egr_gp.models.exact import ExactGPConfig, ExactGPRewardModel
 from egr_gp.models.gp import (
     GPHyperConfig,
     fit_due,
-    fit_sgpr,
     noise,
     outputscale,
     parameters_snapshot,
@@ -46,6 +46,7 @@ from egr_gp.models.gp import (
     robust_cholesky,
     validate_gp_config,
 )
+from egr_gp.models.sgpr import BOUNDS, fit_sgpr
 
 log = logging.getLogger(__name__)
 
@@ -67,16 +68,41 @@ class SparseGPConfig(GPHyperConfig):
             former behaviour, for ablation).
         learn_inducing: with ``sgpr``, fit the inducing inputs too (else they stay where they
             are: the Sobol set).
+        fit_bound: with ``sgpr``, how the bound is evaluated: ``direct``
+            (:func:`~egr_gp.models.sgpr.collapsed_bound`, plain torch) or ``gpytorch`` (its
+            ``InducingPointKernel``, the former path): the same objective, the direct one about
+            0.8x the time per evaluation.
+        fit_steps: L-BFGS-B iterations per refit, 10 here (30 before; see below).
         query_chunk: queries per block in ``predict``.
         the rest: see :class:`~egr_gp.models.gp.GPHyperConfig`.
+
+    The refit settings were chosen by measurement (2026-12-15, ``benchmarks/refit_cost.py``; the
+    trainer's reservoirs, 10 agents x 1000 points, D = 3, M = 64). Every refit warm-starts from
+    the current hyperparameters and inducing inputs (it did before). The former settings (30
+    steps, GPyTorch's bound, the process's threads) took 4.6 s a refit idle and 46 s on the
+    shared 2-core machine: 48 evaluations of the bound at 50-100 ms, and SciPy's L-BFGS-B against
+    OpenBLAS threads (3.1 s of 11 s in one profile; :func:`~egr_gp.models.gp.fitting_threads`).
+    Candidates, chained over five refits of three training runs (one every 10 iterations, each
+    keeping its own fit), scored by the held-out NLL per point of the next iteration's
+    observations against the former settings (mean +- sd over the 15 refits): the noise, the
+    former settings on a random 90% of each reservoir, three draws, -0.001 / +0.004 / +0.005
+    +- 0.008; 15 steps +0.003 +- 0.008; 10 steps +0.004 +- 0.013; 5 steps after a first fit of
+    30 +0.007 +- 0.011; 500 of the 1000 points +0.012 +- 0.020; inducing inputs fixed after the
+    first fit +0.013 +- 0.015. 10 steps is the cheapest within the noise; ``refit_cost.py`` on
+    three other runs (9 refits): 10 steps -0.001 +- 0.010 (noise +0.003 +- 0.005), 0.72 s a
+    refit against 4.6 s, the same hour; 15 steps +0.002 +- 0.010. The bound per point on the
+    reservoir, which the fit maximises, ends 0.008 lower (the noise: 0.0002): fewer steps
+    optimise it less, without a worse prediction of new data.
     """
 
     kind: str = "sparse"
     n_inducing: int = 64
     fit_capacity: int = 1000
     fit_points: int = 1000
+    fit_steps: int = 10
     fit_objective: str = "sgpr"
     learn_inducing: bool = True
+    fit_bound: str = "direct"
     query_chunk: int = 1024  # cache-sized blocks: 3x faster than 16384 here
 
 
@@ -87,6 +113,8 @@ def validate_sparse_config(cfg: SparseGPConfig) -> None:
         raise ValueError(
             f"model.fit_objective must be one of {FIT_OBJECTIVES}, got {cfg.fit_objective!r}"
         )
+    if cfg.fit_bound not in BOUNDS:
+        raise ValueError(f"model.fit_bound must be one of {BOUNDS}, got {cfg.fit_bound!r}")
     for name in ("n_inducing", "fit_capacity", "query_chunk"):
         if getattr(cfg, name) < 1:
             raise ValueError(f"model.{name} must be >= 1, got {getattr(cfg, name)!r}")
@@ -218,6 +246,8 @@ class SparseGPRewardModel(RewardModel):
                     optimizer=cfg.fit_optimizer,
                     learn_inducing=cfg.learn_inducing,
                     keep_flat=not cfg.fit_flat_targets,
+                    threads=cfg.fit_threads,
+                    bound=cfg.fit_bound,
                 )
                 if not ok:
                     log.warning("sparse GP: the SGPR fit failed; the previous fit is kept")

@@ -30,7 +30,8 @@ RESUMABLE_FIELDS = {
         "posterior_maps",
         "map_resolution",
         "diagnostics",
-    }
+    },
+    "model": {"fit_threads"},  # like trainer.threads: how many threads, not what is computed
 }
 STATE_KEYS = ("iteration", "elapsed", "config", "policy", "optimizer", "model", "rng", "rows")
 

@@ -25,3 +25,24 @@ def test_reward_model_benchmark_compares_gpytorch_three_ways():
         assert figures[f"{way}_first_over_ours"] > 0 and figures[f"{way}_cached_over_ours"] > 0
     assert figures["chol_std_err"] < 1e-6 and figures["love_std_err"] < 1e-6  # exact ways agree
     assert figures["fit_lbfgs_nll"] <= figures["fit_adam_nll"] + 1e-6  # L-BFGS fits no worse
+
+
+def test_the_refit_benchmark_prints_one_json_line(capsys):
+    """benchmarks/refit_cost.py --quick: the default refit and the former one, in one run."""
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).parents[2] / "benchmarks" / "refit_cost.py"
+    spec = importlib.util.spec_from_file_location("refit_cost", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    module.main(["--quick"])
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 1
+    out = json.loads(lines[0])
+    assert out["refits"] == 1 and out["old"]["fit_bound"] == "gpytorch"
+    assert out["new_refit_s"] > 0 and out["old_refit_s"] > 0
+    # in quick mode both fit 2 steps: the direct and GPyTorch's bound must give the same fit
+    assert abs(out["new_nll_per_point"] - out["old_nll_per_point"]) < 2e-4
+    assert {"mean", "sd"} <= set(out["dnll_new_old"])

@@ -1,16 +1,20 @@
 """The sparse GP stays informative: fitted to the collapsed SGPR bound it recovers a smooth signal
 under a ripple finer than its inducing points can hold, where the exact likelihood of its
-reservoir (the former fit) does not; its cost per iteration stays flat in the data seen."""
+reservoir (the former fit) does not; its cost per iteration stays flat in the data seen. The
+refits' bound, computed directly, is GPyTorch's."""
 
 from __future__ import annotations
 
 import math
 
+import gpytorch
 import pytest
 import torch
+from gpytorch.mlls import ExactMarginalLogLikelihood
 
 from egr_gp.models import SparseGPConfig, SparseGPRewardModel
-from egr_gp.models.gp import outputscale
+from egr_gp.models.gp import make_gp, noise, outputscale
+from egr_gp.models.sgpr import CollapsedSGPR, collapsed_bound
 
 
 def _ripple(n: int, gen: torch.Generator):
@@ -40,12 +44,14 @@ def _fit(config: SparseGPConfig):
     return rmse / rmse_mean, std_at_data.mean(-1) / prior
 
 
+@pytest.mark.slow
 def test_the_collapsed_bound_keeps_the_sparse_gp_informative():
     rmse_ratio, std_ratio = _fit(SparseGPConfig(n_inducing=64))
     assert (rmse_ratio <= 0.25).all(), rmse_ratio  # at most a quarter of predicting the mean
     assert (std_ratio <= 0.5).all(), std_ratio  # confident where the data are
 
 
+@pytest.mark.slow
 def test_the_former_fit_to_the_reservoirs_exact_likelihood_was_not():
     """The same data and API with fit_objective=exact (fixed Sobol points): the lengthscales fall
     below what 64 points can represent and the fit is no better than a constant."""
@@ -53,7 +59,7 @@ def test_the_former_fit_to_the_reservoirs_exact_likelihood_was_not():
     assert (rmse_ratio > 0.5).all(), rmse_ratio
 
 
-@pytest.mark.parametrize("learn", [True, False])
+@pytest.mark.parametrize("learn", [True, pytest.param(False, marks=pytest.mark.slow)])
 def test_refits_keep_the_statistics_bounded_and_the_inducing_points_where_asked(learn):
     gen = torch.Generator().manual_seed(1)
     model = SparseGPRewardModel(2, 3, SparseGPConfig(n_inducing=16, learn_inducing=learn))
@@ -70,3 +76,54 @@ def test_refits_keep_the_statistics_bounded_and_the_inducing_points_where_asked(
     xq = torch.rand(2, 5, 3, dtype=torch.float64)
     for a, b in zip(model.predict(xq), other.predict(xq), strict=True):
         torch.testing.assert_close(a, b)
+
+
+@pytest.mark.parametrize("kernel", ["rbf", "matern52", "rq"])
+def test_the_direct_bound_is_gpytorchs_in_value_and_gradient(kernel):
+    """The refits' objective, computed in plain torch, against GPyTorch's statement of it
+    (InducingPointKernel + ExactMarginalLogLikelihood), every parameter's gradient included."""
+    gen = torch.Generator().manual_seed(2)
+    x, y, _ = _ripple(150, gen)
+    gp = make_gp(
+        kernel, 2, 3, noise_floor=1e-4, noise_init=0.05, outputscale_init=0.7, lengthscale_init=0.3
+    )
+    model = CollapsedSGPR(x, y, gp, torch.rand(2, 12, 3, generator=gen, dtype=torch.float64))
+    mll = ExactMarginalLogLikelihood(gp.likelihood, model).train()
+    params = [p for p in mll.parameters() if p.requires_grad]
+    assert len(params) == 4 + (kernel == "rq")  # noise, outputscale, lengthscale, Z (, alpha)
+    fast = gpytorch.settings.fast_computations(log_prob=True, solves=True)
+    with fast:
+        reference = mll(model(x), y)
+    inducing = model.covar_module.inducing_points
+    direct = collapsed_bound(gp.covar_module, noise(gp), inducing, x, y)
+    torch.testing.assert_close(direct, reference, rtol=1e-10, atol=1e-12)
+    for a, b in zip(
+        torch.autograd.grad(direct.sum(), params),
+        torch.autograd.grad(reference.sum(), params),
+        strict=True,
+    ):
+        torch.testing.assert_close(a, b, rtol=1e-8, atol=1e-10)
+
+
+def test_the_direct_and_the_gpytorch_bound_fit_the_same_model():
+    gen = torch.Generator().manual_seed(3)
+    x, y, _ = _ripple(300, gen)
+    fitted = []
+    for bound in ("direct", "gpytorch"):
+        cfg = SparseGPConfig(n_inducing=16, fit_every=0, fit_steps=6, fit_bound=bound)
+        model = SparseGPRewardModel(2, 3, cfg)
+        model.observe(x, y)
+        model.fit()
+        fitted.append([p.detach().clone() for p in model.gp.parameters()] + [model.inducing])
+    for a, b in zip(*fitted, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-8)
+    start = SparseGPRewardModel(2, 3, SparseGPConfig(n_inducing=16)).inducing
+    assert not torch.allclose(fitted[0][-1], start)  # it did fit
+
+
+@pytest.mark.parametrize(
+    ("field", "value"), [("fit_bound", "cg"), ("fit_threads", 0), ("fit_threads", -2)]
+)
+def test_bad_refit_settings_are_refused_by_name(field, value):
+    with pytest.raises(ValueError, match=f"model.{field}"):
+        SparseGPRewardModel(2, 3, SparseGPConfig(**{field: value}))
