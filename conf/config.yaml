@@ -44,6 +44,9 @@ hydra:
         egr-train reward=dpp env=concentric         # D++ with the functional form, on the rings
         egr-train experiment=uniform method=egr_exact trainer.seed=3
         egr-train -m hydra/launcher=local method=g,d,dpp,nn,egr_sparse trainer.seed=0,1
+        egr-train trainer.seed=0 trainer.seed_batch=10   # seeds 0-9 in one process (<run>/seed<k>)
+        egr-train method=egr_team experiment=uniform_tight  # one additive team GP, fitted centrally
+        egr-train method=egr_local                  # per-rover sparse GPs over poi_relative features
         egr-train hydra.run.dir=outputs/mine resume=true   # continue the run in outputs/mine
         egr-train resume=outputs/mine               # the same, naming the run directory
         egr-train --cfg job model=exact             # print the composed config and exit
