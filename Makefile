@@ -25,7 +25,7 @@ test: install
 test-all: install
 	$(BIN)/python -m pytest
 
-# EGR (sparse GP) on a small uniform world (conf/experiment/demo.yaml), about a minute or two;
+# EGR (sparse GP) on a small uniform world (conf/experiment/demo.yaml), about 20 s of training;
 # writes metrics.csv, learning_curve.png and trajectory.png into outputs/demo.
 demo: install
 	$(BIN)/egr-train experiment=demo hydra.run.dir=outputs/demo
