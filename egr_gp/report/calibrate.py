@@ -182,10 +182,15 @@ def write_row(path: Path, row: dict, replace: bool) -> None:
         rows = [cells if _same(r, key) else r for r in rows]
     else:
         rows.append(cells)
+    write_table(path, COLUMNS, rows)
+
+
+def write_table(path: Path, columns, rows) -> None:
+    """Write a whole table (header ``columns``) through a temporary file and a rename."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     with open(tmp, "w", newline="") as f:
-        writer = csv.DictWriter(f, COLUMNS)
+        writer = csv.DictWriter(f, columns)
         writer.writeheader()
         writer.writerows(rows)
     os.replace(tmp, path)

@@ -25,14 +25,13 @@ import dataclasses
 import datetime
 import json
 import math
-import os
 import sys
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 import numpy as np
 
-from egr_gp.report.calibrate import _cell, _compose, _json, _Parser, seed_spec
+from egr_gp.report.calibrate import _cell, _compose, _json, _Parser, seed_spec, write_table
 from egr_gp.report.runs import Run, per_seed, scan_runs
 from egr_gp.report.stats import mean_ci, ratio_ci
 from egr_gp.training import metrics as M
@@ -247,13 +246,7 @@ def write_row(path: Path, row: Mapping, replace: bool) -> None:
         rows = [cells if _key(r) == _key(row) else r for r in rows]
     else:
         rows.append(cells)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w", newline="") as f:
-        writer = csv.DictWriter(f, COLUMNS)
-        writer.writeheader()
-        writer.writerows(rows)
-    os.replace(tmp, path)
+    write_table(path, COLUMNS, rows)
 
 
 def _train_overrides(own, extra, seeds, iterations, diagnostics: bool) -> list[str]:
