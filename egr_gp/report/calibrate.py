@@ -232,15 +232,21 @@ def _train_overrides(experiment, rest, method, seeds, iterations) -> list[str]:
 
 def _finals(method_dir: Path, seeds: range) -> np.ndarray:
     """Final scores ``[S]`` of the finished runs of ``seeds`` under ``method_dir``."""
-    runs, skipped = scan_runs(method_dir)
+    return per_seed(seed_runs(method_dir, seeds, CalibrationError))
+
+
+def seed_runs(out_dir: Path, seeds: range, error: type[Exception]) -> list:
+    """The finished runs of ``seeds`` under ``out_dir`` (the seed axis's ``seed<k>``), in seed
+    order; ``error`` names the first seed without a usable run."""
+    runs, skipped = scan_runs(out_dir)
     by_seed = {r.seed: r for r in runs if r.path.name == f"seed{r.seed}"}
     missing = [s for s in seeds if s not in by_seed]
     if missing:
         why = "; ".join(f"{s.path}: {s.reason}" for s in skipped[:1])
-        raise CalibrationError(
-            f"no usable run of seed {missing[0]} under {method_dir}" + (f" ({why})" if why else "")
+        raise error(
+            f"no usable run of seed {missing[0]} under {out_dir}" + (f" ({why})" if why else "")
         )
-    return per_seed([by_seed[s] for s in seeds])
+    return [by_seed[s] for s in seeds]
 
 
 def calibrate(

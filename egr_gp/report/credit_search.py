@@ -31,8 +31,16 @@ from pathlib import Path
 
 import numpy as np
 
-from egr_gp.report.calibrate import _cell, _compose, _json, _Parser, seed_spec, write_table
-from egr_gp.report.runs import Run, per_seed, scan_runs
+from egr_gp.report.calibrate import (
+    _cell,
+    _compose,
+    _json,
+    _Parser,
+    seed_runs,
+    seed_spec,
+    write_table,
+)
+from egr_gp.report.runs import Run, per_seed
 from egr_gp.report.stats import mean_ci, ratio_ci
 from egr_gp.training import metrics as M
 from egr_gp.training.calibration import FIRST_TUNING_SEED, one_line, parse_seeds
@@ -264,15 +272,7 @@ def _train_overrides(own, extra, seeds, iterations, diagnostics: bool) -> list[s
 
 def _runs(out_dir: Path, seeds: range) -> list[Run]:
     """The finished runs of ``seeds`` under ``out_dir`` (``seed<k>``), or a SearchError."""
-    runs, skipped = scan_runs(out_dir)
-    by_seed = {r.seed: r for r in runs if r.path.name == f"seed{r.seed}"}
-    missing = [s for s in seeds if s not in by_seed]
-    if missing:
-        why = "; ".join(f"{s.path}: {s.reason}" for s in skipped[:1])
-        raise SearchError(
-            f"no usable run of seed {missing[0]} under {out_dir}" + (f" ({why})" if why else "")
-        )
-    return [by_seed[s] for s in seeds]
+    return seed_runs(out_dir, seeds, SearchError)
 
 
 def _train(cfg, out_dir: Path, overrides: list[str], seeds: range) -> list[Run]:
