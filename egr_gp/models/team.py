@@ -18,7 +18,8 @@ linear-Gaussian model ``phi_t^T u + eps_t`` with the summed features
   ``s2 (w^T C_SS w - a^T (C^{-1} - Q^{-1}) a)``: the collapsed-bound (SGPR) predictive of a
   linear functional, ``phi^T Sigma_u phi`` plus the part of the prior the inducing inputs do not
   explain (so far from ``U`` the std returns to the prior's, not to 0). With ``U`` at the data
-  and N = 1 it is the exact GP posterior (tested).
+  and N = 1 it is the exact GP posterior (tested). :meth:`predict_around` takes sums that
+  differ from a base sum in a few terms (counterfactuals) through the changed terms only.
 * **Refits** (``fit()``, or on the ``fit_every`` / ``fit_growth`` schedule of observe calls) of
   the lengthscales, outputscale, noise and (``learn_inducing``) ``U`` to Titsias' collapsed bound
   over a bounded reservoir of steps (:mod:`egr_gp.models.team_bound`, through BoTorch's
@@ -60,6 +61,7 @@ from egr_gp.models.team_bound import (
     initial_inducing,
     reservoir_insert,
 )
+from egr_gp.models.team_features import as_states, as_weights, features_around, summed_features
 
 log = logging.getLogger(__name__)
 
@@ -89,7 +91,7 @@ class TeamGPConfig(GPHyperConfig):
     fit_points: int = 1000
     learn_inducing: bool = True
     priors: str = "none"
-    query_chunk: int = 512
+    query_chunk: int = 4096
 
 
 def validate_team_config(cfg: TeamGPConfig) -> None:
@@ -163,8 +165,6 @@ class TeamGPRewardModel:
         self.n_seen = self.n_fits = self._observe_calls = 0
         self._cache: tuple[Tensor, Tensor] | None = None
 
-    # -- accessors ------------------------------------------------------------------------------
-
     @property
     def inducing(self) -> Tensor:
         """``[G, M, D]`` the inducing inputs."""
@@ -187,26 +187,14 @@ class TeamGPRewardModel:
         """``[G]`` the fitted noise variance of G (reward units)."""
         return self.hypers.noise().detach() * self.y_scale.square()
 
-    # -- data -----------------------------------------------------------------------------------
-
     def _check_states(self, states: Tensor, name: str, ndim: int = 4) -> Tensor:
-        states = torch.as_tensor(states).to(self.device, torch.float64)
-        if states.ndim != ndim or states.shape[0] != self.n_groups or states.shape[-1] != self.dim:
-            raise ValueError(
-                f"{name} must have shape [G, ..., D] ({ndim} dimensions) with G = {self.n_groups}, "
-                f"D = {self.dim}, got {tuple(states.shape)}"
-            )
-        if not bool(torch.isfinite(states).all()):
-            raise ValueError(f"{name} must be finite (no NaN or inf)")
-        return states
+        return as_states(states, self.n_groups, self.dim, self.device, name, ndim)
 
     @torch.no_grad()
     def summed_features(self, states: Tensor, weights: Tensor | None = None) -> Tensor:
         """``a = sum_j w_j c(U, s_j)``: ``[G, M, q]`` for ``states [G, q, J, D]``, ``weights
         [G, q, J]`` (None: every term once). ``phi = C_UU^{-1} a``."""
-        g, q, j, d = states.shape
-        c = self.hypers.corr(states.reshape(g, q * j, d)).reshape(g, -1, q, j)
-        return c.sum(-1) if weights is None else (c * weights.unsqueeze(1)).sum(-1)
+        return summed_features(self.hypers, states, weights)
 
     @torch.no_grad()
     def observe(self, states: Tensor, g: Tensor) -> None:
@@ -340,15 +328,7 @@ class TeamGPRewardModel:
         )
 
     def _weights(self, states: Tensor, weights: Tensor | None) -> Tensor:
-        if weights is None:
-            return torch.ones(states.shape[:3], dtype=torch.float64, device=self.device)
-        weights = torch.as_tensor(weights).to(self.device, torch.float64)
-        if weights.shape != states.shape[:3]:
-            raise ValueError(
-                f"mask must have shape [G, q, J] = {tuple(states.shape[:3])}, "
-                f"got {tuple(weights.shape)}"
-            )
-        return weights
+        return as_weights(states, weights, self.device)
 
     @torch.no_grad()
     def predict(self, states: Tensor, mask: Tensor | None = None) -> tuple[Tensor, Tensor]:
@@ -364,35 +344,65 @@ class TeamGPRewardModel:
         """
         states = self._check_states(states, "states")
         w_terms = self._weights(states, mask)
-        delta, w = self._factors()
-        sd = (self.hypers.outputscale().sqrt() * self.y_scale)[:, None]  # [G, 1]
-        means, stds = [], []
         step = self.config.query_chunk
+        parts = []
         for lo in range(0, states.shape[1], step):  # blocks of queries bound the memory
             x, wt = states[:, lo : lo + step], w_terms[:, lo : lo + step]
-            a = self.summed_features(x, wt)  # [G, M, c]
-            means.append((w.unsqueeze(-2) @ a).squeeze(-2))
-            prior = (wt.unsqueeze(-1) * self.hypers.within(x) * wt.unsqueeze(-2)).sum((-1, -2))
-            var = (prior - (a * (delta @ a)).sum(-2)).clamp_min(0.0)
-            stds.append(sd * var.sqrt())
-        if not means:
+            parts.append(self._moments(self.summed_features(x, wt), self._prior(x, wt)))
+        if not parts:
             empty = states.new_zeros(self.n_groups, 0)
             return empty, empty.clone()
-        return torch.cat(means, dim=1), torch.cat(stds, dim=1)
+        return tuple(torch.cat([p[i] for p in parts], dim=1) for i in range(2))
+
+    @torch.no_grad()
+    def predict_around(
+        self, base: Tensor, base_mask: Tensor, states: Tensor, mask: Tensor
+    ) -> tuple[Tensor, Tensor]:
+        """:meth:`predict` of ``states [G, c, R, J, D]`` (``mask [G, c, R, J]``), each query
+        ``[g, t, r]`` its base sum ``base [G, c, J, D]`` (``base_mask [G, c, J]``) with some
+        terms changed, through the changed terms only
+        (:func:`~egr_gp.models.team_features.features_around`; :meth:`predict`'s values up to
+        floating-point order). Returns ``(mean, std)``, each ``[G, c, R]``."""
+        base = self._check_states(base, "base")
+        states = self._check_states(states, "states", ndim=5)
+        g, c, r = states.shape[:3]
+        base_w = self._weights(base, base_mask)
+        w_terms = self._weights(states, mask)
+        step = max(1, self.config.query_chunk // max(r, 1))
+        parts = []
+        for lo in range(0, c, step):
+            sl = slice(lo, lo + step)
+            a, prior = features_around(
+                self.hypers, base[:, sl], base_w[:, sl], states[:, sl], w_terms[:, sl]
+            )
+            parts.append(self._moments(a.flatten(2), prior.flatten(1)))
+        return tuple(torch.cat([p[i] for p in parts], dim=1).reshape(g, c, r) for i in range(2))
+
+    def _moments(self, a: Tensor, prior: Tensor) -> tuple[Tensor, Tensor]:
+        """``(mean [G, q], std [G, q])`` of q sums from their features ``a [G, M, q]`` and
+        unit-outputscale prior variances ``prior [G, q]``."""
+        delta, w = self._factors()
+        sd = (self.hypers.outputscale().sqrt() * self.y_scale)[:, None]  # [G, 1]
+        var = (prior - (a * (delta @ a)).sum(-2)).clamp_min(0.0)
+        return (w.unsqueeze(-2) @ a).squeeze(-2), sd * var.sqrt()
+
+    def _prior(self, states: Tensor, w_terms: Tensor) -> Tensor:
+        """``[G, q]`` unit-outputscale prior variance ``sum_jk w_j w_k c(s_j, s_k)`` of each sum."""
+        return (w_terms.unsqueeze(-1) * self.hypers.within(states) * w_terms.unsqueeze(-2)).sum(
+            (-1, -2)
+        )
 
     @torch.no_grad()
     def prior_std_at(self, states: Tensor, mask: Tensor | None = None) -> Tensor:
         """``[G, q]`` the prior std of each sum (arguments as in :meth:`predict`)."""
         states = self._check_states(states, "states")
-        wt = self._weights(states, mask)
-        prior = (wt.unsqueeze(-1) * self.hypers.within(states) * wt.unsqueeze(-2)).sum((-1, -2))
-        return (self.hypers.outputscale().sqrt() * self.y_scale)[:, None] * prior.sqrt()
+        return (self.hypers.outputscale().sqrt() * self.y_scale)[:, None] * self._prior(
+            states, self._weights(states, mask)
+        ).sqrt()
 
     def predict_f(self, x: Tensor) -> tuple[Tensor, Tensor]:
         """f's posterior mean and std at single states ``x [G, Q, D]`` -> ``[G, Q]`` each."""
         return self.predict(self._check_states(x, "x", ndim=3).unsqueeze(-2))
-
-    # -- state ----------------------------------------------------------------------------------
 
     def state_dict(self) -> dict:
         """Everything needed to continue exactly (tensors and numbers: ``weights_only`` loads)."""

@@ -141,37 +141,28 @@ class TeamCounterfactuals:
             layout=None if sites is None else PoiSites(*(s.flatten(0, 1) for s in sites)),
         )
         d = ts.z.shape[-1]
-        parts = [(ts.z.reshape(g, c, n, d), ts.z.new_ones(g, c, n))]
-        if minus:
-            parts.append(
-                (
-                    ts.minus.reshape(g, c * n, n, d),
-                    ts.minus_weight.expand(g, c, n, n).reshape(g, c * n, n),
-                )
+        z = ts.z.reshape(g, c, n, d)
+        ones = z.new_ones(g, c, n)
+        g_hat, _ = self.model.predict(z.double(), ones.double())
+        g_minus = plus_out = None
+        if minus:  # each query is z with rover i's term dropped and its neighbours' changed
+            g_minus, _ = self.model.predict_around(
+                z.double(),
+                ones.double(),
+                ts.minus.reshape(g, c, n, n, d).double(),
+                ts.minus_weight.expand(g, c, n, n).double(),
             )
         if plus:
-            parts.append(
-                (
-                    ts.plus.reshape(g, c * n * k, n, d),
-                    ts.plus_weight.expand(g, c, n, k, n).reshape(g, c * n * k, n),
-                )
-            )
-        states = torch.cat([p[0] for p in parts], dim=1).double()
-        weights = torch.cat([p[1] for p in parts], dim=1).double()
-        mean, std = self.model.predict(states, weights)
-        g_hat = mean[:, :c]
-        g_minus = mean[:, c : c + c * n].reshape(g, c, n) if minus else None
-        if not plus:
-            return g_hat, g_minus, None
-        lo = c + (c * n if minus else 0)
-        prior = None
-        if self.shaping.std_transform == "normalize":
-            prior = self.model.prior_std_at(states[:, lo:], weights[:, lo:]).reshape(g, c, n, k)
-        return (
-            g_hat,
-            g_minus,
-            (mean[:, lo:].reshape(g, c, n, k), std[:, lo:].reshape(g, c, n, k), prior),
-        )
+            states = ts.plus.reshape(g, c, n * k, n, d).double()
+            weights = ts.plus_weight.expand(g, c, n, k, n).reshape(g, c, n * k, n).double()
+            mean, std = self.model.predict_around(z.double(), ones.double(), states, weights)
+            prior = None
+            if self.shaping.std_transform == "normalize":
+                prior = self.model.prior_std_at(
+                    states.reshape(g, c * n * k, n, d), weights.reshape(g, c * n * k, n)
+                ).reshape(g, c, n, k)
+            plus_out = (mean.reshape(g, c, n, k), std.reshape(g, c, n, k), prior)
+        return g_hat, g_minus, plus_out
 
     def __call__(
         self, rollout: Rollout, *, minus: bool = True, plus: bool = True

@@ -233,7 +233,7 @@ def test_bad_arguments_name_the_field():
     model.observe(torch.zeros(2, 4, 2, 2), torch.zeros(2, 4))
     with pytest.raises(ValueError, match="N = 2 rovers"):
         model.observe(torch.zeros(2, 4, 3, 2), torch.zeros(2, 4))
-    with pytest.raises(ValueError, match=r"mask must have shape \[G, q, J\]"):
+    with pytest.raises(ValueError, match=r"mask must have shape \(2, 4, 3\) \(the states"):
         model.predict(torch.zeros(2, 4, 3, 2), torch.ones(2, 4, 2))
     with pytest.raises(ValueError, match="seeds must have one seed per group"):
         TeamGPRewardModel(2, 2, FIXED, seeds=[1])

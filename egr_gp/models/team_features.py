@@ -1,0 +1,118 @@
+"""The team GP's summed kernel features ``a = sum_j w_j c(U, s_j)`` of sums of terms, in full
+and relative to a base sum, for :class:`~egr_gp.models.team.TeamGPRewardModel`.
+
+A rover's counterfactual joint states differ from the state they are drawn from in a few terms:
+``z_{-i}`` drops rover ``i``'s term and changes the terms of the rovers that counted it,
+``z_{+n}`` changes rover ``i``'s multiplicity and the terms of the rovers that see its place.
+
+:func:`features_around` therefore computes ``a`` of each query as its base's ``a`` plus
+the changed terms only (``+ w c(U, s)`` for the query's term, ``- w c(U, s)`` for the base's),
+exact up to floating-point order, at a fraction of the kernel evaluations (tested against
+:func:`summed_features` of the queries themselves).
+
+Shapes: G groups, q (or c) sums, J terms per sum, R queries per base sum, M inducing inputs,
+D state dimensions.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from egr_gp.models.team_bound import TeamHypers
+
+
+def as_states(
+    states: Tensor, groups: int, dim: int, device: torch.device, name: str, ndim: int = 4
+) -> Tensor:
+    """``states`` as float64 on ``device``, or a ValueError naming ``name`` unless it has
+    ``ndim`` dimensions, G = ``groups`` first, D = ``dim`` last and only finite values."""
+    states = torch.as_tensor(states).to(device, torch.float64)
+    if states.ndim != ndim or states.shape[0] != groups or states.shape[-1] != dim:
+        raise ValueError(
+            f"{name} must have shape [G, ..., D] ({ndim} dimensions) with G = {groups}, "
+            f"D = {dim}, got {tuple(states.shape)}"
+        )
+    if not bool(torch.isfinite(states).all()):
+        raise ValueError(f"{name} must be finite (no NaN or inf)")
+    return states
+
+
+def as_weights(states: Tensor, weights: Tensor | None, device: torch.device) -> Tensor:
+    """The terms' weights ``states.shape[:-1]`` as float64 (None: all 1), or a ValueError."""
+    if weights is None:
+        return torch.ones(states.shape[:-1], dtype=torch.float64, device=device)
+    weights = torch.as_tensor(weights).to(device, torch.float64)
+    if weights.shape != states.shape[:-1]:
+        raise ValueError(
+            f"mask must have shape {tuple(states.shape[:-1])} (the states' without D), "
+            f"got {tuple(weights.shape)}"
+        )
+    return weights
+
+
+def summed_features(hypers: TeamHypers, states: Tensor, weights: Tensor | None = None) -> Tensor:
+    """``[G, M, q]`` for ``states [G, q, J, D]`` and term ``weights [G, q, J]`` (None: each
+    term once)."""
+    g, q, j, d = states.shape
+    c = hypers.corr(states.reshape(g, q * j, d)).reshape(g, -1, q, j)
+    return c.sum(-1) if weights is None else (c * weights.unsqueeze(1)).sum(-1)
+
+
+def features_around(
+    hypers: TeamHypers, base: Tensor, base_weights: Tensor, states: Tensor, weights: Tensor
+) -> tuple[Tensor, Tensor]:
+    """``(a [G, M, c, R], prior [G, c, R])``: the features of ``states [G, c, R, J, D]`` with
+    ``weights [G, c, R, J]`` and each sum's unit-outputscale prior variance ``sum_jk w_j w_k
+    c(s_j, s_k)``, where query ``[g, t, r]`` is the base sum ``base[g, t] [J, D]``
+    (``base_weights [G, c, J]``) with some terms changed (term ``j`` of a query replaces term
+    ``j`` of its base).
+
+    With Delta a query's changed terms, its prior variance is its base's plus, per changed term,
+    ``w_j (2 sum_k w_k c_jk - sum_{k in Delta} w_k c_jk)`` over the query's terms minus the same
+    over the base's (the pairs outside Delta are the base's own)."""
+    g, c, r, j, d = states.shape
+    cb = hypers.corr(base.reshape(g, c * j, d))  # [G, M, c J]
+    m = cb.shape[1]
+    a = (cb.reshape(g, m, c, j) * base_weights.unsqueeze(1)).sum(-1)  # the bases' [G, M, c]
+    a = a.unsqueeze(-1).expand(g, m, c, r).reshape(g, m, c * r).clone()
+    w_b = base_weights.unsqueeze(-1) * base_weights.unsqueeze(-2)
+    prior = (hypers.within(base) * w_b).sum((-1, -2))  # the bases' [G, c]
+    prior = prior.unsqueeze(-1).expand(g, c, r).reshape(g, c * r).clone()
+    changed = (states != base.unsqueeze(2)).any(-1) | (weights != base_weights.unsqueeze(2))
+    flat = changed.reshape(g, c * r * j)
+    n_max = int(flat.sum(-1).max()) if flat.numel() else 0
+    if n_max:
+        # the changed terms first (a stable sort keeps their order), padded to the largest count
+        idx = torch.argsort((~flat).to(torch.uint8), dim=-1, stable=True)[:, :n_max]  # [G, n]
+        valid = flat.gather(1, idx)
+        query, term = idx // j, idx % j  # the query (in c R) and term of each changed entry
+        step = query // r  # its base sum
+        base_idx = step * j + term  # the base term it replaces (in c J)
+        x = states.reshape(g, -1, d).gather(1, idx.unsqueeze(-1).expand(-1, -1, d))
+        w_new = torch.where(valid, weights.reshape(g, -1).gather(1, idx), 0.0)
+        w_old = torch.where(valid, base_weights.reshape(g, -1).gather(1, base_idx), 0.0)
+        old = cb.gather(2, base_idx.unsqueeze(1).expand(-1, m, -1))
+        contrib = hypers.corr(x) * w_new.unsqueeze(1) - old * w_old.unsqueeze(1)  # [G, M, n]
+        a.scatter_add_(2, query.unsqueeze(1).expand(-1, m, -1), contrib)
+        # the prior: each changed term's row of kernels in its query and in its base
+        delta = changed.reshape(g, c * r, j).gather(1, query.unsqueeze(-1).expand(-1, -1, j))
+        x_b = base.reshape(g, -1, d).gather(1, base_idx.unsqueeze(-1).expand(-1, -1, d))
+        rows = []
+        for own, terms, tw, w_own in (
+            (x, states.reshape(g, c * r, j, d), weights.reshape(g, c * r, j), w_new),
+            (x_b, base, base_weights, w_old),
+        ):
+            at = query if terms.shape[1] == c * r else step
+            s = terms.gather(1, at[..., None, None].expand(-1, -1, j, d))  # [G, n, J, D]
+            sw = tw.gather(1, at.unsqueeze(-1).expand(-1, -1, j))  # [G, n, J]
+            k = _rows(hypers, own, s) * sw  # [G, n, J]
+            rows.append(w_own * (2 * k.sum(-1) - (k * delta).sum(-1)))
+        prior.scatter_add_(1, query, rows[0] - rows[1])
+    return a.reshape(g, m, c, r), prior.reshape(g, c, r)
+
+
+def _rows(hypers: TeamHypers, x: Tensor, s: Tensor) -> Tensor:
+    """``[G, n, J]`` the unit-outputscale kernel between ``x [G, n, D]`` and ``s [G, n, J, D]``."""
+    ls = hypers.covar_module.base_kernel.lengthscale.unsqueeze(1)  # [G, 1, 1, D]
+    return hypers.of_sqdist(((x.unsqueeze(-2) - s) / ls).square().sum(-1))

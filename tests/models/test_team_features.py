@@ -1,0 +1,89 @@
+"""The team GP's kernel (computed directly, against GPyTorch's own) and its features relative to a
+base sum (against the features of the queries themselves)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from egr_gp.models.team import TeamGPConfig, TeamGPRewardModel
+from egr_gp.models.team_bound import TeamHypers
+from egr_gp.models.team_features import features_around, summed_features
+
+
+def _hypers(kernel, groups=2, dim=3, m=7, seed=0):
+    gen = torch.Generator().manual_seed(seed)
+    h = TeamHypers(
+        kernel,
+        groups,
+        dim,
+        torch.rand(groups, m, dim, generator=gen, dtype=torch.float64),
+        noise_floor=1e-4,
+        lengthscale_floor=1e-3,
+    )
+    ls = 0.1 + torch.rand(groups, 1, dim, generator=gen, dtype=torch.float64)
+    h.covar_module.base_kernel.lengthscale = ls  # a different lengthscale per group and dim
+    if kernel == "rq":
+        h.covar_module.base_kernel.alpha = torch.tensor([[0.7], [2.5]], dtype=torch.float64)
+    return h, gen
+
+
+@pytest.mark.parametrize("kernel", ["rbf", "matern52", "rq"])
+def test_the_direct_kernel_is_gpytorchs(kernel):
+    h, gen = _hypers(kernel)
+    x = torch.rand(2, 11, 3, generator=gen, dtype=torch.float64)
+    x[:, 0] = h.inducing[:, 0]  # a zero distance
+    base = h.covar_module.base_kernel
+    torch.testing.assert_close(h.corr(x), base(h.inducing, x).to_dense(), rtol=1e-10, atol=1e-12)
+    s = torch.rand(2, 5, 4, 3, generator=gen, dtype=torch.float64)
+    ref = torch.stack([base(s[:, q], s[:, q]).to_dense() for q in range(5)], dim=1)
+    torch.testing.assert_close(h.within(s), ref, rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("kernel", ["rbf", "matern52"])
+def test_the_direct_kernel_has_finite_gradients_at_zero_distance(kernel):
+    h, gen = _hypers(kernel)
+    x = h.inducing.detach().clone()[:, :3].requires_grad_(True)  # at the inducing inputs
+    (h.corr(x).sum() + h.within(x.unsqueeze(1)).sum()).backward()
+    assert torch.isfinite(x.grad).all()
+    assert torch.isfinite(h.inducing.grad).all()
+
+
+def _queries(gen, g=2, c=6, r=5, j=4, d=3):
+    """Base sums and queries that change a random subset of terms (states and weights)."""
+    base = torch.rand(g, c, j, d, generator=gen, dtype=torch.float64)
+    base_w = torch.ones(g, c, j, dtype=torch.float64)
+    states = base.unsqueeze(2).expand(g, c, r, j, d).clone()
+    weights = base_w.unsqueeze(2).expand(g, c, r, j).clone()
+    moved = torch.rand(g, c, r, j, generator=gen) < 0.3
+    states[moved] = torch.rand(int(moved.sum()), d, generator=gen, dtype=torch.float64)
+    reweighted = torch.rand(g, c, r, j, generator=gen) < 0.2
+    weights[reweighted] = torch.randint(0, 4, (int(reweighted.sum()),), generator=gen).double()
+    states[0, 0, 0], weights[0, 0, 0] = base[0, 0], base_w[0, 0]  # a query equal to its base
+    return base, base_w, states, weights
+
+
+def test_features_around_a_base_are_those_of_the_queries():
+    h, gen = _hypers("rbf")
+    base, base_w, states, weights = _queries(gen)
+    g, c, r, j, d = states.shape
+    got = features_around(h, base, base_w, states, weights)[0]
+    ref = summed_features(h, states.reshape(g, c * r, j, d), weights.reshape(g, c * r, j))
+    torch.testing.assert_close(got, ref.reshape(g, -1, c, r), rtol=1e-10, atol=1e-12)
+    unchanged = features_around(h, base, base_w, base.unsqueeze(2), base_w.unsqueeze(2))[0]
+    torch.testing.assert_close(unchanged[..., 0], summed_features(h, base, base_w))
+
+
+def test_predict_around_is_predict_of_the_queries():
+    gen = torch.Generator().manual_seed(3)
+    cfg = TeamGPConfig(fit_every=0, reward_scale=1.0, query_chunk=7)  # several blocks
+    model = TeamGPRewardModel(2, 3, cfg)
+    x = torch.rand(2, 40, 4, 3, generator=gen, dtype=torch.float64)
+    model.observe(x, torch.sin(3 * x[..., 0]).sum(-1))
+    base, base_w, states, weights = _queries(gen)
+    g, c, r, j, d = states.shape
+    mean, std = model.predict_around(base, base_w, states, weights)
+    ref_mean, ref_std = model.predict(states.reshape(g, c * r, j, d), weights.reshape(g, c * r, j))
+    torch.testing.assert_close(mean, ref_mean.reshape(g, c, r), rtol=1e-9, atol=1e-10)
+    torch.testing.assert_close(std, ref_std.reshape(g, c, r), rtol=1e-9, atol=1e-10)
+    assert float(std.std()) > 0 and float(mean.std()) > 0  # the comparison is not of constants
