@@ -145,12 +145,18 @@ def split_overrides(overrides: list[str]) -> tuple[str, list[str]]:
 def read_table(path: Path) -> list[dict]:
     """The rows of a calibration table (none if it does not exist); a CalibrationError when its
     header is not :data:`COLUMNS`."""
+    return read_rows(path, COLUMNS)
+
+
+def read_rows(path: Path, columns: tuple[str, ...]) -> list[dict]:
+    """The rows of the table at ``path`` (none if it does not exist); a CalibrationError when
+    its header is not ``columns``."""
     if not path.exists():
         return []
     with open(path, newline="") as f:
         reader = csv.DictReader(f)
         rows = list(reader)
-        if tuple(reader.fieldnames or ()) != COLUMNS:
+        if tuple(reader.fieldnames or ()) != columns:
             raise CalibrationError(
                 f"--table {path} has other columns than a calibration table's; give another --table"
             )

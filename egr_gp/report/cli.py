@@ -5,8 +5,9 @@ Reads every run directory (one with ``metrics.csv``) under the given roots, grou
 (:mod:`egr_gp.report.runs`), and writes per sweep ``<out>/<sweep>/``: ``final_scores.csv``,
 ``curves*.png``, ``trajectories*.png``, ``posterior_std*.png``, with ``trainer.diagnostics``
 ``diagnostics.csv`` and ``diagnostics*.png`` (counterfactual fidelity per method) and, for a
-coupling sweep, ``final_vs_coupling.png``; and at the top ``summary.md`` (all tables) and
-``claims.csv`` / ``claims.md`` (:data:`egr_gp.report.claims.PAPER_CLAIMS`, each with its
+coupling sweep, ``final_vs_coupling.png`` and ``final_pois.csv`` (POIs observed per episode at
+the end, per coupling and method, with its 95 % interval); and at the top ``summary.md`` (all
+tables) and ``claims.csv`` / ``claims.md`` (:data:`egr_gp.report.claims.PAPER_CLAIMS`, each with its
 statistic, our number, its criterion and the verdict).
 
 Statistics are per seed (:mod:`egr_gp.report.stats`): the final score is the mean
@@ -145,6 +146,9 @@ def _sweep_outputs(d: Path, sweep: str, grouped, rows, diagnostics) -> list[Path
         )
     facet_keys = {k for f in grouped for k, _ in f}
     if "env.layout.coupling" in facet_keys:
+        pois = tables.pois_table(sweep, grouped)
+        if pois:
+            tables.write_csv(d / "final_pois.csv", pois, tables.POIS_FIELDS)
         written.append(
             figures.plot_final_vs(
                 d / "final_vs_coupling.png", grouped, "env.layout.coupling", sweep

@@ -31,6 +31,9 @@ TABLE_FIELDS = [
 ]
 
 
+# final_pois.csv (a coupling sweep): POIs observed per episode at the end of training
+POIS_FIELDS = ["sweep", "facet", "group", "seeds", "pois_observed_final", "ci_lo", "ci_hi"]
+
 # where POI values differ: the share of the final objective from the POIs worth v
 SHARE_PREFIX = "share_value"
 
@@ -69,6 +72,30 @@ def final_table(
                     "p_mannwhitney": p_u,
                     "partial": "; ".join(f"seed {r.seed}: {r.partial}" for r in runs if r.partial),
                     **_value_shares(runs),
+                }
+            )
+    return rows
+
+
+def pois_table(sweep: str, grouped: dict[tuple, dict[tuple, list[Run]]]) -> list[dict[str, Any]]:
+    """One row per (facet, group): the POIs observed per episode over the last 10 % of
+    iterations (:meth:`Run.final` of ``pois_observed``, one number per seed), mean and 95 % t
+    interval over seeds (:data:`POIS_FIELDS`); empty when the runs have no such column."""
+    rows = []
+    for facet, groups in grouped.items():
+        for group, runs in groups.items():
+            if not all(M.POIS_OBSERVED in r.metrics for r in runs):
+                continue
+            m, lo, hi = mean_ci([r.final(M.POIS_OBSERVED) for r in runs])
+            rows.append(
+                {
+                    "sweep": sweep,
+                    "facet": facet_label(facet),
+                    "group": label(group),
+                    "seeds": len(runs),
+                    "pois_observed_final": m,
+                    "ci_lo": lo,
+                    "ci_hi": hi,
                 }
             )
     return rows

@@ -28,6 +28,13 @@ MIN_DPP_OVER_D_AND_G = 1.5
 # criterion 2 with a margin, written before any run judged by it: the lower end of the bootstrap
 # 95 % interval of D++ / D and of D++ / G (final scores over the seeds) must be >= this
 MIN_RATIO_LOWER_END = 1.5
+# the coupling sweep (issue 18, item 2), written before any run it judges: at every coupling D++
+# with the functional form ends with at least this many POIs observed per episode (the LOWER end
+# of the 95 % t interval over seeds of each seed's mean over the last 10 % of iterations; the
+# issue asks it of the mean, we judge the interval), and from MARGIN_FROM_COUPLING on D++ / D
+# has the margin above (the lower end of its bootstrap interval >= MIN_RATIO_LOWER_END)
+MIN_FINAL_POIS = 1.0
+MARGIN_FROM_COUPLING = 3
 # tuning seeds are these and up; seeds below are the reporting seeds (0-9)
 FIRST_TUNING_SEED = 1000
 

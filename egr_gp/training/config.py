@@ -47,6 +47,22 @@ from egr_gp.shaping.rules import check_reward_model
 # `${egr_ceil_div:18,${env.layout.coupling}}`: experiment/coupling_sweep scales the POI count.
 if not OmegaConf.has_resolver("egr_ceil_div"):
     OmegaConf.register_new_resolver("egr_ceil_div", lambda a, b: -(-int(a) // int(b)))
+
+
+def _by_coupling(coupling, table):
+    """``${egr_by_coupling:${env.layout.coupling},{2: a, 3: b, ...}}``: the coupling sweep's
+    per-coupling world (experiment/coupling_sweep); a coupling without an entry is an error."""
+    c = int(coupling)
+    if c not in table:
+        raise ValueError(
+            f"env.layout.coupling={c}: experiment=coupling_sweep has a world for couplings "
+            f"{sorted(table)} only"
+        )
+    return table[c]
+
+
+if not OmegaConf.has_resolver("egr_by_coupling"):
+    OmegaConf.register_new_resolver("egr_by_coupling", _by_coupling)
 # `${egr_unique:}` in the default run directory: the process id and a random suffix (cached, so
 # one run resolves one name), so that runs started in the same microsecond never share it
 if not OmegaConf.has_resolver("egr_unique"):

@@ -377,3 +377,43 @@ def test_a_swept_config_group_is_tested_against_its_default_option(tmp_path):
     assert defaults == {"variant": "none"}
     (groups,) = report.group_runs(runs).values()
     assert report.reference_group(groups, defaults) == (("variant", "none"),)
+
+
+def test_a_coupling_sweep_gets_final_pois_with_the_last_tenths_mean_and_t_interval(tmp_path):
+    """final_pois.csv: per coupling and method, the mean over seeds of each seed's POIs observed
+    over the last 10 % of iterations, with the t interval (computed here by hand)."""
+    per_seed = {}
+    for c in (2, 6):
+        for s in range(3):
+            pois = [0.0] * 18 + [c / 2 + s, c / 2 + s + 0.5]  # the last 10 %: 2 of 20 rows
+            per_seed.setdefault(c, []).append(c / 2 + s + 0.25)
+            _fake_run(
+                tmp_path / "runs",
+                "coupling_sweep",
+                f"dpp{c}_{s}",
+                {"method": "dpp", "trainer.seed": s, "env.layout.coupling": c},
+                [1.0] * 20,
+                {"pois_observed": pois},
+            )
+            _fake_run(  # a second method, so that the coupling is the facet
+                tmp_path / "runs",
+                "coupling_sweep",
+                f"nn{c}_{s}",
+                {"method": "nn", "trainer.seed": s, "env.layout.coupling": c},
+                [1.0] * 20,
+                {"pois_observed": [0.0] * 20},
+            )
+    report.report([tmp_path / "runs"], tmp_path / "out")
+    with open(tmp_path / "out" / "coupling_sweep" / "final_pois.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert {r["group"] for r in rows} == {"D++ (functional form)", "NN baseline"}
+    assert all(float(r["pois_observed_final"]) == 0 for r in rows if r["group"] == "NN baseline")
+    rows = {r["facet"]: r for r in rows if r["group"] != "NN baseline"}
+    assert set(rows) == {"coupling=2", "coupling=6"}
+    for c, values in per_seed.items():
+        row = rows[f"coupling={c}"]
+        half = 4.30265272975 * np.std(values, ddof=1) / math.sqrt(3)  # t_{0.975, 2}
+        assert int(row["seeds"]) == 3 and row["group"] == "D++ (functional form)"
+        assert float(row["pois_observed_final"]) == pytest.approx(np.mean(values), rel=1e-3)
+        assert float(row["ci_lo"]) == pytest.approx(np.mean(values) - half, rel=1e-3)
+        assert float(row["ci_hi"]) == pytest.approx(np.mean(values) + half, rel=1e-3)
