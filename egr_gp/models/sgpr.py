@@ -32,6 +32,7 @@ from egr_gp.models.gp import (
     restore_parameters,
     run_mll_fit,
 )
+from egr_gp.models.priors import log_prior
 
 BOUNDS = ("direct", "gpytorch")
 
@@ -93,12 +94,15 @@ class DirectSGPR(CollapsedSGPR):
     ``compute_custom_loss`` hook), not from GPyTorch's operators; the same parameters."""
 
     def compute_custom_loss(self, mll: ExactMarginalLogLikelihood, **kwargs) -> Tensor:
-        """``[A]`` the negated bound per point (what BoTorch's batched L-BFGS-B minimises)."""
+        """``[A]`` the negated bound per point (what BoTorch's batched L-BFGS-B minimises), with
+        the log density of the hyperparameters' priors (if any, per point) added to the bound."""
         noise = self.likelihood.noise.reshape(-1)
         ip = self.covar_module
-        return -collapsed_bound(
-            ip.base_kernel, noise, ip.inducing_points, self.train_inputs[0], self.train_targets
-        )
+        x = self.train_inputs[0]
+        bound = collapsed_bound(ip.base_kernel, noise, ip.inducing_points, x, self.train_targets)
+        a = noise.shape[0]
+        prior = log_prior(ip.base_kernel, a) + log_prior(self.likelihood, a)
+        return -(bound + prior / x.shape[-2])
 
 
 def fit_sgpr(

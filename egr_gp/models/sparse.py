@@ -46,6 +46,7 @@ from egr_gp.models.gp import (
     robust_cholesky,
     validate_gp_config,
 )
+from egr_gp.models.priors import PRIORS, register_priors
 from egr_gp.models.sgpr import BOUNDS, fit_sgpr
 
 log = logging.getLogger(__name__)
@@ -74,6 +75,10 @@ class SparseGPConfig(GPHyperConfig):
             0.8x the time per evaluation.
         fit_steps: L-BFGS-B iterations per refit, 10 here (30 before; see below).
         query_chunk: queries per block in ``predict``.
+        priors: hyperparameter priors, one of :data:`~egr_gp.models.priors.PRIORS` (its
+            docstring), added to the direct bound of the refits (``fit_objective=sgpr``,
+            ``fit_bound=direct`` only); ``gamma``'s outputscale prior has mean
+            ``outputscale_init``.
         the rest: see :class:`~egr_gp.models.gp.GPHyperConfig`.
 
     The refit settings were chosen by measurement (2026-12-15, ``benchmarks/refit_cost.py``; the
@@ -104,6 +109,7 @@ class SparseGPConfig(GPHyperConfig):
     learn_inducing: bool = True
     fit_bound: str = "direct"
     query_chunk: int = 1024  # cache-sized blocks: 3x faster than 16384 here
+    priors: str = "none"
 
 
 def validate_sparse_config(cfg: SparseGPConfig) -> None:
@@ -118,6 +124,14 @@ def validate_sparse_config(cfg: SparseGPConfig) -> None:
     for name in ("n_inducing", "fit_capacity", "query_chunk"):
         if getattr(cfg, name) < 1:
             raise ValueError(f"model.{name} must be >= 1, got {getattr(cfg, name)!r}")
+    if cfg.priors not in PRIORS:
+        raise ValueError(f"model.priors must be one of {PRIORS}, got {cfg.priors!r}")
+    if cfg.priors != "none" and (cfg.fit_objective, cfg.fit_bound) != ("sgpr", "direct"):
+        raise ValueError(
+            f"model.priors={cfg.priors!r} needs model.fit_objective=sgpr and "
+            f"model.fit_bound=direct (the bound that adds them), got {cfg.fit_objective!r} and "
+            f"{cfg.fit_bound!r}"
+        )
 
 
 class SparseGPRewardModel(RewardModel):
@@ -157,6 +171,9 @@ class SparseGPRewardModel(RewardModel):
             device=self.device,
         )
         self.gp = self.memory.gp
+        register_priors(
+            self.gp.covar_module, self.gp.likelihood, cfg.priors, dim, cfg.outputscale_init
+        )
         if inducing is None:
             sobol = torch.quasirandom.SobolEngine(dim, scramble=True, seed=cfg.seed)
             inducing = sobol.draw(cfg.n_inducing, dtype=torch.float64)

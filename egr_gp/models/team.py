@@ -54,8 +54,8 @@ from egr_gp.models.gp import (
     robust_cholesky,
     validate_gp_config,
 )
+from egr_gp.models.priors import PRIORS
 from egr_gp.models.team_bound import (
-    PRIORS,
     TeamHypers,
     fit_team_bound,
     initial_inducing,

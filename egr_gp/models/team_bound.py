@@ -31,12 +31,11 @@ import torch
 from botorch.fit import fit_gpytorch_mll
 from botorch.models.gpytorch import BatchedMultiOutputGPyTorchModel
 from botorch.optim.fit import fit_gpytorch_mll_torch
-from gpytorch.priors import GammaPrior, LogNormalPrior
 from torch import Tensor
 
 from egr_gp.models.gp import make_kernel
+from egr_gp.models.priors import log_prior, register_priors
 
-PRIORS = ("none", "botorch", "gamma")
 _BOUND_JITTER = 1e-6  # added to C_UU (unit diagonal) inside the bound, so that its gradients exist
 
 
@@ -48,12 +47,9 @@ class TeamHypers(gpytorch.models.GP, BatchedMultiOutputGPyTorchModel):
         kernel: ``rbf``, ``matern52`` or ``rq`` (:func:`~egr_gp.models.gp.make_kernel`, ARD).
         groups: G; dim: D; inducing: ``[G, M, D]`` initial inducing inputs.
         noise_floor, lengthscale_floor: lower bounds (unit reward scale, unit cube).
-        priors: ``none``; ``botorch`` (BoTorch's defaults: the dimension-scaled LogNormal
-            lengthscale prior of ``get_covar_module_with_dim_scaled_prior`` and the LogNormal(-4, 1)
-            noise prior of ``get_gaussian_likelihood_with_lognormal_prior``; no outputscale
-            prior); ``gamma`` (BoTorch's former defaults, Gamma(3, 6) on lengthscales and
-            Gamma(1.1, 0.05) on the noise, with a Gamma(2, 2 / outputscale_prior_mean)
-            outputscale prior, i.e. its mean set from the reward scale).
+        priors: hyperparameter priors, one of :data:`~egr_gp.models.priors.PRIORS` (that
+            module's docstring; ``gamma``'s outputscale prior has the initial outputscale as
+            its mean, i.e. it is set from the reward scale).
         init: initial ``(noise, outputscale, lengthscale)`` (unit reward scale); the outputscale
             is also the ``gamma`` outputscale prior's mean.
     """
@@ -71,42 +67,18 @@ class TeamHypers(gpytorch.models.GP, BatchedMultiOutputGPyTorchModel):
         init: tuple[float, float, float] = (0.01, 1.0, 0.2),
     ) -> None:
         super().__init__()
-        if priors not in PRIORS:
-            raise ValueError(f"model.priors must be one of {PRIORS}, got {priors!r}")
         batch = torch.Size([groups])
         self.covar_module = make_kernel(kernel, groups, dim, lengthscale_floor)
         self.likelihood = gpytorch.likelihoods.GaussianLikelihood(
             batch_shape=batch, noise_constraint=gpytorch.constraints.GreaterThan(noise_floor)
         )
         self.inducing = torch.nn.Parameter(inducing.clone())
-        base = self.covar_module.base_kernel
-        if priors == "botorch":
-            ls = LogNormalPrior(loc=math.sqrt(2) + 0.5 * math.log(dim), scale=math.sqrt(3))
-            noise = LogNormalPrior(loc=-4.0, scale=1.0)
-            out = None
-        elif priors == "gamma":
-            ls, noise = GammaPrior(3.0, 6.0), GammaPrior(1.1, 0.05)
-            out = GammaPrior(2.0, 2.0 / init[1])
-        else:
-            ls = noise = out = None
-        if ls is not None:
-            base.register_prior(
-                "lengthscale_prior", ls, lambda m: m.lengthscale, lambda m, v: m._set_lengthscale(v)
-            )
-            self.likelihood.noise_covar.register_prior(
-                "noise_prior", noise, lambda m: m.noise, lambda m, v: m._set_noise(v)
-            )
-        if out is not None:
-            self.covar_module.register_prior(
-                "outputscale_prior",
-                out,
-                lambda m: m.outputscale,
-                lambda m, v: m._set_outputscale(v),
-            )
+        register_priors(self.covar_module, self.likelihood, priors, dim, init[1])
         self._num_outputs = 1
         self._input_batch_shape = self._aug_batch_shape = batch
         self.double()
         f64 = partial(torch.tensor, dtype=torch.float64)  # not through float32 (1e-8 off)
+        base = self.covar_module.base_kernel
         self.likelihood.noise, self.covar_module.outputscale, base.lengthscale = map(f64, init)
         self.eval()
 
@@ -151,11 +123,7 @@ class TeamHypers(gpytorch.models.GP, BatchedMultiOutputGPyTorchModel):
 
     def log_prior(self) -> Tensor:
         """``[G]`` the log prior density of each group's hyperparameters (0 without priors)."""
-        total = torch.zeros(self.groups, dtype=torch.float64, device=self.inducing.device)
-        for _, module, prior, closure, _ in self.named_priors():
-            lp = prior.log_prob(closure(module))
-            total = total + lp.reshape(self.groups, -1).sum(-1)
-        return total
+        return log_prior(self, self.groups)
 
     def load_state_dict(self, state_dict, strict: bool = True, **kwargs):
         # the plain module's (BoTorch's version re-reads training targets, which this has none of)

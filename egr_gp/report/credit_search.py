@@ -49,12 +49,17 @@ PROG = "python -m egr_gp.report.credit_search"
 WORLD = "uniform_tight"
 TUNING_SEEDS = range(FIRST_TUNING_SEED, FIRST_TUNING_SEED + 10)  # 1000-1009
 REFERENCE = "dpp"  # D++ with the functional form: the score ratio's denominator
-# name -> (family, overrides). SparseGPConfig has no hyperparameter-prior option (2026-12-15),
-# so no rover-local prior candidate; TeamGPConfig.priors offers none (default), botorch, gamma.
+# name -> (family, overrides); model.priors: none (default), botorch, gamma (models/priors.py).
+# The three rover-local prior and eq. 4 candidates were added on 2026-12-15 after the first rows
+# (egr_paper, egr_local, egr_team) had been seen, when SparseGPConfig gained model.priors; the
+# selection rule below did not change (REPRODUCTION.md, the search protocol).
 CANDIDATES: dict[str, tuple[str, tuple[str, ...]]] = {
     "egr_paper": ("reference", ("method=egr_sparse",)),  # EGR as the paper writes it
     "egr_local": ("rover_local", ("method=egr_local",)),  # poi_relative features
     "egr_sparse_cap3": ("rover_local", ("method=egr_sparse", "reward.features.count_cap=3")),
+    "egr_local_gamma": ("rover_local", ("method=egr_local", "model.priors=gamma")),
+    "egr_local_botorch": ("rover_local", ("method=egr_local", "model.priors=botorch")),
+    "egr_local_eq4": ("rover_local", ("method=egr_local", "variant=eq4")),  # G_hat(z) for G(z)
     "egr_team": ("team", ("method=egr_team",)),  # anchored, no priors
     "egr_team_unanchored": ("team", ("method=egr_team", "reward.anchored=false")),
     "egr_team_botorch": ("team", ("method=egr_team", "model.priors=botorch")),

@@ -95,16 +95,21 @@ def test_the_protocol_is_the_issues():
 
 
 def test_every_candidate_composes_to_its_model_with_the_diagnostics_on():
-    seen = {}
+    seen, priors = {}, {}
     for name, (_, own) in S.CANDIDATES.items():
         _, config = S._compose(S._train_overrides(own, [], S.TUNING_SEEDS, 300, True))
         assert config.trainer.diagnostics and config.trainer.seed_batch == 10
         assert config.env.layout.radius_range == [1.5, 3.5]  # the calibrated world
         seen[name] = (config.reward.kind, config.model.kind, config.reward.features.kind)
+        priors[name] = (getattr(config.model, "priors", None), config.reward.estimated_g)
     assert seen["egr_paper"] == ("egr", "sparse", "position_count")
     assert seen["egr_local"] == ("egr", "sparse", "poi_relative")
     assert seen["egr_team_gamma"] == ("egr_team", "team", "poi_relative")
     assert seen["nn"][0] == "nn"
+    assert priors["egr_local_gamma"] == ("gamma", False)
+    assert priors["egr_local_botorch"] == ("botorch", False)
+    assert priors["egr_local_eq4"] == ("none", True) and priors["egr_local"] == ("none", False)
+    assert seen["egr_local_eq4"] == seen["egr_local_gamma"] == seen["egr_local"]
 
 
 # -- the goal, on the conservative end -------------------------------------------------------------
