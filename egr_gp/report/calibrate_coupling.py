@@ -11,7 +11,11 @@ The criteria, written before any run they judge (:mod:`egr_gp.training.calibrati
   (each seed's mean over the last 10 % of iterations) is >= :data:`MIN_FINAL_POIS`;
 * ``margin`` (coupling >= :data:`MARGIN_FROM_COUPLING`): the lower end of the bootstrap 95 %
   interval of D++ / D (final scores) is >= :data:`MIN_RATIO_LOWER_END`, as in
-  :mod:`egr_gp.report.calibrate`.
+  :mod:`egr_gp.report.calibrate`, with one difference (:func:`margin_interval`): a resample in
+  which D's mean is 0 and D++'s is not is an infinite ratio, kept in the percentiles, not dropped
+  (at high coupling D often scores exactly 0, and D++ > 0 then clears it by any margin; this
+  rule was written after the first screening row, coupling 6, showed D = 0 on every seed; that
+  row fails on its POIs either way).
 
 The verdict passes iff both hold. Tuning seeds (>= 1000) unless ``--reporting``.
 """
@@ -25,6 +29,8 @@ import json
 import math
 import sys
 from pathlib import Path
+
+import numpy as np
 
 from egr_gp.report.calibrate import (
     PLAIN_NAME,
@@ -40,7 +46,7 @@ from egr_gp.report.calibrate import (
     write_table,
 )
 from egr_gp.report.runs import per_seed
-from egr_gp.report.stats import BOOTSTRAP, mean_ci, ratio_ci
+from egr_gp.report.stats import BOOTSTRAP, mean_ci
 from egr_gp.training import metrics as M
 from egr_gp.training.calibration import (
     MARGIN_FROM_COUPLING,
@@ -105,12 +111,34 @@ def judge(pois, dpp, d, coupling: int) -> dict:
         out |= dict.fromkeys(("d_final", "dpp_over_d", "dpp_over_d_lo", "dpp_over_d_hi"), math.nan)
         out["margin_ok"] = ""  # not asked at this coupling
     else:
-        r, r_lo, r_hi = ratio_ci(dpp, d)
+        r, r_lo, r_hi = margin_interval(dpp, d)
         out |= {"d_final": float(sum(d) / len(d)), "dpp_over_d": r}
         out |= {"dpp_over_d_lo": r_lo, "dpp_over_d_hi": r_hi}
         out["margin_ok"] = not math.isnan(r_lo) and r_lo >= MIN_RATIO_LOWER_END
     out["verdict"] = out["pois_ok"] and out["margin_ok"] in ("", True)
     return out
+
+
+def margin_interval(a, b) -> tuple[float, float, float]:
+    """``mean(a) / mean(b)`` and its 95 % percentile-bootstrap interval, drawn exactly as the
+    report's :func:`~egr_gp.report.stats.ratio_ci` (same resamples), except that a resample
+    with ``mean(b) = 0 < mean(a)`` counts as ``+inf`` (only 0 / 0 is dropped); the percentiles
+    take the order statistic at or below (no interpolation with infinities)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = float(a.mean() / b.mean()) if (a.mean(), b.mean()) != (0, 0) else math.nan
+    if a.size < 2 or b.size < 2:
+        return r, math.nan, math.nan
+    rng = np.random.default_rng(0)
+    ra = a[rng.integers(0, a.size, (BOOTSTRAP, a.size))].mean(1)
+    rb = b[rng.integers(0, b.size, (BOOTSTRAP, b.size))].mean(1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        boot = ra / rb
+    boot = boot[~np.isnan(boot)]
+    if boot.size == 0:
+        return r, math.nan, math.nan
+    lo, hi = np.percentile(boot, [2.5, 97.5], method="lower")
+    return r, float(lo), float(hi)
 
 
 def _key(row: dict) -> tuple[str, str, str]:

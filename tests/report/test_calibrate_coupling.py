@@ -68,6 +68,23 @@ def test_the_margin_over_d_is_asked_from_coupling_3_only():
     assert near["margin_ok"] is False and near["verdict"] is False
 
 
+def test_a_d_of_zero_is_cleared_by_any_dpp_above_it_and_the_interval_is_the_reports():
+    from egr_gp.report.stats import ratio_ci
+
+    pois, dpp = 3 + 0.1 * Z, 6 + 0.2 * Z
+    zero = CC.judge(pois, dpp, 0 * Z, coupling=6)
+    assert zero["dpp_over_d"] == math.inf and zero["dpp_over_d_lo"] == math.inf
+    assert zero["margin_ok"] is True and zero["verdict"] is True
+    assert CC.judge(0 * Z, 0 * Z, 0 * Z, coupling=6)["margin_ok"] is False  # 0 / 0: no interval
+    d = np.array([0.0] * 8 + [10.0] * 2)  # 0.8^10 = 11 % of D's resamples have mean 0
+    r, lo, hi = CC.margin_interval(dpp, d)
+    assert r == pytest.approx(3.0) and lo < 3.0 and hi == math.inf
+    d = 2 + 0.5 * Z  # no zero mean: the report's interval (up to the order statistic)
+    ref = ratio_ci(dpp, d)
+    got = CC.margin_interval(dpp, d)
+    assert got[0] == pytest.approx(ref[0]) and got[1] == pytest.approx(ref[1], rel=1e-2)
+
+
 @pytest.mark.parametrize(
     "argv, named",
     [
