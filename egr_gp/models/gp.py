@@ -23,6 +23,7 @@ Shapes: A agents, S points, Q queries, D feature dimensions.
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Iterator
 from contextlib import AbstractContextManager, contextmanager, nullcontext
@@ -167,6 +168,30 @@ def validate_gp_config(cfg: GPHyperConfig, *, prefix: str = "model") -> None:
         raise ValueError(f"{prefix}.fit_growth must be >= 1, got {cfg.fit_growth!r}")
     if cfg.reward_scale is not None and not cfg.reward_scale > 0:
         raise ValueError(f"{prefix}.reward_scale must be > 0 or null, got {cfg.reward_scale!r}")
+
+
+def kernel_of_sqdist(base: gpytorch.kernels.Kernel, d2: Tensor) -> Tensor:
+    """A unit-outputscale base kernel (``make_kernel``'s RBF, Matern-5/2 or RQ, batch ``[A]``)
+    as a function of the squared lengthscale-scaled distance ``d2 [A, ...]``: GPyTorch's
+    formulas computed directly, since its ``__call__`` (lazy tensors, centring, checks) costs
+    more than the kernel on the reward models' blocks (tested equal)."""
+    if isinstance(base, gpytorch.kernels.RBFKernel):
+        return torch.exp(-0.5 * d2)
+    if isinstance(base, gpytorch.kernels.MaternKernel):  # nu = 2.5 (make_kernel)
+        d = d2.clamp_min(1e-30).sqrt()  # a finite gradient at 0, as GPyTorch's
+        return (1.0 + math.sqrt(5.0) * d + (5.0 / 3.0) * d2) * torch.exp(-math.sqrt(5.0) * d)
+    alpha = base.alpha.reshape(-1, *([1] * (d2.ndim - 1)))  # RQ
+    return (1.0 + d2 / (2.0 * alpha)).pow(-alpha)
+
+
+def cross_kernel(base: gpytorch.kernels.Kernel, x1: Tensor, x2: Tensor) -> Tensor:
+    """``[A, n, m]`` the base kernel between ``x1 [A, n, D]`` and ``x2 [A, m, D]`` (one
+    lengthscale per agent and dimension), through ``||a||^2 + ||b||^2 - 2 a.b`` as GPyTorch's
+    ``covar_dist`` (one matmul, differentiable), clamped at 0."""
+    ls = base.lengthscale  # [A, 1, D]
+    a, b = x1 / ls, x2 / ls
+    d2 = a.square().sum(-1, keepdim=True) + b.square().sum(-1).unsqueeze(-2) - 2 * a @ b.mT
+    return kernel_of_sqdist(base, d2.clamp_min(0.0))
 
 
 def make_kernel(

@@ -37,6 +37,7 @@ from egr_gp.models.base import RewardModel
 from egr_gp.models.exact import ExactGPConfig, ExactGPRewardModel
 from egr_gp.models.gp import (
     GPHyperConfig,
+    cross_kernel,
     fit_due,
     noise,
     outputscale,
@@ -203,8 +204,9 @@ class SparseGPRewardModel(RewardModel):
         return self.memory.prior_std()
 
     def _corr(self, x: Tensor) -> Tensor:
-        """``[A, M, n]`` unit-outputscale kernel between inducing points and x."""
-        return self.gp.covar_module.base_kernel(self.inducing, x).to_dense()
+        """``[A, M, n]`` unit-outputscale kernel between inducing points and x (computed directly:
+        :func:`~egr_gp.models.gp.cross_kernel`, GPyTorch's formula)."""
+        return cross_kernel(self.gp.covar_module.base_kernel, self.inducing, x)
 
     def observe(self, x: Tensor, y: Tensor) -> None:
         x, y = self._check_xy(x, y)

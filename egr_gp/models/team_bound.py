@@ -33,7 +33,7 @@ from botorch.models.gpytorch import BatchedMultiOutputGPyTorchModel
 from botorch.optim.fit import fit_gpytorch_mll_torch
 from torch import Tensor
 
-from egr_gp.models.gp import make_kernel
+from egr_gp.models.gp import cross_kernel, kernel_of_sqdist, make_kernel
 from egr_gp.models.priors import log_prior, register_priors
 
 _BOUND_JITTER = 1e-6  # added to C_UU (unit diagonal) inside the bound, so that its gradients exist
@@ -88,12 +88,8 @@ class TeamHypers(gpytorch.models.GP, BatchedMultiOutputGPyTorchModel):
 
     def corr(self, states: Tensor) -> Tensor:
         """``[G, M, Q]`` unit-outputscale kernel between the inducing inputs and
-        ``states [G, Q, D]``."""
-        ls = self.covar_module.base_kernel.lengthscale  # [G, 1, D]
-        u, x = self.inducing / ls, states / ls
-        # ||u||^2 + ||x||^2 - 2 u.x, as GPyTorch's covar_dist (one matmul, differentiable)
-        d2 = u.square().sum(-1, keepdim=True) + x.square().sum(-1).unsqueeze(-2) - 2 * u @ x.mT
-        return self.of_sqdist(d2.clamp_min(0.0))
+        ``states [G, Q, D]`` (:func:`~egr_gp.models.gp.cross_kernel`)."""
+        return cross_kernel(self.covar_module.base_kernel, self.inducing, states)
 
     def within(self, states: Tensor) -> Tensor:
         """``[G, q, J, J]`` unit-outputscale kernel among the terms of each sum,
@@ -103,17 +99,9 @@ class TeamHypers(gpytorch.models.GP, BatchedMultiOutputGPyTorchModel):
         return self.of_sqdist((x.unsqueeze(-2) - x.unsqueeze(-3)).square().sum(-1))
 
     def of_sqdist(self, d2: Tensor) -> Tensor:
-        """The base kernel as a function of the squared scaled distance ``d2 [G, ...]``: the
-        formulas of GPyTorch's RBF, Matern-5/2 and RQ kernels, computed here directly, since
-        their ``__call__`` costs more than the kernel for many small blocks (tested equal)."""
-        base = self.covar_module.base_kernel
-        if isinstance(base, gpytorch.kernels.RBFKernel):
-            return torch.exp(-0.5 * d2)
-        if isinstance(base, gpytorch.kernels.MaternKernel):  # nu = 2.5 (make_kernel)
-            d = d2.clamp_min(1e-30).sqrt()  # a finite gradient at 0, as GPyTorch's
-            return (1.0 + math.sqrt(5.0) * d + (5.0 / 3.0) * d2) * torch.exp(-math.sqrt(5.0) * d)
-        alpha = base.alpha.reshape(-1, *([1] * (d2.ndim - 1)))  # RQ
-        return (1.0 + d2 / (2.0 * alpha)).pow(-alpha)
+        """The base kernel of the squared scaled distance ``d2 [G, ...]``
+        (:func:`~egr_gp.models.gp.kernel_of_sqdist`)."""
+        return kernel_of_sqdist(self.covar_module.base_kernel, d2)
 
     def outputscale(self) -> Tensor:
         return self.covar_module.outputscale.reshape(-1)

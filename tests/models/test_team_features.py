@@ -40,6 +40,18 @@ def test_the_direct_kernel_is_gpytorchs(kernel):
     torch.testing.assert_close(h.within(s), ref, rtol=1e-10, atol=1e-12)
 
 
+@pytest.mark.parametrize("kernel", ["rbf", "matern52", "rq"])
+def test_the_sparse_models_direct_kernel_is_gpytorchs(kernel):
+    from egr_gp.models import SparseGPConfig, SparseGPRewardModel
+
+    model = SparseGPRewardModel(2, 3, SparseGPConfig(kernel=kernel, n_inducing=9))
+    base = model.gp.covar_module.base_kernel
+    base.lengthscale = torch.tensor([[[0.2, 0.7, 1.3]], [[0.9, 0.1, 0.4]]], dtype=torch.float64)
+    x = torch.rand(2, 13, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(4))
+    ref = base(model.inducing, x).to_dense()
+    torch.testing.assert_close(model._corr(x), ref, rtol=1e-10, atol=1e-12)
+
+
 @pytest.mark.parametrize("kernel", ["rbf", "matern52"])
 def test_the_direct_kernel_has_finite_gradients_at_zero_distance(kernel):
     h, gen = _hypers(kernel)

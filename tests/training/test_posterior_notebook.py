@@ -29,9 +29,10 @@ def test_the_executed_notebook_shows_its_figures(tmp_path, monkeypatch):
         for out in cell.get("outputs", [])
         if "image/png" in out.get("data", {})
     ]
-    assert len(images) >= 5, [json.dumps(c.get("outputs", []))[:200] for c in nb.cells]
+    assert len(images) >= 8, [json.dumps(c.get("outputs", []))[:200] for c in nb.cells]
     text = "".join(
         out.get("text", "") for cell in nb.cells if cell.cell_type == "code" for out in cell.outputs
     )
     assert "peak at" in text  # the optimize_acqf section ran
     assert "diag_grad_cosine" in text and "mean over training" in text  # the diagnostics ran
+    assert "RMSE of" in text and "last iteration" in text  # the team model's section ran
