@@ -131,3 +131,30 @@ def test_inconsistent_shapes_are_refused_naming_the_argument(where, shape):
 def test_g_plus_must_be_three_dimensional():
     with pytest.raises(ValueError, match=r"g_plus must be \[B, A, K\]"):
         algorithm1(torch.ones(1), torch.ones(1, 1), torch.ones(1, 2), None, 0.0)
+
+
+def test_dpp_pays_two_pairs_at_coupling_3_pois_more_than_a_full_team():
+    """What the rings' D++ rovers do (REPRODUCTION.md, "The rings answered"): with the functional
+    form, Algorithm 1 pays each rover of a PAIR at a coupling-3 POI the POI's whole score (one
+    imagined partner completes it, D++(i, 1) = G(z_{+1}) - G(z)), as D pays each rover of a
+    full team. Four rovers as two pairs (G = 0) earn 4 x 5; as a team of three and one idle
+    rover (G = 5) they earn 3 x 5."""
+    from egr_gp.domain.rewards import poi_scores, step_difference_rewards, step_dpp_rewards
+
+    pois = torch.tensor([[10.0, 10.0], [30.0, 30.0]])
+    values, radius, coupling = torch.tensor([5.0, 5.0]), torch.tensor([3.0, 3.0]), 3
+    world = (pois, values, radius, coupling)
+
+    def shaped(positions):
+        pos = torch.tensor(positions)
+        g = poi_scores(pos, *world).sum(-1)
+        g_minus = g - step_difference_rewards(pos, *world)
+        g_plus = g + step_dpp_rewards(pos, *world, 3) * torch.arange(1, 4)
+        out = algorithm1(g.reshape(1), g_minus.reshape(1, -1), g_plus.reshape(1, -1, 3))
+        return float(g), out.reward[0].tolist()
+
+    far = [50.0, 50.0]
+    assert shaped([[10, 11.0], [11, 10.0], [9, 10.0], far]) == (5.0, [5.0, 5.0, 5.0, 0.0])
+    assert shaped([[10, 11.0], [11, 10.0], [30, 31.0], [31, 30.0]]) == (0.0, [5.0] * 4)
+    g, lone = shaped([[10, 11.0], far, far, far])  # alone: two imagined partners, half of it
+    assert g == 0.0 and lone == pytest.approx([2.5, 0.0, 0.0, 0.0])
