@@ -48,10 +48,17 @@ def test_concentric_presets(name, inner, outer):
 
 
 @pytest.mark.parametrize("coupling", range(2, 10))
-def test_coupling_sweep_scales_the_poi_count(coupling):
+def test_coupling_sweep_gives_each_coupling_its_world(coupling):
+    """The "two teams" candidate (conf/experiment/coupling_sweep.yaml): ceil(18 / c) POIs and
+    10 rovers up to coupling 4, then 2 POIs and 2c + 2 rovers; 300 iterations, T = 30."""
     c = _config(["experiment=coupling_sweep", f"env.layout.coupling={coupling}"])
     assert c.env.layout.coupling == coupling
-    assert c.env.layout.n_pois == math.ceil(18 / coupling)
+    if coupling <= 4:
+        assert (c.env.layout.n_pois, c.env.n_rovers) == (math.ceil(18 / coupling), 10)
+    else:
+        assert (c.env.layout.n_pois, c.env.n_rovers) == (2, 2 * coupling + 2)
+    assert c.env.n_rovers >= coupling + 1
+    assert (c.trainer.iterations, c.env.episode_length) == (300, 30)
 
 
 @pytest.mark.parametrize(
