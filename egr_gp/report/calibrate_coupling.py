@@ -30,8 +30,6 @@ import math
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from egr_gp.report.calibrate import (
     PLAIN_NAME,
     CalibrationError,
@@ -46,7 +44,7 @@ from egr_gp.report.calibrate import (
     write_table,
 )
 from egr_gp.report.runs import per_seed
-from egr_gp.report.stats import BOOTSTRAP, mean_ci
+from egr_gp.report.stats import BOOTSTRAP, mean_ci, ratio_ci
 from egr_gp.training import metrics as M
 from egr_gp.training.calibration import (
     MARGIN_FROM_COUPLING,
@@ -120,25 +118,10 @@ def judge(pois, dpp, d, coupling: int) -> dict:
 
 
 def margin_interval(a, b) -> tuple[float, float, float]:
-    """``mean(a) / mean(b)`` and its 95 % percentile-bootstrap interval, drawn exactly as the
-    report's :func:`~egr_gp.report.stats.ratio_ci` (same resamples), except that a resample
-    with ``mean(b) = 0 < mean(a)`` counts as ``+inf`` (only 0 / 0 is dropped); the percentiles
-    take the order statistic at or below (no interpolation with infinities)."""
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r = float(a.mean() / b.mean()) if (a.mean(), b.mean()) != (0, 0) else math.nan
-    if a.size < 2 or b.size < 2:
-        return r, math.nan, math.nan
-    rng = np.random.default_rng(0)
-    ra = a[rng.integers(0, a.size, (BOOTSTRAP, a.size))].mean(1)
-    rb = b[rng.integers(0, b.size, (BOOTSTRAP, b.size))].mean(1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        boot = ra / rb
-    boot = boot[~np.isnan(boot)]
-    if boot.size == 0:
-        return r, math.nan, math.nan
-    lo, hi = np.percentile(boot, [2.5, 97.5], method="lower")
-    return r, float(lo), float(hi)
+    """D++ / D with its interval: the report's :func:`~egr_gp.report.stats.ratio_ci` (same
+    resamples) with ``keep_infinite`` (a resample where D's mean is 0 and D++'s is not is an
+    infinite ratio, kept)."""
+    return ratio_ci(a, b, keep_infinite=True)
 
 
 def _key(row: dict) -> tuple[str, str, str]:

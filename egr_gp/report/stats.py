@@ -42,10 +42,21 @@ def compare(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     return welch, mwu
 
 
-def ratio_ci(a: np.ndarray, b: np.ndarray, seed: int = 0) -> tuple[float, float, float]:
-    """``mean(a) / mean(b)`` and its 95 % percentile-bootstrap interval over seeds."""
+def ratio_ci(
+    a: np.ndarray, b: np.ndarray, seed: int = 0, *, keep_infinite: bool = False
+) -> tuple[float, float, float]:
+    """``mean(a) / mean(b)`` and its 95 % percentile-bootstrap interval over seeds (each
+    sample resampled independently). Resamples with ``mean(b) = 0`` are dropped; with
+    ``keep_infinite`` one with ``mean(b) = 0 < mean(a)`` counts as ``+inf`` (only 0 / 0 is
+    dropped, the ratio itself is ``inf`` then) and the percentiles take the order statistic at
+    or below (no interpolation with infinities): the coupling calibration's rule for a D that
+    scores exactly 0."""
     a, b = np.asarray(a, float), np.asarray(b, float)
-    r = float(a.mean() / b.mean()) if b.mean() != 0 else math.nan
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if keep_infinite:
+            r = float(a.mean() / b.mean()) if (a.mean(), b.mean()) != (0, 0) else math.nan
+        else:
+            r = float(a.mean() / b.mean()) if b.mean() != 0 else math.nan
     if a.size < 2 or b.size < 2:
         return r, math.nan, math.nan
     rng = np.random.default_rng(seed)
@@ -53,10 +64,12 @@ def ratio_ci(a: np.ndarray, b: np.ndarray, seed: int = 0) -> tuple[float, float,
     rb = b[rng.integers(0, b.size, (BOOTSTRAP, b.size))].mean(1)
     with np.errstate(divide="ignore", invalid="ignore"):
         boot = ra / rb
-    boot = boot[np.isfinite(boot)]
+    boot = boot[~np.isnan(boot)] if keep_infinite else boot[np.isfinite(boot)]
     if boot.size == 0:
         return r, math.nan, math.nan
-    return r, float(np.percentile(boot, 2.5)), float(np.percentile(boot, 97.5))
+    method = "lower" if keep_infinite else "linear"
+    lo, hi = np.percentile(boot, [2.5, 97.5], method=method)
+    return r, float(lo), float(hi)
 
 
 def curve_band(runs: list[Run], column: str = M.OBJECTIVE) -> tuple[np.ndarray, ...]:
