@@ -80,6 +80,11 @@ class Counterfactuals(NamedTuple):
         estimated: whether a learned model made them (then a NaN is possible and checked).
         g_plus_mean: ``[B, T, N, K]`` the estimate of ``G(z_{+n})`` without optimism (the
             posterior mean; ``g_plus`` itself for the functional form), or None.
+        plus_at: ``[B, T, N]`` bool, the rover-steps whose ``z_{+n}`` estimates were computed,
+            or None (every one). Elsewhere a source that skips them (the team GP's
+            ``reward.plus_queries=stones``: stepping stones are off there anyway) leaves
+            ``g_plus`` at ``-inf``, ``std`` at 0 and ``g_plus_mean`` NaN; the metrics of
+            ``std`` and ``g_plus_mean`` average over ``plus_at`` only.
     """
 
     g: Tensor
@@ -88,6 +93,7 @@ class Counterfactuals(NamedTuple):
     std: Tensor | None
     estimated: bool = False
     g_plus_mean: Tensor | None = None
+    plus_at: Tensor | None = None
 
     def group(self, s: int, groups: int) -> Counterfactuals:
         """The counterfactuals of group ``s`` of ``groups`` equal groups of worlds."""

@@ -26,6 +26,7 @@ Shapes: B worlds, T steps, N rovers, K partners.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -36,6 +37,7 @@ from egr_gp.models import GP_MODELS, ROVER_GP_KINDS
 from egr_gp.shaping.counterfactuals import TIMINGS, Counterfactuals
 from egr_gp.shaping.features import FEATURE_MAPS
 from egr_gp.shaping.stepping_stones import algorithm1
+from egr_gp.shaping.team_counterfactuals import PLUS_QUERIES
 
 
 class Shaped(NamedTuple):
@@ -89,8 +91,9 @@ def shaped_stats(shaped: Shaped, cf: Counterfactuals) -> dict[str, float]:
     if shaped.partners is None:
         return {}
     stats = {"partners_mean": float(shaped.partners.float().mean())}
-    if cf.std is not None:
-        stats["posterior_std_mean"] = float(cf.std.mean())
+    if cf.std is not None:  # over the rover-steps whose z_{+n} were estimated
+        std = cf.std if cf.plus_at is None else cf.std[cf.plus_at]
+        stats["posterior_std_mean"] = float(std.mean()) if std.numel() else math.nan
     return stats
 
 
@@ -178,6 +181,16 @@ def check_reward_model(reward: Any, model: Any) -> None:
         raise ValueError(
             f"reward.estimated_g=true is eq. 4 of the per-rover models; reward.kind={kind}'s "
             "form of it is reward.anchored (default true)"
+        )
+    plus_queries = getattr(reward, "plus_queries", "stones")
+    if plus_queries not in PLUS_QUERIES:
+        raise ValueError(
+            f"reward.plus_queries must be one of {'|'.join(PLUS_QUERIES)}, got {plus_queries!r}"
+        )
+    if not team and plus_queries != "stones":
+        raise ValueError(
+            f"reward.plus_queries={plus_queries} is read only by reward.kind={team_kinds}, not "
+            f"by reward.kind={kind}"
         )
     if not team and not reward.anchored:
         raise ValueError(

@@ -19,6 +19,15 @@ exactly ``G(z)`` (plus the optimism). Unanchored, they are the model's own value
 stones only near POIs (``reward.stones_near_pois``) as in
 :class:`~egr_gp.shaping.model_counterfactuals.ModelCounterfactuals`.
 
+``plus_queries="stones"`` (default) estimates ``z_{+n}`` only at the rover-steps where stepping
+stones are on (``reward.stones_near_pois``): elsewhere Algorithm 1 returns D whatever the
+estimates, and these are most of the team model's queries (K of every K + 1 counterfactual sums;
+about 5 rover-steps in 6 have no stones on uniform_tight). The shaped rewards are those of
+``"all"`` up to floating-point order; ``Counterfactuals.plus_at`` marks the estimated rover-steps
+(elsewhere ``std`` is 0 and ``g_plus_mean`` NaN), and ``posterior_std_mean`` and
+``diag_gplus_rmse`` average over them only. ``"all"`` estimates every rover-step (the search's
+team rows before this option were so measured).
+
 Groups: the rollouts' B worlds are G groups of B / G worlds, group-major (world ``b`` belongs to
 group ``b // (B / G)``), one team model each (the model's groups); ``groups = 1`` is the plain
 case.
@@ -37,6 +46,8 @@ from egr_gp.shaping.counterfactuals import Counterfactuals, Rollout
 from egr_gp.shaping.features import FeatureConfig, PoiSites, make_feature_map
 from egr_gp.shaping.stepping_stones import ShapingConfig
 
+PLUS_QUERIES = ("stones", "all")
+
 
 class TeamCounterfactuals:
     """An additive team GP's estimates of every rover's counterfactuals (module docstring).
@@ -53,6 +64,8 @@ class TeamCounterfactuals:
         anchored: the anchored estimates (default) or the model's own values.
         chunk: world-steps per group per block (bounds the memory of the ``z_{+n}`` states,
             ``G * chunk * N * K * N * D`` floats).
+        plus_queries: ``stones`` (estimate ``z_{+n}`` only where stepping stones are on) or
+            ``all`` (module docstring).
     """
 
     def __init__(
@@ -67,6 +80,7 @@ class TeamCounterfactuals:
         groups: int = 1,
         anchored: bool = True,
         chunk: int = 256,
+        plus_queries: str = "stones",
     ) -> None:
         self.fmap = make_feature_map(features, world=world, min_dist=min_dist)
         if not self.fmap.has_team_states:
@@ -88,7 +102,11 @@ class TeamCounterfactuals:
             raise ValueError(f"max_partners must be >= 1, got {max_partners!r}")
         self.model, self.shaping, self.features = model, shaping, features
         self.max_partners, self.groups = max_partners, groups
+        if plus_queries not in PLUS_QUERIES:
+            raise ValueError(f"plus_queries must be one of {PLUS_QUERIES}, got {plus_queries!r}")
         self.anchored, self.chunk = anchored, chunk
+        # where the stones are off everywhere but near POIs, estimate z_{+n} only there
+        self.stones_only = plus_queries == "stones" and shaping.stones_near_pois > 0
 
     def _steps(self, rollout: Rollout) -> tuple[Tensor, Tensor, PoiSites | None]:
         """``(positions [G, S, N, 2], obs [G, S, N, 8], sites [G, S, P, ...] or None)`` with S =
@@ -153,16 +171,59 @@ class TeamCounterfactuals:
                 ts.minus_weight.expand(g, c, n, n).double(),
             )
         if plus:
-            states = ts.plus.reshape(g, c, n * k, n, d).double()
-            weights = ts.plus_weight.expand(g, c, n, k, n).reshape(g, c, n * k, n).double()
-            mean, std = self.model.predict_around(z.double(), ones.double(), states, weights)
-            prior = None
-            if self.shaping.std_transform == "normalize":
-                prior = self.model.prior_std_at(
-                    states.reshape(g, c * n * k, n, d), weights.reshape(g, c * n * k, n)
-                ).reshape(g, c, n, k)
-            plus_out = (mean.reshape(g, c, n, k), std.reshape(g, c, n, k), prior)
+            states = ts.plus.reshape(g, c, n, k, n, d)
+            weights = ts.plus_weight.expand(g, c, n, k, n)
+            if self.stones_only:
+                plus_out = self._plus_where_stones(z, states, weights, obs)
+            else:
+                plus_out = self._plus(z.double(), states.flatten(2, 3), weights.flatten(2, 3))
+                plus_out = tuple(None if x is None else x.reshape(g, c, n, k) for x in plus_out)
         return g_hat, g_minus, plus_out
+
+    def _plus(self, base: Tensor, states: Tensor, weights: Tensor):
+        """``(mean, std, prior std or None)``, each ``[G, c, R]``, of the sums ``states
+        [G, c, R, N, D]`` (``weights [G, c, R, N]``) around their bases ``base [G, c, N, D]``."""
+        g, c, r, n, d = states.shape
+        states, weights = states.double(), weights.double()
+        mean, std = self.model.predict_around(base, base.new_ones(g, c, n), states, weights)
+        prior = None
+        if self.shaping.std_transform == "normalize":
+            prior = self.model.prior_std_at(
+                states.reshape(g, c * r, n, d), weights.reshape(g, c * r, n)
+            ).reshape(g, c, r)
+        return mean, std, prior
+
+    def _plus_where_stones(self, z: Tensor, states: Tensor, weights: Tensor, obs: Tensor):
+        """:meth:`_plus` of the rover-steps where stepping stones are on only (``near``),
+        gathered into P = the most of any group, each with its world-step's sum as its base, and
+        scattered back ``[G, c, N, K]``: NaN means (0 std) elsewhere, and ``near [G, c, N]``."""
+        g, c, n, k, _, d = states.shape
+        near = obs[..., :4].amax(-1) >= self.shaping.stones_near_pois  # [G, c, N]
+        flat = near.reshape(g, c * n)
+        p = int(flat.sum(-1).max())
+        mean = z.new_full((g, c * n, k), float("nan"), dtype=torch.float64)
+        std = torch.zeros_like(mean)
+        prior = torch.ones_like(mean) if self.shaping.std_transform == "normalize" else None
+        if p:
+            # the near rover-steps first (a stable sort keeps their order), then padding
+            idx = torch.argsort((~flat).to(torch.uint8), dim=-1, stable=True)[:, :p]  # [G, P]
+            valid = flat.gather(1, idx).unsqueeze(-1)  # [G, P, 1]
+            base = z.double().gather(1, (idx // n)[..., None, None].expand(-1, -1, n, d))
+            at = idx[..., None, None, None]
+            sel = states.reshape(g, c * n, k, n, d).gather(1, at.expand(-1, -1, k, n, d))
+            w = weights.reshape(g, c * n, k, n).gather(1, at[..., 0].expand(-1, -1, k, n))
+            out = self._plus(base, sel, w)
+            fill = (float("nan"), 0.0, 1.0)
+            for full, part, value in zip((mean, std, prior), out, fill, strict=True):
+                if full is not None:  # padding lands on distinct far rover-steps: refill it
+                    full.scatter_(1, idx.unsqueeze(-1).expand(-1, -1, k), part.where(valid, value))
+        shape = (g, c, n, k)
+        return (
+            mean.reshape(shape),
+            std.reshape(shape),
+            None if prior is None else prior.reshape(shape),
+            near,
+        )
 
     def __call__(
         self, rollout: Rollout, *, minus: bool = True, plus: bool = True
@@ -186,7 +247,7 @@ class TeamCounterfactuals:
             )
         g = rollout.g.reshape(self.groups, per).double()
         g_hat = torch.cat([blk[0] for blk in blocks], dim=1)
-        g_minus = g_plus = g_plus_mean = std = None
+        g_minus = g_plus = g_plus_mean = std = plus_at = None
         if minus:
             est = torch.cat([blk[1] for blk in blocks], dim=1)
             g_minus = g.unsqueeze(-1) - (g_hat.unsqueeze(-1) - est) if self.anchored else est
@@ -213,6 +274,14 @@ class TeamCounterfactuals:
                 opt = torch.where(near.unsqueeze(-1), opt, float("-inf"))
             k = self.max_partners
             g_plus, g_plus_mean, std = (x.reshape(b, steps, n, k) for x in (opt, mean, std))
+            if self.stones_only:
+                plus_at = torch.cat([blk[2][3] for blk in blocks], dim=1).reshape(b, steps, n)
         return Counterfactuals(
-            rollout.g.double(), g_minus, g_plus, std, estimated=True, g_plus_mean=g_plus_mean
+            rollout.g.double(),
+            g_minus,
+            g_plus,
+            std,
+            estimated=True,
+            g_plus_mean=g_plus_mean,
+            plus_at=plus_at,
         )

@@ -103,6 +103,11 @@ class RewardConfig(ShapingConfig):
         anchored: ``egr_team`` only: keep the observed ``G(z)`` and take only the differences
             from the team model (``G(z) - (G_hat(z) - G_hat(z_{-i}))``, the team's form of
             eq. 4); false: the model's own values. (``estimated_g`` is the per-rover models'.)
+        plus_queries: ``egr_team`` only: ``stones`` (default) estimates ``z_{+n}`` only at the
+            rover-steps where stepping stones are on (``stones_near_pois``; Algorithm 1 returns
+            D elsewhere whatever they are), ``all`` at every rover-step (then
+            ``posterior_std_mean`` and ``diag_gplus_rmse`` average over all of them;
+            :class:`~egr_gp.shaping.team_counterfactuals.TeamCounterfactuals`).
         alpha, std_transform, std_range, threshold, max_partners, std_units: inherited from
             :class:`~egr_gp.shaping.ShapingConfig`.
     """
@@ -112,6 +117,7 @@ class RewardConfig(ShapingConfig):
     features: FeatureConfig = field(default_factory=FeatureConfig)
     neural: NeuralConfig = field(default_factory=NeuralConfig)
     anchored: bool = True
+    plus_queries: str = "stones"
 
     def shaping(self) -> ShapingConfig:
         """The Algorithm-1 part alone."""

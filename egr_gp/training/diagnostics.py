@@ -9,7 +9,9 @@ form's D++, "dpp") are computed, and compared over all rover-steps:
   ``diag_gminus_rmse_trivial``: the same for the trivial estimate ``G(z)`` (removing the rover
   changes nothing), the bar an estimate must beat;
 * ``diag_gplus_rmse``: RMSE of the run's ``G_hat(z_{+n})`` (without optimism) to the true
-  ``G(z_{+n})`` over all ``n``;
+  ``G(z_{+n})`` over all ``n``, at the rover-steps whose ``z_{+n}`` the run estimated
+  (``Counterfactuals.plus_at``: the team GP's ``reward.plus_queries=stones`` skips those where
+  stepping stones are off);
 * ``diag_stone_auc``: ROC AUC of the run's shaped reward for the rover-steps where the functional
   form's Algorithm 1 returns a stepping stone (a ``D++(n)`` branch) against the rest (blank when
   there are none, or only those);
@@ -48,6 +50,14 @@ def rmse(estimate: Tensor | None, truth: Tensor | None) -> float:
         return math.nan
     diff = estimate.double() - truth.double()
     return float(diff.square().mean().sqrt())
+
+
+def _where_estimated(used: Counterfactuals, *xs: Tensor | None) -> list[Tensor | None]:
+    """``xs [B, T, N, K]`` at the rover-steps whose ``z_{+n}`` ``used`` estimated
+    (``Counterfactuals.plus_at``; all where None)."""
+    if used.plus_at is None:
+        return list(xs)
+    return [None if x is None else x[used.plus_at] for x in xs]
 
 
 def roc_auc(score: Tensor, positive: Tensor) -> float:
@@ -89,7 +99,7 @@ def counterfactual_diagnostics(
     return {
         M.DIAG_GMINUS_RMSE: rmse(used.g_minus, true.g_minus),
         M.DIAG_GMINUS_RMSE_TRIVIAL: rmse(g_true, true.g_minus),
-        M.DIAG_GPLUS_RMSE: rmse(used.g_plus_mean, true.g_plus),
+        M.DIAG_GPLUS_RMSE: rmse(*_where_estimated(used, used.g_plus_mean, true.g_plus)),
         M.DIAG_STONE_AUC: roc_auc(shaped.reward, reference.partners > 0),
         M.DIAG_PARTNERS_AGREE: float((partners == reference.partners).double().mean()),
         M.DIAG_REWARD_SPEARMAN: spearman(shaped.reward, reference.reward),

@@ -201,7 +201,8 @@ class Trainer(TrainerIO):
         config, dim = dataclasses.replace(self.cfg.model, seed=seed), feature_dim(r.features.kind)
         model = TeamGPRewardModel(1, dim, config, seeds=[seed], device=self.device)
         kw = dict(max_partners=self.k, world=self.world, min_dist=self.cfg.env.min_dist, groups=1)
-        return TeamCounterfactuals(model, r.shaping(), r.features, anchored=r.anchored, **kw)
+        kw.update(anchored=r.anchored, plus_queries=r.plus_queries)
+        return TeamCounterfactuals(model, r.shaping(), r.features, **kw)
 
     # -- the loop -------------------------------------------------------------------------------
 

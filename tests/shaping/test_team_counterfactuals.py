@@ -184,6 +184,44 @@ def test_only_what_is_asked_for_and_stones_near_pois():
     assert bool(torch.isfinite(stones.g_plus[near]).all()) and bool((~near).any())
 
 
+@pytest.mark.parametrize("transform", ["clip", "normalize"])
+def test_plus_queries_where_stones_are_on_equal_all_queries_there(transform):
+    """plus_queries=stones estimates z_{+n} at the near rover-steps only: there every estimate
+    equals plus_queries=all's, elsewhere g_plus is -inf, std 0 and the mean NaN; plus_at
+    marks them and the shaped reward (Algorithm 1) is the same."""
+    from egr_gp.shaping.rules import Shaped, shaped_stats
+    from egr_gp.shaping.stepping_stones import algorithm1
+
+    features = FEATURES[0]
+    model = _trained(features)
+    rollout = _rollout(seed=3)
+    shaping = ShapingConfig(alpha=0.7, stones_near_pois=0.6, std_transform=transform)
+    all_ = _source(features, model, shaping=shaping, plus_queries="all", chunk=3)(rollout)
+    some = _source(features, model, shaping=shaping, chunk=3)(rollout)  # the default
+    near = rollout.obs[..., :4].amax(-1) >= 0.6
+    assert bool(near.any()) and bool((~near).any())
+    assert all_.plus_at is None and torch.equal(some.plus_at, near)
+    for name in ("g_plus", "g_plus_mean", "std"):
+        x, y = getattr(some, name), getattr(all_, name)
+        torch.testing.assert_close(x[near], y[near], rtol=1e-12, atol=1e-12)
+    assert bool(torch.isneginf(some.g_plus[~near]).all()) and bool(
+        torch.isneginf(all_.g_plus[~near]).all()
+    )
+    assert bool(torch.isnan(some.g_plus_mean[~near]).all()) and bool((some.std[~near] == 0).all())
+    torch.testing.assert_close(some.g_minus, all_.g_minus, rtol=0, atol=0)
+    flat = lambda cf: (  # noqa: E731
+        cf.g.reshape(-1),
+        cf.g_minus.reshape(B * T, N),
+        cf.g_plus.reshape(B * T, N, K),
+    )
+    r_all = algorithm1(*flat(all_), threshold=0.0)
+    r_some = algorithm1(*flat(some), threshold=0.0)
+    torch.testing.assert_close(r_some.reward, r_all.reward, rtol=1e-12, atol=1e-12)
+    partners = r_some.partners.reshape(B, T, N)
+    stats = shaped_stats(Shaped(r_some.reward.reshape(B, T, N), partners, {}), some)
+    assert stats["posterior_std_mean"] == pytest.approx(float(all_.std[near].mean()), rel=1e-10)
+
+
 def test_normalised_std_uses_the_prior_std_of_each_sum():
     features = FEATURES[0]
     model = TeamGPRewardModel(G, 3, TeamGPConfig(fit_every=0))
@@ -203,6 +241,8 @@ def test_bad_arguments_are_refused_with_the_field():
         _source(FeatureConfig(), TeamGPRewardModel(G, 8))
     with pytest.raises(ValueError, match=r"groups \(2\) must divide the number of worlds B = 3"):
         _source(FEATURES[0], model)(_rollout(b=3))
+    with pytest.raises(ValueError, match=r"plus_queries must be one of \('stones', 'all'\)"):
+        _source(FEATURES[0], model, plus_queries="near")
     with pytest.raises(ValueError, match=r"groups \(1\) must equal"):
         TeamCounterfactuals(model, ShapingConfig(), FEATURES[0], max_partners=K, world=WORLD)
     rollout = _rollout()

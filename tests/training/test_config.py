@@ -266,3 +266,4 @@ def test_the_team_model_option_sets_only_what_differs_from_its_schema():
 def test_the_reward_config_documents_and_defaults_anchored():
     assert RewardConfig().anchored is True
     assert "anchored:" in RewardConfig.__doc__
+    assert RewardConfig().plus_queries == "stones" and "plus_queries:" in RewardConfig.__doc__

@@ -128,6 +128,8 @@ def test_the_rover_local_method_is_the_sparse_gp_over_poi_relative_features():
         ),
         (["method=egr_team", "reward.estimated_g=true"], r"^reward.estimated_g=true is eq. 4"),
         (["method=egr_sparse", "reward.anchored=false"], r"^reward.anchored=false is read only"),
+        (["method=egr_sparse", "reward.plus_queries=all"], r"^reward.plus_queries=all is read"),
+        (["method=egr_team", "reward.plus_queries=near"], r"^reward.plus_queries must be one of"),
         (["method=egr_team", "model.n_inducing=0"], r"^model.n_inducing must be >= 1, got 0"),
         (["method=egr_team", "model.priors=flat"], r"^model.priors must be one of"),
         (["method=egr_team", "model.fit_capacity=0"], r"^model.fit_capacity must be >= 1"),
