@@ -2,7 +2,10 @@
 D++'s credit (issue 19, item 2), under a protocol written before any search run (2026-12-15;
 REPRODUCTION.md, "Learned credit: the search protocol"), as the constants below:
 
-* :data:`WORLD` (the calibrated tight world, POI radii U[1.5, 3.5]), :data:`TUNING_SEEDS` only
+* :data:`WORLD` (the search's name: its table and run directories) trained as
+  :data:`EXPERIMENT`, the calibrated tight world when the protocol was written (round 3, POI
+  radii U[1.5, 3.5]; round 4's U[1.25, 3.0] became ``experiment=uniform_tight`` after the
+  search's rows, and its reporting runs are the paper profile's), :data:`TUNING_SEEDS` only
   (reporting seeds, below 1000, are refused), the world's iterations (300).
 * :data:`CANDIDATES`, each trained with ``trainer.diagnostics=true`` through the seed axis (one
   in-process :func:`egr_gp.training.launch.run`, ``resume=auto``: a rerun reuses finished runs);
@@ -40,6 +43,7 @@ from egr_gp.report.calibrate import (
     seed_spec,
     write_table,
 )
+from egr_gp.report.claims import MIN_COSINE, MIN_SCORE_RATIO, MIN_SPEARMAN
 from egr_gp.report.runs import Run, per_seed
 from egr_gp.report.stats import mean_ci, ratio_ci
 from egr_gp.training import metrics as M
@@ -47,6 +51,7 @@ from egr_gp.training.calibration import FIRST_TUNING_SEED, one_line, parse_seeds
 
 PROG = "python -m egr_gp.report.credit_search"
 WORLD = "uniform_tight"
+EXPERIMENT = "uniform_tight_r3"  # round 3's world: every row of the search ran on it
 TUNING_SEEDS = range(FIRST_TUNING_SEED, FIRST_TUNING_SEED + 10)  # 1000-1009
 REFERENCE = "dpp"  # D++ with the functional form: the score ratio's denominator
 # name -> (family, overrides); model.priors: none (default), botorch, gamma (models/priors.py).
@@ -72,9 +77,9 @@ ALWAYS_REPORTED = ("egr_paper", "nn")  # reported whatever they score
 
 # the goal (issue 19), each judged on the conservative end of its 95 % interval
 MAX_GMINUS_EXCESS = 0.0  # UPPER end of (RMSE of G_hat(z_-i)) - (trivial RMSE) must be < this
-MIN_SPEARMAN = 0.6  # LOWER end of the reward Spearman to D++ must be >= this
-MIN_COSINE = 0.5  # LOWER end of the gradient cosine to D++ must be >= this
-MIN_SCORE_RATIO = 0.7  # LOWER end of the final score / D++'s (bootstrap) must be >= this
+# MIN_SPEARMAN: LOWER end of the reward Spearman to D++ must be >= this; MIN_COSINE: LOWER end of
+# the gradient cosine to D++; MIN_SCORE_RATIO: LOWER end of the final score / D++'s (bootstrap).
+# One source with the report's credit claims (egr_gp.report.claims; 0.6, 0.5, 0.7).
 STRETCH_COSINE = 0.8  # the stretch: LOWER end of the cosine >= this
 STRETCH_SCORE_RATIO = 0.9  # and LOWER end of the ratio >= this
 GOAL = ("gminus_better", "spearman_ok", "cosine_ok", "score_ok")
@@ -264,7 +269,7 @@ def write_row(path: Path, row: Mapping, replace: bool) -> None:
 
 def _train_overrides(own, extra, seeds, iterations, diagnostics: bool) -> list[str]:
     return [
-        f"experiment={WORLD}",
+        f"experiment={EXPERIMENT}",
         *extra,
         *own,
         f"trainer.iterations={iterations}",
@@ -313,7 +318,7 @@ def search(
     extra = check_extra(extra)
     if iterations is not None and (isinstance(iterations, bool) or iterations < 1):
         raise SearchError(f"--iterations must be an integer >= 1, got {iterations!r}")
-    default = _compose([f"experiment={WORLD}", *extra])[1].trainer.iterations
+    default = _compose([f"experiment={EXPERIMENT}", *extra])[1].trainer.iterations
     iterations = iterations or default
     root = Path(root or Path("multirun", "search", WORLD))
     table = Path(table or Path("results", "search", f"{WORLD}.csv"))

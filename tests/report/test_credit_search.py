@@ -99,7 +99,7 @@ def test_every_candidate_composes_to_its_model_with_the_diagnostics_on():
     for name, (_, own) in S.CANDIDATES.items():
         _, config = S._compose(S._train_overrides(own, [], S.TUNING_SEEDS, 300, True))
         assert config.trainer.diagnostics and config.trainer.seed_batch == 10
-        assert config.env.layout.radius_range == [1.5, 3.5]  # the calibrated world
+        assert config.env.layout.radius_range == [1.5, 3.5]  # round 3's world, the search's
         seen[name] = (config.reward.kind, config.model.kind, config.reward.features.kind)
         priors[name] = (getattr(config.model, "priors", None), config.reward.estimated_g)
     assert seen["egr_paper"] == ("egr", "sparse", "position_count")
