@@ -43,6 +43,12 @@ from egr_gp.training import metrics as M
 from egr_gp.training.calibration import MAX_UNTRAINED_POIS, MIN_RATIO_LOWER_END
 
 EGR = ("egr_exact", "egr_sparse")
+# the learned models the credit rows judge (issue 19): EGR as the paper writes it (the reference
+# row) and the search's selections for the rover-local and the team family
+LEARNED = ("egr_sparse", "egr_local_eq4", "egr_team")
+# the learned-credit goal (issue 19), the search's own criteria (egr_gp.report.credit_search),
+# each on the conservative end of its 95 % interval
+MIN_SPEARMAN, MIN_COSINE, MIN_SCORE_RATIO = 0.6, 0.5, 0.7
 
 HISTORY = (
     "Criteria were written before the paper profile was first run, except: the 5 % magnitude "
@@ -184,12 +190,49 @@ def _mechanism_claims(sweep: str, where: str) -> list[Claim]:
     return out
 
 
+def _credit_claims(sweep: str, where: str) -> list[Claim]:
+    """Does a learned model give D++'s credit without the functional form (issue 19's goal)?
+    Written on 2026-12-15 before any reporting run of egr_local_eq4 or egr_team."""
+    out = []
+    for m in LEARNED:
+        out += [
+            Claim(
+                sweep,
+                f"{where} credit: {{a}}'s G_hat(z_-i) is closer to G(z_-i) than the trivial G(z)",
+                ColumnMean(m, M.DIAG_GMINUS_RMSE, minus=M.DIAG_GMINUS_RMSE_TRIVIAL),
+                Beyond(0.0, below=True),
+            ),
+            Claim(
+                sweep,
+                f"{where} credit: {{a}}'s reward ranks rover-steps as D++'s does (Spearman >= "
+                f"{MIN_SPEARMAN:g})",
+                ColumnMean(m, M.DIAG_REWARD_SPEARMAN),
+                Beyond(MIN_SPEARMAN),
+            ),
+            Claim(
+                sweep,
+                f"{where} credit: {{a}}'s policy gradient is D++'s (cosine >= {MIN_COSINE:g})",
+                ColumnMean(m, M.DIAG_GRAD_COSINE),
+                Beyond(MIN_COSINE),
+            ),
+            Claim(
+                sweep,
+                f"{where} credit: {{a}} ends at least {MIN_SCORE_RATIO:g}x D++ (the lower end "
+                "of the ratio's 95 % interval)",
+                ScoreRatio(m, "dpp"),
+                AtLeast(MIN_SCORE_RATIO, key="lo", labels=CHECK),
+            ),
+        ]
+    return out
+
+
 PAPER_CLAIMS: list[Claim] = [
     *_uniform_claims("uniform", "uniform, coupling 3"),
     *_calibration_claims("uniform_tight"),
     *_uniform_claims("uniform_tight", "uniform_tight, coupling 3"),
     *_mechanism_claims("uniform", "uniform"),
     *_mechanism_claims("uniform_tight", "uniform_tight"),
+    *_credit_claims("uniform_tight", "uniform_tight"),
     Claim(
         "concentric",
         "concentric: D++ settles on the inner ring",

@@ -29,6 +29,7 @@ METHOD_LABELS = {
     "egr_exact": "EGR (exact GP)",
     "egr_sparse": "EGR (sparse GP)",
     "egr_local": "EGR (sparse GP, poi_relative features)",
+    "egr_local_eq4": "EGR (sparse GP, poi_relative features, eq. 4)",
     "egr_team": "EGR (team GP, fitted centrally)",
     "nn": "NN baseline",
     "dpp": "D++ (functional form)",

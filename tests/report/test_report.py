@@ -314,6 +314,31 @@ def test_mechanism_claims_read_the_diagnostics(tmp_path):
     assert v[f"{egr} policy gradient is closer to D++'s than G's"] == "holds"
 
 
+def test_credit_claims_judge_each_learned_model_on_the_goal(tmp_path):
+    """The team model's rows: a Spearman whose interval clears 0.6 holds, a cosine of 0.45
+    fails 0.5, and 0.75x D++ with a tight interval holds the 0.7x row; the rover-local model,
+    absent from the sweep, has no rows."""
+
+    def diag(spearman, cosine):
+        return {
+            "diag_gminus_rmse": lambda v: 0.5 + 0.01 * v,
+            "diag_gminus_rmse_trivial": lambda v: 1.0,
+            "diag_reward_spearman": lambda v: spearman + 0.001 * v,
+            "diag_grad_cosine": lambda v: cosine + 0.001 * v,
+        }
+
+    extra = {"egr_team": diag(0.7, 0.45), "dpp": diag(1.0, 1.0)}
+    _sweep(tmp_path, "uniform_tight", {"egr_team": 6.0, "dpp": 8.0}, extra=extra)
+    v = _verdicts(tmp_path)
+    team = "uniform_tight credit: EGR (team GP, fitted centrally)"
+    assert v[f"{team}'s G_hat(z_-i) is closer to G(z_-i) than the trivial G(z)"] == "holds"
+    assert v[f"{team}'s reward ranks rover-steps as D++'s does (Spearman >= 0.6)"] == "holds"
+    assert v[f"{team}'s policy gradient is D++'s (cosine >= 0.5)"] == "fails"
+    ratio = f"{team} ends at least 0.7x D++ (the lower end of the ratio's 95 % interval)"
+    assert v[ratio] == "holds"
+    assert not any("poi_relative features, eq. 4" in k for k in v)
+
+
 def test_beyond_and_at_most_criteria_by_hand():
     from egr_gp.report.claim_criteria import AtMost, Beyond
     from egr_gp.report.claim_statistics import Measurement
