@@ -39,3 +39,8 @@ sweeps:
   ablation_alpha_concentric:
     seeds: 10
     overrides: [experiment=concentric, method=egr_sparse, "reward.alpha=0,1"]
+  # The variants the paper admits, one change each to EGR (sparse GP) on uniform_tight, 5 seeds
+  # (part of the paper profile until issue 17's budget moved it here).
+  variants_tight:
+    overrides: [experiment=uniform_tight, method=egr_sparse, trainer.diagnostics=true,
+                "variant=none,stones_anywhere,eq4,sensors,alpha0,count_cap"]

@@ -1,41 +1,55 @@
-# egr-reproduce --profile paper: every experiment of the paper with 10 seeds, the calibrated
-# uniform_tight world with 10 seeds, and the paper's variants on it with 5, on this 2-core machine
-# (two joblib workers, one torch thread each; the wall time of the last run is in REPRODUCTION.md,
-# budget 2 hours). Each sweep is one `egr-train -m` (Hydra multirun) into <root>/<sweep name>;
-# `trainer.seed=range(0, seeds)` and `resume=auto` are added to each, so rerunning the command
-# after an interruption finishes only what is left. The counterfactual-fidelity diagnostics
-# (trainer.diagnostics) are on wherever a mechanism row or a variant reads them.
-# The older EGR ablations on the uniform world (alpha, std transform, kernel, features, inducing
-# points, exact-GP capacity, threshold, alpha on the rings) are `--profile ablations`.
+# egr-reproduce --profile paper: every experiment of the paper with 10 seeds, on the calibrated
+# worlds (issue 18), with the learned-credit search's selections beside EGR as the paper writes
+# it (issue 19), on this 2-core machine (two joblib workers, one torch thread each; each job is
+# one method's 10 seeds through the seed axis). Each sweep is one `egr-train -m` (Hydra multirun)
+# into <root>/<sweep name> (<root>/<group>/<sweep name> for a part of another sweep's grid, reported
+# with it); `trainer.seed=0` with `trainer.seed_batch=10` and `resume=auto` are added to each, so
+# rerunning the command after an interruption finishes only what is left. The sweeps are in the
+# order in which they were run (most informative first; the last one is the most expensive).
+# The counterfactual-fidelity diagnostics (trainer.diagnostics) are on wherever a mechanism or a
+# credit row reads them.
+#
+# Methods: egr_sparse is EGR as the paper writes it (a sparse GP per rover over its position and
+# neighbour count; the exact GP, 20x its cost, is `--profile ablations`); egr_local_eq4 the
+# search's rover-local selection and egr_team its team selection (results/search/uniform_tight.csv,
+# tuning seeds 1000-1009 on the round-3 tight world); nn the neural baseline; dpp (D++ with the
+# functional form, the upper bound), d and g.
+# Budget (issue 17: 60 minutes): not met. The team GP costs about 20 minutes of the two cores for
+# 10 seeds of one world, so it runs on uniform_tight only, where the learned-credit question is
+# posed; the EGR and NN rows of the coupling sweep (coupling_sweep_learned) cost about an hour on
+# their own. The paper's variants on uniform_tight (variants_tight) are `--profile ablations`.
 seeds: 10
 n_jobs: 2
 overrides: [trainer.threads=1, trainer.progress=false, trainer.diagnostics=true]
 sweeps:
-  # Figs. 3 and 4: EGR (exact GP; sparse GP second) vs the neural baseline, D++ (functional form,
-  # the upper bound), D and G on 18 uniform POIs, coupling 3.
-  uniform:
-    overrides: [experiment=uniform, "method=egr_exact,egr_sparse,nn,dpp,d,g"]
-  # The same question on a world that poses it (issue 12): untrained rovers almost never meet at
-  # a POI (calibration criteria in conf/experiment/uniform_tight.yaml, judged by the report).
+  # The calibrated tight world (round 4, POI radii U[1.25, 3.0]): untrained rovers never meet at
+  # a POI, D++ clears D and G by the margin; the question the learned models are asked.
   uniform_tight:
-    overrides: [experiment=uniform_tight, "method=egr_exact,egr_sparse,nn,dpp,d,g"]
-  # The variants the paper admits, one change each to EGR (sparse GP) on uniform_tight, 5 seeds.
-  variants_tight:
-    seeds: 5
-    overrides: [experiment=uniform_tight, method=egr_sparse,
-                "variant=none,stones_anywhere,eq4,sensors,alpha0,count_cap"]
-  # Figs. 5 and 7: outer ring worth 15, inner ring worth 5. EGR is the sparse GP here (the exact
-  # GP, 3x its time, is compared on the uniform worlds; --profile ablations runs it here).
-  concentric:
-    overrides: [experiment=concentric, "method=egr_sparse,nn,dpp,d,g"]
-  # Fig. 6: the values reversed.
-  concentric_reversed:
-    overrides: [experiment=concentric_reversed, "method=egr_sparse,nn,dpp,d,g"]
-  # Fig. 8: coupling 2 .. 9, the methods its claims compare (EGR sparse GP, NN, D++); no
-  # diagnostics (no mechanism row reads them here, and they would cost a quarter of the budget).
+    overrides: [experiment=uniform_tight,
+                "method=egr_sparse,egr_local_eq4,egr_team,nn,dpp,d,g"]
+  # Fig. 8's upper bound: D++ (and D, the margin's other side) at couplings 2 .. 9 on each
+  # coupling's calibrated world (conf/experiment/coupling_sweep.yaml); no diagnostics (no row
+  # reads them here). The report's final_pois.csv says where D++ learns.
   coupling_sweep:
     overrides:
       - experiment=coupling_sweep
       - env.layout.coupling=2,3,4,5,6,7,8,9
-      - method=egr_sparse,nn,dpp
+      - method=dpp,d
+      - trainer.diagnostics=false
+  # Figs. 3 and 4: EGR vs the neural baseline, D++, D and G on 18 uniform POIs, coupling 3.
+  uniform:
+    overrides: [experiment=uniform, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g"]
+  # Figs. 5 and 7: outer ring worth 15, inner ring worth 5.
+  concentric:
+    overrides: [experiment=concentric, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g"]
+  # Fig. 6: the values reversed.
+  concentric_reversed:
+    overrides: [experiment=concentric_reversed, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g"]
+  # Fig. 8's claims: EGR and the NN baseline at couplings 2 .. 9, reported with coupling_sweep.
+  coupling_sweep_learned:
+    group: coupling_sweep
+    overrides:
+      - experiment=coupling_sweep
+      - env.layout.coupling=2,3,4,5,6,7,8,9
+      - method=egr_sparse,nn
       - trainer.diagnostics=false

@@ -7,3 +7,4 @@ overrides: [trainer.iterations=4, trainer.batch_size=4, trainer.map_resolution=8
             model.fit_every=2, model.fit_points=64, model.fit_steps=3]
 sweep_overrides:
   coupling_sweep: ["env.layout.coupling=2,9"]
+  coupling_sweep_learned: ["env.layout.coupling=2,9"]

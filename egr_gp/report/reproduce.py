@@ -70,6 +70,7 @@ def load_profile(name_or_path: str) -> dict[str, Any]:
                 # a base sweep with its own seeds keeps its ratio to the base's seeds, capped
                 "seeds": min(sweep["seeds"], seeds) if "seeds" in raw else sweep["seeds"],
                 "overrides": merge_overrides(sweep["overrides"], extra, per.get(name, [])),
+                **({"group": sweep["group"]} if "group" in sweep else {}),
             }
             for name, sweep in base["sweeps"].items()
         }
@@ -85,6 +86,7 @@ def load_profile(name_or_path: str) -> dict[str, Any]:
         sweeps[name] = {
             "seeds": int(sweep.get("seeds", seeds)),
             "overrides": merge_overrides(common, sweep.get("overrides", [])),
+            **({"group": sweep["group"]} if sweep.get("group", name) != name else {}),
         }
     return {"seeds": seeds, "n_jobs": int(raw.get("n_jobs", 2)), "sweeps": sweeps}
 
@@ -119,6 +121,12 @@ def _check_shape(raw: Any, name: str) -> None:
                 isinstance(sweep.get("overrides", []), list),
                 f"sweep {sweep_name!r}: overrides must be a list",
             )
+            if "group" in sweep:
+                g = sweep["group"]
+                need(
+                    isinstance(g, str) and PLAIN_NAME.fullmatch(g) is not None,
+                    f"sweep {sweep_name!r}: group {g!r} is not a plain name",
+                )
             if "seeds" in sweep:
                 v = sweep["seeds"]
                 ok = isinstance(v, int) and not isinstance(v, bool) and v >= 1
@@ -146,6 +154,14 @@ def merge_overrides(*lists: list[str]) -> list[str]:
     return list(merged.values())
 
 
+def sweep_dir(root: Path, name: str, sweep: dict[str, Any]) -> Path:
+    """Where a sweep's runs go: ``<root>/<name>``, or ``<root>/<group>/<name>`` for a sweep with
+    a ``group`` (part of another sweep's grid, run and timed on its own: egr-report files a run
+    under the first directory below the root, so the group's parts are reported as one sweep)."""
+    group = sweep.get("group")
+    return root / name if group in (None, name) else root / group / name
+
+
 def sweep_command(
     root: Path, name: str, sweep: dict[str, Any], n_jobs: int, launcher: str = "local"
 ) -> list[str]:
@@ -168,7 +184,7 @@ def sweep_command(
         "-m",
         f"hydra/launcher={launcher}",
         *([f"hydra.launcher.n_jobs={n_jobs}"] if launcher == "local" else []),
-        f"hydra.sweep.dir={root / name}",
+        f"hydra.sweep.dir={sweep_dir(root, name, sweep)}",
         *sweep["overrides"],
         *seed_args,
         "resume=auto",
@@ -270,7 +286,7 @@ def _run_sweeps(args, profile, root: Path, names: list[str], label: str, n_jobs:
     timing_path = root / "timings.json"
     timings = json.loads(timing_path.read_text()) if timing_path.exists() else {}
     totals = {name: sweep_size(profile["sweeps"][name]) for name in names}
-    already = sum(finished_runs(root / n) for n in names)
+    already = sum(finished_runs(sweep_dir(root, n, profile["sweeps"][n])) for n in names)
     overall = _bar(sum(totals.values()), "all sweeps", 0, already, disable=args.dry_run)
     for name in names:
         cmd = sweep_command(root, name, profile["sweeps"][name], n_jobs, args.launcher)
@@ -281,7 +297,9 @@ def _run_sweeps(args, profile, root: Path, names: list[str], label: str, n_jobs:
         log = root / f"{name}.log"
         with open(log, "w") as f:
             proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT)
-            rc = _follow(proc, root / name, totals[name], name, overall)
+            rc = _follow(
+                proc, sweep_dir(root, name, profile["sweeps"][name]), totals[name], name, overall
+            )
         wall = time.perf_counter() - start
         timings[name] = {"wall_s": round(wall, 1), "returncode": rc}
         timing_path.write_text(json.dumps(timings, indent=2))

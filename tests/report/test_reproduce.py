@@ -16,8 +16,39 @@ def test_sweep_size_counts_the_multirun_grid():
     sweep = {"seeds": 3, "overrides": ["method=a,b", "reward.std_range=[0.1,0.2]", "x=1,2,3"]}
     assert reproduce.sweep_size(sweep) == 3 * 2 * 3  # the bracketed list is one value
     paper = reproduce.load_profile("paper")
-    assert reproduce.sweep_size(paper["sweeps"]["coupling_sweep"]) == 8 * 3 * 10
-    assert reproduce.sweep_size(paper["sweeps"]["variants_tight"]) == 6 * 5
+    assert reproduce.sweep_size(paper["sweeps"]["coupling_sweep"]) == 8 * 2 * 10
+    assert reproduce.sweep_size(paper["sweeps"]["coupling_sweep_learned"]) == 8 * 2 * 10
+    ablations = reproduce.load_profile("ablations")
+    assert reproduce.sweep_size(ablations["sweeps"]["variants_tight"]) == 6 * 5
+
+
+def test_a_grouped_sweep_runs_below_its_group_and_is_reported_with_it(tmp_path):
+    """coupling_sweep_learned (group: coupling_sweep) writes into <root>/coupling_sweep/<name>:
+    egr-report files its runs under the group, beside the group's own."""
+    from egr_gp.report.runs import scan_runs
+
+    paper = reproduce.load_profile("paper")
+    part = paper["sweeps"]["coupling_sweep_learned"]
+    assert part["group"] == "coupling_sweep" and "group" not in paper["sweeps"]["uniform"]
+    root = tmp_path / "r"
+    assert reproduce.sweep_dir(root, "coupling_sweep_learned", part) == (
+        root / "coupling_sweep" / "coupling_sweep_learned"
+    )
+    assert reproduce.sweep_dir(root, "uniform", paper["sweeps"]["uniform"]) == root / "uniform"
+    cmd = reproduce.sweep_command(root, "coupling_sweep_learned", part, 2)
+    assert f"hydra.sweep.dir={root / 'coupling_sweep' / 'coupling_sweep_learned'}" in cmd
+    quick = reproduce.load_profile("quick")
+    assert quick["sweeps"]["coupling_sweep_learned"]["group"] == "coupling_sweep"
+    # two runs, one in the group's own directory and one in its part's: one sweep to the report
+    for d in (
+        root / "coupling_sweep" / "0_dpp_seed0",
+        part_dir := reproduce.sweep_dir(root, "coupling_sweep_learned", part) / "0_egr_seed0",
+    ):
+        d.mkdir(parents=True)
+        (d / "metrics.csv").write_text("iteration,objective_mean\n0,1.0\n")
+    runs, _ = scan_runs(root, allow_partial=True)
+    assert {r.sweep for r in runs} == {"coupling_sweep"} and len(runs) == 2
+    assert any(r.path == part_dir for r in runs)
 
 
 @pytest.mark.slow
@@ -58,6 +89,15 @@ def test_progress_is_shown_while_the_sweep_logs_to_a_file(tmp_path):
     assert "Launching jobs" not in proc.stderr
     # the seed axis: one process per method, each seed in its own directory
     assert len(list((tmp_path / "runs" / "s").glob("*/seed*/eval_trajectory.pt"))) == 4
+
+
+@pytest.mark.parametrize("group", ["a/b", "", 3])
+def test_a_group_that_is_not_a_plain_name_is_refused(tmp_path, group):
+    path = tmp_path / "p.yaml"
+    sweeps = {"s": {"group": group, "overrides": ["method=g"]}}
+    path.write_text(yaml.safe_dump({"seeds": 1, "sweeps": sweeps}))
+    with pytest.raises(ValueError, match=r"sweep 's': group .* is not a plain name"):
+        reproduce.load_profile(str(path))
 
 
 def _profile(tmp_path, names):

@@ -196,7 +196,11 @@ def test_profiles_merge_overrides_and_have_enough_seeds():
         assert sweep["seeds"] == 2
     assert "env.layout.coupling=2,9" in quick["sweeps"]["coupling_sweep"]["overrides"]
     methods = [o for o in paper["sweeps"]["uniform"]["overrides"] if o.startswith("method=")]
-    assert set(methods[0][7:].split(",")) == {"egr_exact", "egr_sparse", "nn", "dpp", "d", "g"}
+    assert set(methods[0][7:].split(",")) == {"egr_sparse", "egr_local_eq4", "nn", "dpp", "d", "g"}
+    tight = [o for o in paper["sweeps"]["uniform_tight"]["overrides"] if o.startswith("method=")]
+    assert {"egr_sparse", "egr_local_eq4", "egr_team", "nn", "dpp", "d", "g"} == set(
+        tight[0][7:].split(",")
+    )
 
 
 def test_merge_overrides_later_wins_and_bad_items_are_named():
@@ -335,6 +339,8 @@ def test_every_run_of_the_shipped_profiles_composes_and_validates(name):
         for combo in _grid(sweep["overrides"]):
             _config(combo)  # raises on a bad key or value
     if name == "paper":
+        assert profile["sweeps"]["uniform_tight"]["seeds"] >= 10
+    if name == "ablations":
         variants = profile["sweeps"]["variants_tight"]
         by_variant = {}
         for combo in _grid(variants["overrides"]):
@@ -347,7 +353,6 @@ def test_every_run_of_the_shipped_profiles_composes_and_validates(name):
         assert by_variant["sensors"].features.kind == "sensors"
         assert by_variant["alpha0"].alpha == 0 and base.alpha == 1
         assert by_variant["count_cap"].features.count_cap == 3 and base.features.count_cap == 0
-        assert profile["sweeps"]["uniform_tight"]["seeds"] >= 10
 
 
 def test_first_seed_shifts_the_seeds_into_their_own_directory(capsys, tmp_path, monkeypatch):
