@@ -13,18 +13,26 @@
 # on it (python -m egr_gp.report.calibrate_coupling; criteria in egr_gp/training/calibration.py:
 # the lower end of the 95 % interval of D++'s final POIs per episode >= 1, and from coupling 3
 # D++ / D's lower end >= 1.5); every candidate's row: results/calibration/coupling_sweep.csv.
-# The table below is the candidate "two teams" (2026-12-15, from the screening rows): from
-# coupling 5 on, 2c + 2 rovers and 2 POIs (room for two teams, with two rovers to spare) and 300
-# iterations; couplings 2-4 keep 10 rovers and ceil(18 / c) POIs, with 300 iterations. It is
-# judged coupling by coupling on tuning seeds 1000-1009 (`calibrate_coupling --coupling <c>
-# --name two_teams`); until every coupling has a passing row it is a candidate, not a
-# calibrated world (REPRODUCTION.md, "Calibrating the coupling sweep").
+# The tables below are the calibrated world (2026-12-15, tuning seeds 1000-1009, every coupling
+# passing both criteria; all candidates tried are rows of results/calibration/coupling_sweep.csv
+# and REPRODUCTION.md, "Calibrating the coupling sweep"). Per coupling, the candidate that passed
+# with the fewest departures from the uniform world:
+#   c = 2: 10 rovers, 9 POIs (ceil(18 / c)), random starts ("two_teams"; no margin at c = 2);
+#   c = 3: 10 rovers, 6 POIs, perimeter starts, POIs >= 5 from the edge, radii U[1.25, 3.0]
+#          (uniform_tight's world with 6 POIs: "tight"; perimeter starts alone let D learn);
+#   c = 4: 10 rovers, 5 POIs, perimeter starts, POIs >= 5 from the edge ("perimeter");
+#   c >= 5: 2 POIs and room for two teams, 2c + 2 rovers (c = 5, 6, 9: "two_teams") or 2c + 4
+#          (c = 7, 8: "r18", "r20"; 2c + 2 left D++'s POIs just under 1 at the interval's end);
+#   300 iterations and T = 30 everywhere.
 defaults:
   - uniform
 env:
   episode_length: "${egr_by_coupling:${env.layout.coupling},{2: 30, 3: 30, 4: 30, 5: 30, 6: 30, 7: 30, 8: 30, 9: 30}}"
-  n_rovers: "${egr_by_coupling:${env.layout.coupling},{2: 10, 3: 10, 4: 10, 5: 12, 6: 14, 7: 16, 8: 18, 9: 20}}"
+  n_rovers: "${egr_by_coupling:${env.layout.coupling},{2: 10, 3: 10, 4: 10, 5: 12, 6: 14, 7: 18, 8: 20, 9: 20}}"
   layout:
     n_pois: "${egr_by_coupling:${env.layout.coupling},{2: 9, 3: 6, 4: 5, 5: 2, 6: 2, 7: 2, 8: 2, 9: 2}}"
+    rover_start: "${egr_by_coupling:${env.layout.coupling},{2: uniform, 3: perimeter, 4: perimeter, 5: uniform, 6: uniform, 7: uniform, 8: uniform, 9: uniform}}"
+    margin: "${egr_by_coupling:${env.layout.coupling},{2: 0.0, 3: 5.0, 4: 5.0, 5: 0.0, 6: 0.0, 7: 0.0, 8: 0.0, 9: 0.0}}"
+    radius_range: "${egr_by_coupling:${env.layout.coupling},{2: [2.0, 5.0], 3: [1.25, 3.0], 4: [2.0, 5.0], 5: [2.0, 5.0], 6: [2.0, 5.0], 7: [2.0, 5.0], 8: [2.0, 5.0], 9: [2.0, 5.0]}}"
 trainer:
   iterations: "${egr_by_coupling:${env.layout.coupling},{2: 300, 3: 300, 4: 300, 5: 300, 6: 300, 7: 300, 8: 300, 9: 300}}"

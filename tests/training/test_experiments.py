@@ -3,10 +3,11 @@ reproduction profiles and the posterior maps."""
 
 from __future__ import annotations
 
-import math
+from pathlib import Path
 
 import pytest
 import torch
+import yaml
 from hydra import compose, initialize_config_module
 from omegaconf import OmegaConf
 
@@ -49,16 +50,31 @@ def test_concentric_presets(name, inner, outer):
 
 @pytest.mark.parametrize("coupling", range(2, 10))
 def test_coupling_sweep_gives_each_coupling_its_world(coupling):
-    """The "two teams" candidate (conf/experiment/coupling_sweep.yaml): ceil(18 / c) POIs and
-    10 rovers up to coupling 4, then 2 POIs and 2c + 2 rovers; 300 iterations, T = 30."""
+    """Each coupling's world (conf/experiment/coupling_sweep.yaml) is the world of a passing row
+    of its calibration table (results/calibration/coupling_sweep.csv): the row's rovers, POIs,
+    episode length and iterations, and its overrides of the layout (uniform's otherwise)."""
+    import csv
+
     c = _config(["experiment=coupling_sweep", f"env.layout.coupling={coupling}"])
-    assert c.env.layout.coupling == coupling
-    if coupling <= 4:
-        assert (c.env.layout.n_pois, c.env.n_rovers) == (math.ceil(18 / coupling), 10)
-    else:
-        assert (c.env.layout.n_pois, c.env.n_rovers) == (2, 2 * coupling + 2)
-    assert c.env.n_rovers >= coupling + 1
-    assert (c.trainer.iterations, c.env.episode_length) == (300, 30)
+    assert c.env.layout.coupling == coupling and c.env.n_rovers >= coupling + 1
+    table = Path(__file__).parents[2] / "results" / "calibration" / "coupling_sweep.csv"
+    rows = [r for r in csv.DictReader(table.open()) if r["coupling"] == str(coupling)]
+    passing = [r for r in rows if r["verdict"] == "pass" and r["seed_set"] == "tuning"]
+    assert passing, f"coupling {coupling} has no passing calibration row"
+
+    def world_of(row):
+        layout = {"rover_start": "uniform", "margin": 0.0, "radius_range": [2.0, 5.0]}
+        for item in row["overrides"].split():
+            key, value = item.split("=", 1)
+            if key.startswith("env.layout.") and key[11:] in layout:
+                layout[key[11:]] = yaml.safe_load(value)
+        sizes = (int(row["n_rovers"]), int(row["n_pois"]), int(row["episode_length"]))
+        return (*sizes, int(row["iterations"]), layout)
+
+    layout = {k: getattr(c.env.layout, k) for k in ("rover_start", "margin", "radius_range")}
+    layout["radius_range"] = list(layout["radius_range"])
+    ours = (c.env.n_rovers, c.env.layout.n_pois, c.env.episode_length, c.trainer.iterations, layout)
+    assert ours in [world_of(r) for r in passing]
 
 
 @pytest.mark.parametrize(
