@@ -23,10 +23,11 @@ n_jobs: 2
 overrides: [trainer.threads=1, trainer.progress=false, trainer.diagnostics=true]
 sweeps:
   # The calibrated tight world (round 4, POI radii U[1.25, 3.0]): untrained rovers never meet at
-  # a POI, D++ clears D and G by the margin; the question the learned models are asked.
+  # a POI, D++ clears D and G by the margin; the question the learned models are asked. The team
+  # GP first: its job is the longest, and the other worker runs the rest beside it.
   uniform_tight:
     overrides: [experiment=uniform_tight,
-                "method=egr_sparse,egr_local_eq4,egr_team,nn,dpp,d,g"]
+                "method=egr_team,egr_sparse,egr_local_eq4,nn,dpp,d,g"]
   # Fig. 8's upper bound: D++ (and D, the margin's other side) at couplings 2 .. 9 on each
   # coupling's calibrated world (conf/experiment/coupling_sweep.yaml); no diagnostics (no row
   # reads them here). The report's final_pois.csv says where D++ learns.
