@@ -170,30 +170,35 @@ class ExploresAndReturns:
 
 @dataclass(frozen=True)
 class EveryFacet:
-    """Every facet's ratio ``<= at_most`` (or ``>= at_least``), facets above ``beyond`` only."""
+    """Every facet's ratio ``<= at_most`` (or ``>= at_least``), facets above ``beyond`` only;
+    ``key="lo"``: the lower end of each facet's interval instead of its mean."""
 
     at_most: float | None = None
     at_least: float | None = None
     beyond: float | None = None
+    key: str = "ratios"
+    labels: tuple[str, str, str] = PAPER
 
     @property
     def description(self) -> str:
         op = f"<= {self.at_most:g}" if self.at_most is not None else f">= {self.at_least:g}"
         where = f" beyond coupling {self.beyond:g}" if self.beyond is not None else ""
-        return f"reproduced: every ratio{where} {op}; partly: some"
+        what = "every ratio" if self.key == "ratios" else f"every coupling's {self.key}"
+        return f"{self.labels[0]}: {what}{where} {op}; {self.labels[1]}: some"
 
     def verdict(self, m: Measurement) -> str:
-        beyond = self.beyond
-        ratios = {c: r for c, r in m.numbers["ratios"].items() if beyond is None or c > beyond}
+        beyond, (yes, partly, no) = self.beyond, self.labels
+        values = m.numbers[self.key]
+        ratios = {c: r for c, r in values.items() if beyond is None or c > beyond}
         if not ratios:
-            return "not"
-        ok = [
+            return no
+        ok = [  # nan compares False: an undefined ratio counts against the claim
             r <= self.at_most if self.at_most is not None else r >= self.at_least
             for r in ratios.values()
         ]
         if all(ok):
-            return "reproduced"
-        return f"partly ({sum(ok)} of {len(ok)} couplings)" if any(ok) else "not"
+            return yes
+        return f"{partly} ({sum(ok)} of {len(ok)} couplings)" if any(ok) else no
 
 
 @dataclass(frozen=True)

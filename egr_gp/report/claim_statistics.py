@@ -208,6 +208,7 @@ class RatioPerFacet:
     key: str = "env.layout.coupling"
     only: tuple[float, ...] | None = None
     description: str = "ratio of final scores a / b per coupling [bootstrap 95 % CI]"
+    keep_infinite: bool = False  # a b of exactly 0 below a: inf (the coupling calibration's rule)
 
     def measure(self, grouped: Grouped) -> list[Measurement]:
         ratios, methods = [], {}
@@ -218,13 +219,48 @@ class RatioPerFacet:
             pa, pb = _pick(groups, self.a), _pick(groups, self.b)
             if pa is None or pb is None:
                 continue
-            ratios.append((c, ratio_ci(per_seed(pa[1]), per_seed(pb[1]))))
+            sa, sb = per_seed(pa[1]), per_seed(pb[1])
+            ratios.append((c, ratio_ci(sa, sb, keep_infinite=self.keep_infinite)))
             methods = {"a": pa[0], "b": pb[0]}
         if not ratios:
             return []
         ratios.sort()
         text = ", ".join(f"c{c:g}: {r:.2f} [{lo:.2f}, {hi:.2f}]" for c, (r, lo, hi) in ratios)
-        return [Measurement({"ratios": {c: r[0] for c, r in ratios}}, text, methods)]
+        numbers = {"ratios": {c: r[0] for c, r in ratios}, "lo": {c: r[1] for c, r in ratios}}
+        return [Measurement(numbers, text, methods)]
+
+
+@dataclass(frozen=True)
+class ColumnPerFacet:
+    """Method ``a``'s ``column`` per value of the facet ``key``: one number per seed (its final
+    value, last 10 %), mean and 95 % t interval (numbers ``ratios``: the means, ``lo``: the lower
+    ends, by facet value, as :class:`RatioPerFacet`'s)."""
+
+    a: Methods
+    column: str = M.POIS_OBSERVED
+    key: str = "env.layout.coupling"
+    description: str = "{column}, final (last 10 %), per seed: mean [95 % t CI] per coupling"
+
+    def __post_init__(self):
+        object.__setattr__(self, "description", self.description.format(column=self.column))
+
+    def measure(self, grouped: Grouped) -> list[Measurement]:
+        rows, methods = [], {}
+        for facet, groups in grouped.items():
+            pa = _pick(groups, self.a)
+            if pa is None:
+                continue
+            x = per_seed(pa[1], self.column)
+            x = x[~np.isnan(x)]
+            if x.size:
+                rows.append((_facet_value(facet, self.key), mean_ci(x)))
+                methods = {"a": pa[0]}
+        if not rows:
+            return []
+        rows.sort()
+        text = ", ".join(f"c{c:g}: {m:.2f} [{lo:.2f}, {hi:.2f}]" for c, (m, lo, hi) in rows)
+        numbers = {"ratios": {c: r[0] for c, r in rows}, "lo": {c: r[1] for c, r in rows}}
+        return [Measurement(numbers, text, methods)]
 
 
 @dataclass(frozen=True)

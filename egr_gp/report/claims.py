@@ -29,6 +29,7 @@ from egr_gp.report.claim_criteria import (
 from egr_gp.report.claim_statistics import (
     Both,
     ColumnMean,
+    ColumnPerFacet,
     FinalScores,
     Grouped,
     IterationZero,
@@ -40,7 +41,12 @@ from egr_gp.report.claim_statistics import (
 )
 from egr_gp.report.runs import METHOD_LABELS
 from egr_gp.training import metrics as M
-from egr_gp.training.calibration import MAX_UNTRAINED_POIS, MIN_RATIO_LOWER_END
+from egr_gp.training.calibration import (
+    MARGIN_FROM_COUPLING,
+    MAX_UNTRAINED_POIS,
+    MIN_FINAL_POIS,
+    MIN_RATIO_LOWER_END,
+)
 
 EGR = ("egr_exact", "egr_sparse")
 # the learned models the credit rows judge (issue 19): EGR as the paper writes it (the reference
@@ -251,6 +257,25 @@ PAPER_CLAIMS: list[Claim] = [
         "concentric reversed: {a} explores the (low-value) outer ring and comes back",
         PeakShare(EGR, "dpp", 5),
         ExploresAndReturns(),
+    ),
+    # the coupling calibration's criteria (egr_gp.training.calibration) on the reported seeds;
+    # written on 2026-12-15 while the reporting runs of the calibrated sweep were running, before
+    # any of their numbers was read
+    Claim(
+        "coupling_sweep",
+        f"coupling sweep calibration: D++ observes at least {MIN_FINAL_POIS:g} POI per episode "
+        "at every coupling (the lower end of the 95 % interval)",
+        ColumnPerFacet("dpp", M.POIS_OBSERVED),
+        EveryFacet(at_least=MIN_FINAL_POIS, key="lo", labels=CHECK),
+    ),
+    Claim(
+        "coupling_sweep",
+        f"coupling sweep calibration: {{a}} ends at least {MIN_RATIO_LOWER_END:g}x {{b}} from "
+        f"coupling {MARGIN_FROM_COUPLING} (the lower end of the ratio's 95 % interval)",
+        RatioPerFacet("dpp", "d", keep_infinite=True),
+        EveryFacet(
+            at_least=MIN_RATIO_LOWER_END, beyond=MARGIN_FROM_COUPLING - 1, key="lo", labels=CHECK
+        ),
     ),
     Claim(
         "coupling_sweep",
