@@ -178,17 +178,24 @@ class EveryFacet:
     beyond: float | None = None
     key: str = "ratios"
     labels: tuple[str, str, str] = PAPER
+    expected: tuple[float, ...] | None = None  # facets that must all be measured (else: fails)
 
     @property
     def description(self) -> str:
         op = f"<= {self.at_most:g}" if self.at_most is not None else f">= {self.at_least:g}"
         where = f" beyond coupling {self.beyond:g}" if self.beyond is not None else ""
         what = "every ratio" if self.key == "ratios" else f"every coupling's {self.key}"
-        return f"{self.labels[0]}: {what}{where} {op}; {self.labels[1]}: some"
+        text = f"{self.labels[0]}: {what}{where} {op}; {self.labels[1]}: some"
+        if self.expected is not None:
+            text += f"; couplings {', '.join(f'{c:g}' for c in self.expected)} all measured"
+        return text
 
     def verdict(self, m: Measurement) -> str:
         beyond, (yes, partly, no) = self.beyond, self.labels
         values = m.numbers[self.key]
+        missing = [c for c in self.expected or () if c not in values]
+        if missing:
+            return f"{no} (couplings {', '.join(f'{c:g}' for c in missing)} not measured)"
         ratios = {c: r for c, r in values.items() if beyond is None or c > beyond}
         if not ratios:
             return no

@@ -55,6 +55,8 @@ LEARNED = ("egr_sparse", "egr_local_eq4", "egr_team")
 # the learned-credit goal (issue 19), the search's own criteria (egr_gp.report.credit_search),
 # each on the conservative end of its 95 % interval
 MIN_SPEARMAN, MIN_COSINE, MIN_SCORE_RATIO = 0.6, 0.5, 0.7
+# the couplings the calibrated sweep claims to test (conf/experiment/coupling_sweep.yaml)
+COUPLINGS = tuple(float(c) for c in range(2, 10))
 
 HISTORY = (
     "Criteria were written before the paper profile was first run, except: the 5 % magnitude "
@@ -266,7 +268,7 @@ PAPER_CLAIMS: list[Claim] = [
         f"coupling sweep calibration: D++ observes at least {MIN_FINAL_POIS:g} POI per episode "
         "at every coupling (the lower end of the 95 % interval)",
         ColumnPerFacet("dpp", M.POIS_OBSERVED),
-        EveryFacet(at_least=MIN_FINAL_POIS, key="lo", labels=CHECK),
+        EveryFacet(at_least=MIN_FINAL_POIS, key="lo", labels=CHECK, expected=COUPLINGS),
     ),
     Claim(
         "coupling_sweep",
@@ -274,7 +276,11 @@ PAPER_CLAIMS: list[Claim] = [
         f"coupling {MARGIN_FROM_COUPLING} (the lower end of the ratio's 95 % interval)",
         RatioPerFacet("dpp", "d", keep_infinite=True),
         EveryFacet(
-            at_least=MIN_RATIO_LOWER_END, beyond=MARGIN_FROM_COUPLING - 1, key="lo", labels=CHECK
+            at_least=MIN_RATIO_LOWER_END,
+            beyond=MARGIN_FROM_COUPLING - 1,
+            key="lo",
+            labels=CHECK,
+            expected=COUPLINGS,
         ),
     ),
     Claim(

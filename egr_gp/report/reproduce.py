@@ -131,6 +131,13 @@ def _check_shape(raw: Any, name: str) -> None:
                 v = sweep["seeds"]
                 ok = isinstance(v, int) and not isinstance(v, bool) and v >= 1
                 need(ok, f"sweep {sweep_name!r}: seeds must be an integer >= 1, got {v!r}")
+        for sweep_name, sweep in sweeps.items():
+            g = sweep.get("group", sweep_name)
+            need(
+                g in sweeps and sweeps[g].get("group", g) == g,
+                f"sweep {sweep_name!r}: group {g!r} must name another sweep of the profile "
+                "that is not itself a part",
+            )
     if "sweep_overrides" in raw:
         per = raw["sweep_overrides"] or {}
         need(isinstance(per, dict), "sweep_overrides must be a mapping")

@@ -340,27 +340,30 @@ def test_credit_claims_judge_each_learned_model_on_the_goal(tmp_path):
 
 
 def test_coupling_calibration_claims_judge_every_coupling_on_its_lower_end(tmp_path):
-    """D++'s POIs per episode must clear 1 at the lower end of every coupling's interval, and
-    D++ / D 1.5 from coupling 3 (a D of exactly 0 counts as an infinite ratio): coupling 9's
-    POIs of 0.8 fail the first row; coupling 2's ratio of 1.1 is not judged, coupling 3's is."""
+    """D++'s POIs per episode must clear 1 at the lower end of every coupling's interval (2-9,
+    each measured), and D++ / D 1.5 from coupling 3 (a D of exactly 0 counts as an infinite
+    ratio): coupling 9's POIs of 0.8 fail the first row; coupling 2's ratio of 1.1 is not
+    judged; a sweep without coupling 5 fails both rows."""
 
     def pois(level):
         return {"pois_observed": lambda v: level + 0.01 * v}
 
-    for c, (pois_level, d) in {2: (3.0, 4.5), 3: (2.0, 1.0), 9: (0.8, 0.0)}.items():
-        levels = {"dpp": 5.0, "d": d}
-        extra = {"dpp": pois(pois_level), "d": pois(0.5)}
-        _sweep(tmp_path, "coupling_sweep", levels, extra=extra, facet={"env.layout.coupling": c})
-        if d == 0:  # D scores exactly 0 on every seed
-            for k in range(10):
-                f = tmp_path / "coupling_sweep" / f"d{c}_{k}" / "metrics.csv"
-                rows = list(csv.reader(f.open()))
-                head = rows[0].index("objective_mean")
-                for r in rows[1:]:
-                    r[head] = "0.0"
-                with open(f, "w", newline="") as out:
-                    csv.writer(out).writerows(rows)
-    v = _verdicts(tmp_path)
+    def write(root, couplings):
+        for c in couplings:
+            pois_level, d = {2: (3.0, 4.5), 9: (0.8, 0.0)}.get(c, (2.0, 1.0))
+            extra = {"dpp": pois(pois_level), "d": pois(0.5)}
+            facet = {"env.layout.coupling": c}
+            _sweep(root, "coupling_sweep", {"dpp": 5.0, "d": d}, extra=extra, facet=facet)
+            if d == 0:  # D scores exactly 0 on every seed
+                for k in range(10):
+                    f = root / "coupling_sweep" / f"d{c}_{k}" / "metrics.csv"
+                    rows = list(csv.reader(f.open()))
+                    head = rows[0].index("objective_mean")
+                    for r in rows[1:]:
+                        r[head] = "0.0"
+                    with open(f, "w", newline="") as out:
+                        csv.writer(out).writerows(rows)
+
     seen = (
         "coupling sweep calibration: D++ observes at least 1 POI per episode at every coupling "
         "(the lower end of the 95 % interval)"
@@ -369,17 +372,23 @@ def test_coupling_calibration_claims_judge_every_coupling_on_its_lower_end(tmp_p
         "coupling sweep calibration: D++ (functional form) ends at least 1.5x D from coupling 3 "
         "(the lower end of the ratio's 95 % interval)"
     )
-    assert v[seen] == "partly (2 of 3 couplings)"
+    write(tmp_path / "all", range(2, 10))
+    v = _verdicts(tmp_path / "all")
+    assert v[seen] == "partly (7 of 8 couplings)"
     assert v[margin] == "holds"
+    write(tmp_path / "gap", [2, 3, 4, 6, 7, 8, 9])
+    v = _verdicts(tmp_path / "gap")
+    assert v[seen] == v[margin] == "fails (couplings 5 not measured)"
     # D at coupling 3 close to D++: the margin fails there
+    write(tmp_path / "close", [2, 4, 5, 6, 7, 8, 9])
     _sweep(
-        tmp_path / "b",
+        tmp_path / "close",
         "coupling_sweep",
         {"dpp": 5.0, "d": 4.0},
         extra={"dpp": pois(2.0)},
         facet={"env.layout.coupling": 3},
     )
-    assert _verdicts(tmp_path / "b")[margin] == "fails"
+    assert _verdicts(tmp_path / "close")[margin] == "partly (6 of 7 couplings)"
 
 
 def test_beyond_and_at_most_criteria_by_hand():

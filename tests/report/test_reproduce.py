@@ -100,6 +100,24 @@ def test_a_group_that_is_not_a_plain_name_is_refused(tmp_path, group):
         reproduce.load_profile(str(path))
 
 
+@pytest.mark.parametrize(
+    "sweeps",
+    [
+        {"s": {"group": "typo", "overrides": ["method=g"]}},  # no such sweep
+        {  # a part of a part
+            "a": {"overrides": ["method=g"]},
+            "b": {"group": "a", "overrides": ["method=d"]},
+            "c": {"group": "b", "overrides": ["method=d"]},
+        },
+    ],
+)
+def test_a_group_must_name_a_sweep_that_is_not_a_part(tmp_path, sweeps):
+    path = tmp_path / "p.yaml"
+    path.write_text(yaml.safe_dump({"seeds": 1, "sweeps": sweeps}))
+    with pytest.raises(ValueError, match=r"group '(typo|b)' must name another sweep"):
+        reproduce.load_profile(str(path))
+
+
 def _profile(tmp_path, names):
     """A one-seed profile whose sweeps are ``names`` (each would train method=g)."""
     path = tmp_path / "p.yaml"

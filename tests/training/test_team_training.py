@@ -206,6 +206,30 @@ def test_team_seeds_on_the_seed_axis_train_and_resume_as_their_separate_runs(tmp
     assert a[-1]["model_lengthscale"] != b[-1]["model_lengthscale"]  # each seed its own model
 
 
+def test_plus_queries_where_stones_are_on_train_as_all_queries_on_the_seed_axis(tmp_path):
+    """Stones near POIs on two seeds of the seed axis: plus_queries=stones (default) trains as
+    plus_queries=all (objective, shaped reward, partners and G_hat(z_-i) to 1e-9, every
+    iteration, both seeds); only the z_{+n} averages change, over fewer rover-steps."""
+    args = [
+        *TEAM,
+        "reward.stones_near_pois=0.6",
+        "trainer.seed_batch=2",
+        "trainer.diagnostics=true",
+    ]
+    cli.run(_compose(args), tmp_path / "stones")
+    cli.run(_compose([*args, "reward.plus_queries=all"]), tmp_path / "all")
+    same = (M.OBJECTIVE, M.SHAPED_REWARD, M.PARTNERS, M.DIAG_GMINUS_RMSE, M.DIAG_REWARD_SPEARMAN)
+    differ = 0
+    for seed in (0, 1):
+        a, b = (_metrics(tmp_path / q / f"seed{seed}") for q in ("stones", "all"))
+        assert len(a) == len(b) == 3
+        for ra, rb in zip(a, b, strict=True):
+            for column in same:
+                assert float(ra[column]) == pytest.approx(float(rb[column]), rel=1e-9, abs=1e-9)
+            differ += ra[M.POSTERIOR_STD] != rb[M.POSTERIOR_STD]
+    assert differ  # the std is averaged where stones are on only
+
+
 def test_the_trainer_gives_each_seed_one_team_model_of_one_group(tmp_path):
     trainer = Trainer(_config([*TEAM, "trainer.seed_batch=2"]), tmp_path / "a", seeds=[0, 1])
     assert len(trainer.models) == 2 and trainer.models[0] is not trainer.models[1]
