@@ -113,6 +113,7 @@ TINY = [
     "env.episode_length=6",
     "env.layout.n_pois=2",
     "env.layout.radius_range=[4.0,6.0]",
+    "env.layout.margin=1.0",  # coupling 3's world keeps POIs 5 from the edge: too far at 10 x 10
     "env.world_width=10",
     "env.world_height=10",
     "trainer.batch_size=4",
