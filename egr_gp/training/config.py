@@ -94,20 +94,14 @@ class RewardConfig(ShapingConfig):
             (difference), ``dpp`` (D++ with the functional form), ``nn`` (the neural baseline
             through Algorithm 1), ``egr`` (a GP per rover, ``model=exact|sparse``),
             ``egr_team`` (one additive team GP, ``model=team``, fitted centrally).
-        timing: ``instantaneous`` (reward ``G(z_t)`` and its counterfactuals at every step) or
-            ``increment`` (the increase of the running episode objective, which sums to the episode
-            objective; for the kinds of the functional form, whose counterfactuals are exact;
-            learned models model the instantaneous G).
+        timing: ``instantaneous`` (``G(z_t)`` and its counterfactuals at every step) or
+            ``increment`` (the running episode objective's increase; functional-form kinds only).
         features: the learned models' input (:class:`~egr_gp.shaping.features.FeatureConfig`).
         neural: the neural baseline's settings (``kind=nn``).
-        anchored: ``egr_team`` only: keep the observed ``G(z)`` and take only the differences
-            from the team model (``G(z) - (G_hat(z) - G_hat(z_{-i}))``, the team's form of
-            eq. 4); false: the model's own values. (``estimated_g`` is the per-rover models'.)
-        plus_queries: ``egr_team`` only: ``stones`` (default) estimates ``z_{+n}`` only at the
-            rover-steps where stepping stones are on (``stones_near_pois``; Algorithm 1 returns
-            D elsewhere whatever they are), ``all`` at every rover-step (then
-            ``posterior_std_mean`` and ``diag_gplus_rmse`` average over all of them;
-            :class:`~egr_gp.shaping.team_counterfactuals.TeamCounterfactuals`).
+        anchored: ``egr_team`` only: ``G(z) - (G_hat(z) - G_hat(z_{-i}))`` (the team's eq. 4;
+            ``estimated_g`` is the per-rover models'); false: the model's own values.
+        plus_queries: ``egr_team`` only: ``stones`` (default: ``z_{+n}`` only where stepping
+            stones are on) or ``all`` (:mod:`~egr_gp.shaping.team_counterfactuals`).
         alpha, std_transform, std_range, threshold, max_partners, std_units: inherited from
             :class:`~egr_gp.shaping.ShapingConfig`.
     """
