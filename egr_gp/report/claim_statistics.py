@@ -222,12 +222,7 @@ class RatioPerFacet:
             sa, sb = per_seed(pa[1]), per_seed(pb[1])
             ratios.append((c, ratio_ci(sa, sb, keep_infinite=self.keep_infinite)))
             methods = {"a": pa[0], "b": pb[0]}
-        if not ratios:
-            return []
-        ratios.sort()
-        text = ", ".join(f"c{c:g}: {r:.2f} [{lo:.2f}, {hi:.2f}]" for c, (r, lo, hi) in ratios)
-        numbers = {"ratios": {c: r[0] for c, r in ratios}, "lo": {c: r[1] for c, r in ratios}}
-        return [Measurement(numbers, text, methods)]
+        return _per_facet(ratios, methods)
 
 
 @dataclass(frozen=True)
@@ -255,12 +250,18 @@ class ColumnPerFacet:
             if x.size:
                 rows.append((_facet_value(facet, self.key), mean_ci(x)))
                 methods = {"a": pa[0]}
-        if not rows:
-            return []
-        rows.sort()
-        text = ", ".join(f"c{c:g}: {m:.2f} [{lo:.2f}, {hi:.2f}]" for c, (m, lo, hi) in rows)
-        numbers = {"ratios": {c: r[0] for c, r in rows}, "lo": {c: r[1] for c, r in rows}}
-        return [Measurement(numbers, text, methods)]
+        return _per_facet(rows, methods)
+
+
+def _per_facet(rows: list[tuple[float, tuple[float, float, float]]], methods) -> list:
+    """One measurement of ``(facet value, (value, lo, hi))`` rows, by facet value: numbers
+    ``ratios`` (the values) and ``lo`` (the lower ends); none without rows."""
+    if not rows:
+        return []
+    rows = sorted(rows)
+    text = ", ".join(f"c{c:g}: {v:.2f} [{lo:.2f}, {hi:.2f}]" for c, (v, lo, hi) in rows)
+    numbers = {"ratios": {c: r[0] for c, r in rows}, "lo": {c: r[1] for c, r in rows}}
+    return [Measurement(numbers, text, methods)]
 
 
 @dataclass(frozen=True)
