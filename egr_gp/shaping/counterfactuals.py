@@ -81,10 +81,11 @@ class Counterfactuals(NamedTuple):
         g_plus_mean: ``[B, T, N, K]`` the estimate of ``G(z_{+n})`` without optimism (the
             posterior mean; ``g_plus`` itself for the functional form), or None.
         plus_at: ``[B, T, N]`` bool, the rover-steps whose ``z_{+n}`` estimates were computed,
-            or None (every one). Elsewhere a source that skips them (the team GP's
-            ``reward.plus_queries=stones``: stepping stones are off there anyway) leaves
-            ``g_plus`` at ``-inf``, ``std`` at 0 and ``g_plus_mean`` NaN; the metrics of
-            ``std`` and ``g_plus_mean`` average over ``plus_at`` only.
+            or ``[B, T, N, K]``, the estimates themselves, or None (every one). Elsewhere a
+            source that skips them (the team GP's ``reward.plus_queries=stones``: stepping
+            stones are off there anyway; a per-rover model's ``needed``: Algorithm 1 does not
+            read them) leaves ``g_plus`` at ``-inf``, ``std`` at 0 and ``g_plus_mean`` NaN; the
+            metrics of ``std`` and ``g_plus_mean`` average over ``plus_at`` only.
     """
 
     g: Tensor

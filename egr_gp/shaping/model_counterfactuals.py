@@ -36,6 +36,7 @@ from egr_gp.shaping.features import (
     counterfactual_features,
     feature_map_class,
 )
+from egr_gp.shaping.needed_queries import PLUS_QUERIES, Estimator, needed_plus_estimates
 from egr_gp.shaping.stepping_stones import ShapingConfig
 
 
@@ -112,6 +113,30 @@ def model_posterior(
     return ModelEstimates(g_hat, g_minus, g_plus_mean, optimistic, std[..., first:])
 
 
+def posterior_estimator(model: RewardModel, shaping: ShapingConfig) -> Estimator:
+    """The model's ``(mean, optimistic value, raw std or None)`` at agent-first queries
+    ``[A, Q, D]``, each ``[A, Q]`` (elementwise as in :func:`model_posterior`)."""
+
+    def estimate(queries: Tensor) -> tuple[Tensor, Tensor, Tensor | None]:
+        with torch.no_grad():
+            mean, std = model.predict(queries.to(torch.float64))
+        if not model.has_uncertainty:
+            return mean, mean, None
+        unit = model.reward_scale if shaping.std_units == "reward_scale" else 1.0
+        opt = optimistic_value(
+            mean,
+            std,
+            shaping.alpha,
+            shaping.std_transform,
+            tuple(shaping.std_range),
+            model.prior_std()[:, None],
+            unit,
+        )
+        return mean, opt, std
+
+    return estimate
+
+
 def model_estimates(
     model: RewardModel,
     shaping: ShapingConfig,
@@ -150,6 +175,10 @@ class ModelCounterfactuals:
         features: the model's input (:class:`~egr_gp.shaping.features.FeatureConfig`).
         max_partners: K.
         world: ``(W, H)``; min_dist: the sensors' distance clamp.
+        plus_queries: ``needed`` queries only the ``z_{+n}`` Algorithm 1 reads
+            (:mod:`egr_gp.shaping.needed_queries`: the same rewards, far fewer queries; the
+            others are left unestimated, so not with the diagnostics); ``stones`` and ``all``
+            (a per-rover model's queries are cheap to mask afterwards) query every one.
     """
 
     def __init__(
@@ -161,9 +190,13 @@ class ModelCounterfactuals:
         max_partners: int,
         world: tuple[float, float],
         min_dist: float = 1.0,
+        plus_queries: str = "stones",
     ) -> None:
+        if plus_queries not in PLUS_QUERIES:
+            raise ValueError(f"plus_queries must be one of {PLUS_QUERIES}, got {plus_queries!r}")
         self.model, self.shaping, self.features = model, shaping, features
         self.max_partners, self.world, self.min_dist = max_partners, world, min_dist
+        self.plus_queries = plus_queries
 
     def _sites(self, rollout: Rollout) -> PoiSites | None:
         """The rollout's POIs per world-step (``[B T, P, ...]``), for maps that read them."""
@@ -200,6 +233,8 @@ class ModelCounterfactuals:
         b, steps = rollout.g.shape
         n = rollout.positions.shape[-2]
         obs = rollout.obs.reshape(b * steps, n, -1)
+        if plus and self.plus_queries == "needed":
+            return self._needed(rollout, obs)
         est = model_posterior(
             self.model,
             self.shaping,
@@ -218,8 +253,8 @@ class ModelCounterfactuals:
             g_minus = g - (est.g_hat - g_minus)
             g_plus = g.unsqueeze(-1) + (g_plus - est.g_hat.unsqueeze(-1))
             g_plus_mean = g.unsqueeze(-1) + (g_plus_mean - est.g_hat.unsqueeze(-1))
-        if self.shaping.stones_near_pois > 0:
-            near = obs[..., :4].amax(-1) >= self.shaping.stones_near_pois  # [B T, N]
+        near = self._stones(obs)
+        if near is not None:
             g_plus = torch.where(near.unsqueeze(-1), g_plus, float("-inf"))
         k = g_plus.shape[-1]
         return Counterfactuals(
@@ -229,4 +264,45 @@ class ModelCounterfactuals:
             None if est.std is None else est.std.reshape(b, steps, n, k),
             estimated=True,
             g_plus_mean=g_plus_mean.reshape(b, steps, n, k),
+        )
+
+    def _stones(self, obs: Tensor) -> Tensor | None:
+        """``[B T, N]`` where stepping stones are on (``reward.stones_near_pois``: the rover's
+        largest POI-quadrant density reaches it), None for everywhere."""
+        if self.shaping.stones_near_pois <= 0:
+            return None
+        return obs[..., :4].amax(-1) >= self.shaping.stones_near_pois
+
+    def _needed(self, rollout: Rollout, obs: Tensor) -> Counterfactuals:
+        """``plus_queries=needed``: the counterfactuals with only what Algorithm 1 reads."""
+        b, steps = rollout.g.shape
+        n = rollout.positions.shape[-2]
+        x, x_minus, x_plus = counterfactual_features(
+            self.features,
+            rollout.positions[:, 1:].reshape(b * steps, n, 2),
+            obs,
+            self.max_partners,
+            world=self.world,
+            min_dist=self.min_dist,
+            layout=self._sites(rollout),
+        )
+        est = needed_plus_estimates(
+            posterior_estimator(self.model, self.shaping),
+            rollout.g.reshape(-1).double(),
+            x,
+            x_minus,
+            x_plus,
+            estimated_g=self.shaping.estimated_g,
+            stones=self._stones(obs),
+            threshold=self.shaping.threshold,
+        )
+        k = x_plus.shape[-2]
+        return Counterfactuals(
+            rollout.g.double(),
+            est.g_minus.reshape(b, steps, n),
+            est.g_plus.reshape(b, steps, n, k),
+            None if est.std is None else est.std.reshape(b, steps, n, k),
+            estimated=True,
+            g_plus_mean=est.g_plus_mean.reshape(b, steps, n, k),
+            plus_at=est.plus_at.reshape(b, steps, n, k),
         )

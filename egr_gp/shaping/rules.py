@@ -37,7 +37,8 @@ from egr_gp.models import GP_MODELS, ROVER_GP_KINDS
 from egr_gp.shaping.counterfactuals import TIMINGS, Counterfactuals
 from egr_gp.shaping.features import FEATURE_MAPS
 from egr_gp.shaping.stepping_stones import algorithm1
-from egr_gp.shaping.team_counterfactuals import PLUS_QUERIES
+from egr_gp.shaping.needed_queries import PLUS_QUERIES
+from egr_gp.shaping.team_counterfactuals import TEAM_PLUS_QUERIES
 
 
 class Shaped(NamedTuple):
@@ -140,7 +141,35 @@ REWARD_RULES: dict[str, RewardRule] = {
 REWARD_KINDS = tuple(REWARD_RULES)
 
 
-def check_reward_model(reward: Any, model: Any) -> None:
+def _check_plus_queries(reward: Any, rule: RewardRule, diagnostics: bool) -> None:
+    """``reward.plus_queries``: ``stones`` and ``all`` for every learned source (the team GP
+    skips the rover-steps without stepping stones under ``stones``; a per-rover model estimates
+    them all either way), ``needed`` (only what Algorithm 1 reads,
+    :mod:`~egr_gp.shaping.needed_queries`) for the per-rover models without the diagnostics,
+    which compare every estimate."""
+    value, kind = getattr(reward, "plus_queries", "stones"), reward.kind
+    if value not in PLUS_QUERIES:
+        raise ValueError(
+            f"reward.plus_queries must be one of {'|'.join(PLUS_QUERIES)}, got {value!r}"
+        )
+    if value != "needed":
+        return
+    if rule.source != "model":
+        per_rover = "|".join(k for k, x in REWARD_RULES.items() if x.source == "model")
+        raise ValueError(
+            f"reward.plus_queries=needed is read only by the per-rover learned models "
+            f"(reward.kind={per_rover}), not by reward.kind={kind}; the team GP takes "
+            f"{'|'.join(TEAM_PLUS_QUERIES)}"
+        )
+    if diagnostics:
+        raise ValueError(
+            "reward.plus_queries=needed leaves the z_{+n} that Algorithm 1 does not read "
+            "unestimated, and trainer.diagnostics=true compares every one with the functional "
+            "form: use reward.plus_queries=stones with the diagnostics"
+        )
+
+
+def check_reward_model(reward: Any, model: Any, *, diagnostics: bool = False) -> None:
     """Raise a ValueError naming the field where the ``model`` group does not fit the reward:
     ``model=team`` exactly for the rules whose model is ``team`` (with features that give team
     states), a GP per rover (``model=exact|sparse``) for ``gp`` rules; the per-rover and the
@@ -150,6 +179,7 @@ def check_reward_model(reward: Any, model: Any) -> None:
         reward: the reward config (``kind``, ``features.kind``, ``estimated_g``, ``anchored``;
             :class:`~egr_gp.training.config.RewardConfig`).
         model: the ``model`` group's config (one of :data:`egr_gp.models.GP_MODELS`' configs).
+        diagnostics: ``trainer.diagnostics`` (they need every ``z_{+n}`` estimated).
     """
     spec = GP_MODELS.get(getattr(model, "kind", None))
     if spec is None or type(model) is not spec.config:
@@ -182,16 +212,7 @@ def check_reward_model(reward: Any, model: Any) -> None:
             f"reward.estimated_g=true is eq. 4 of the per-rover models; reward.kind={kind}'s "
             "form of it is reward.anchored (default true)"
         )
-    plus_queries = getattr(reward, "plus_queries", "stones")
-    if plus_queries not in PLUS_QUERIES:
-        raise ValueError(
-            f"reward.plus_queries must be one of {'|'.join(PLUS_QUERIES)}, got {plus_queries!r}"
-        )
-    if not team and plus_queries != "stones":
-        raise ValueError(
-            f"reward.plus_queries={plus_queries} is read only by reward.kind={team_kinds}, not "
-            f"by reward.kind={kind}"
-        )
+    _check_plus_queries(reward, rule, diagnostics)
     if not team and not reward.anchored:
         raise ValueError(
             f"reward.anchored=false is read only by reward.kind={team_kinds}, not by "

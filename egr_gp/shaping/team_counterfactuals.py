@@ -46,7 +46,7 @@ from egr_gp.shaping.counterfactuals import Counterfactuals, Rollout
 from egr_gp.shaping.features import FeatureConfig, PoiSites, make_feature_map
 from egr_gp.shaping.stepping_stones import ShapingConfig
 
-PLUS_QUERIES = ("stones", "all")
+TEAM_PLUS_QUERIES = ("stones", "all")
 
 
 class TeamCounterfactuals:
@@ -102,8 +102,10 @@ class TeamCounterfactuals:
             raise ValueError(f"max_partners must be >= 1, got {max_partners!r}")
         self.model, self.shaping, self.features = model, shaping, features
         self.max_partners, self.groups = max_partners, groups
-        if plus_queries not in PLUS_QUERIES:
-            raise ValueError(f"plus_queries must be one of {PLUS_QUERIES}, got {plus_queries!r}")
+        if plus_queries not in TEAM_PLUS_QUERIES:
+            raise ValueError(
+                f"plus_queries must be one of {TEAM_PLUS_QUERIES}, got {plus_queries!r}"
+            )
         self.anchored, self.chunk = anchored, chunk
         # where the stones are off everywhere but near POIs, estimate z_{+n} only there
         self.stones_only = plus_queries == "stones" and shaping.stones_near_pois > 0

@@ -100,8 +100,8 @@ class RewardConfig(ShapingConfig):
         neural: the neural baseline's settings (``kind=nn``).
         anchored: ``egr_team`` only: ``G(z) - (G_hat(z) - G_hat(z_{-i}))`` (the team's eq. 4;
             ``estimated_g`` is the per-rover models'); false: the model's own values.
-        plus_queries: ``egr_team`` only: ``stones`` (default: ``z_{+n}`` only where stepping
-            stones are on) or ``all`` (:mod:`~egr_gp.shaping.team_counterfactuals`).
+        plus_queries: which ``z_{+n}`` a learned source estimates: ``stones`` (default), ``all``,
+            ``needed`` (per-rover models; :func:`~egr_gp.shaping.rules.check_reward_model`).
         alpha, std_transform, std_range, threshold, max_partners, std_units: inherited from
             :class:`~egr_gp.shaping.ShapingConfig`.
     """
@@ -279,7 +279,7 @@ def validate_config(cfg: Config) -> None:
         validate_feature_config(r.features)
     except ValueError as e:  # the features module names features.<field>
         raise ValueError(f"reward.{e}") from None
-    check_reward_model(r, cfg.model)
+    check_reward_model(r, cfg.model, diagnostics=cfg.trainer.diagnostics)
     t = cfg.trainer
     for name in ("iterations", "batch_size", "hidden", "layers", "checkpoint_every", "seed_batch"):
         if getattr(t, name) < 1:

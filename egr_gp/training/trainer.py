@@ -193,6 +193,7 @@ class Trainer(TrainerIO):
             max_partners=self.k,
             world=self.world,
             min_dist=self.cfg.env.min_dist,
+            plus_queries=r.plus_queries,
         )
 
     def _team_source(self, seed: int | None = None) -> TeamCounterfactuals:

@@ -128,7 +128,16 @@ def test_the_rover_local_method_is_the_sparse_gp_over_poi_relative_features():
         ),
         (["method=egr_team", "reward.estimated_g=true"], r"^reward.estimated_g=true is eq. 4"),
         (["method=egr_sparse", "reward.anchored=false"], r"^reward.anchored=false is read only"),
-        (["method=egr_sparse", "reward.plus_queries=all"], r"^reward.plus_queries=all is read"),
+        (
+            ["method=egr_team", "reward.plus_queries=needed"],
+            r"^reward.plus_queries=needed is read only by the per-rover learned models "
+            r"\(reward.kind=nn\|egr\), not by reward.kind=egr_team; the team GP takes stones\|all",
+        ),
+        (["method=dpp", "reward.plus_queries=needed"], r"not by reward.kind=dpp"),
+        (
+            ["method=egr_sparse", "reward.plus_queries=needed"],  # TINY has the diagnostics
+            r"^reward.plus_queries=needed leaves the z_\{\+n\} that Algorithm 1 does not read",
+        ),
         (["method=egr_team", "reward.plus_queries=near"], r"^reward.plus_queries must be one of"),
         (["method=egr_team", "model.n_inducing=0"], r"^model.n_inducing must be >= 1, got 0"),
         (["method=egr_team", "model.priors=flat"], r"^model.priors must be one of"),
@@ -228,6 +237,33 @@ def test_plus_queries_where_stones_are_on_train_as_all_queries_on_the_seed_axis(
                 assert float(ra[column]) == pytest.approx(float(rb[column]), rel=1e-9, abs=1e-9)
             differ += ra[M.POSTERIOR_STD] != rb[M.POSTERIOR_STD]
     assert differ  # the std is averaged where stones are on only
+
+
+@pytest.mark.parametrize("method", ["egr_sparse", "nn"])
+def test_only_the_needed_plus_queries_train_as_every_query_on_the_seed_axis(tmp_path, method):
+    """plus_queries=needed (per-rover models, no diagnostics) trains two seeds of the seed axis
+    as the default that queries every z_{+n}: every metric of every iteration to 1e-9 (the NN's
+    float32 outputs to 1e-5: other batches of queries round differently), the std's average
+    aside (over the queried z_{+n} only)."""
+    tol = 1e-9 if method == "egr_sparse" else 1e-5
+    args = [
+        *TINY,
+        f"method={method}",
+        *(SMALL_GP if method == "egr_sparse" else []),
+        "trainer.seed_batch=2",
+        "trainer.diagnostics=false",
+    ]
+    cli.run(_compose(args), tmp_path / "stones")
+    cli.run(_compose([*args, "reward.plus_queries=needed"]), tmp_path / "needed")
+    for seed in (0, 1):
+        a, b = (_metrics(tmp_path / q / f"seed{seed}") for q in ("stones", "needed"))
+        assert len(a) == len(b) == 3
+        assert sum(float(r[M.G_MEAN]) for r in a) > 0  # the world is not empty
+        for ra, rb in zip(a, b, strict=True):
+            for column in ra.keys() - {M.POSTERIOR_STD, "wall_time"}:
+                x, y = float(ra[column]), float(rb[column])
+                same = x == pytest.approx(y, rel=tol, abs=tol) or math.isnan(x) and math.isnan(y)
+                assert same, (column, ra["iteration"], x, y)
 
 
 def test_the_trainer_gives_each_seed_one_team_model_of_one_group(tmp_path):

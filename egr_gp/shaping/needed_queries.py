@@ -1,0 +1,153 @@
+"""Only the ``z_{+n}`` estimates Algorithm 1 reads (``reward.plus_queries=needed``).
+
+Algorithm 1 (:func:`~egr_gp.shaping.stepping_stones.algorithm1`) reads, for each rover-step,
+``D++(K)`` (its early return: ``D++(K) <= D`` gives ``D``) and then ``D++(1), D++(2), ...`` only up
+to the first ``n`` that improves on ``D++(n - 1)`` or whose std breaks the loop. With a learned
+model every ``z_{+n}`` is a posterior query (the dominant cost of an EGR iteration: K = N - 1
+queries per rover-step, 19 at 20 rovers), and where optimism is on the loop mostly ends at
+``n = 1``. :func:`needed_plus_estimates` queries ``z_{-i}`` (and ``z``) and ``z_{+K}`` for every
+rover-step, then ``z_{+n}`` for ``n = 1, 2, ...`` only at the rover-steps still looking, as
+Algorithm 1 would: a loop over n (at most K - 1 steps), not over rovers or worlds.
+
+What is not queried is filled as the team GP's ``plus_queries=stones`` fills it: ``g_plus`` at
+``-inf`` (no stepping stone), ``std`` at 0 and ``g_plus_mean`` NaN, with ``plus_at`` ``[R, A, K]``
+marking what was. Algorithm 1 gives the same reward and partner count as with every estimate,
+because the entries it reads are the same numbers (the same queries in other batches: equal up to
+the order of floating-point sums; tested). The diagnostics compare every ``z_{+n}`` with the
+functional form, so they need ``plus_queries`` other than ``needed`` (the trainer refuses the
+pair).
+
+Shapes: R rover-steps (world-steps), A agents, K partners, D features, Q queries per agent.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+# reward.plus_queries: which z_{+n} a source estimates (the team GP takes the first two)
+PLUS_QUERIES = ("stones", "all", "needed")
+
+# (queries [A, Q, D]) -> (mean [A, Q], optimistic value [A, Q], raw std [A, Q] or None)
+Estimator = Callable[[Tensor], tuple[Tensor, Tensor, Tensor | None]]
+
+
+class NeededEstimates(NamedTuple):
+    """The estimates of one batch of rover-steps (see the module docstring for the fills).
+
+    Attributes:
+        g_minus: ``[R, A]`` the estimate of ``G(z_{-i})`` Algorithm 1 reads (anchored for eq. 4).
+        g_plus: ``[R, A, K]`` the optimistic estimates of ``G(z_{+n})`` (``-inf`` where not
+            queried or where stones are off).
+        g_plus_mean: ``[R, A, K]`` their posterior means (NaN where not queried).
+        std: ``[R, A, K]`` the raw std (0 where not queried), or None (no uncertainty).
+        plus_at: ``[R, A, K]`` bool, the queried ``z_{+n}``.
+    """
+
+    g_minus: Tensor
+    g_plus: Tensor
+    g_plus_mean: Tensor
+    std: Tensor | None
+    plus_at: Tensor
+
+
+def _agent_first(x: Tensor) -> Tensor:
+    """``[R, A, ...]`` -> ``[A, R, ...]``."""
+    return x.transpose(0, 1)
+
+
+def _pending_index(pending: Tensor) -> tuple[Tensor, Tensor]:
+    """Each agent's pending rover-steps, padded to the largest count: ``(rows [A, Q], real [A,
+    Q])`` with ``real`` False on the padding (which repeats row 0)."""
+    by_agent = _agent_first(pending)  # [A, R]
+    counts = by_agent.sum(-1)
+    q = int(counts.max())
+    # a stable sort puts each agent's pending rows first, in rover-step order
+    rows = torch.argsort((~by_agent).to(torch.int8), dim=-1, stable=True)[:, :q]
+    real = torch.arange(q, device=pending.device)[None, :] < counts[:, None]
+    return torch.where(real, rows, torch.zeros_like(rows)), real
+
+
+def needed_plus_estimates(
+    estimate: Estimator,
+    g: Tensor,
+    x: Tensor,
+    x_minus: Tensor,
+    x_plus: Tensor,
+    *,
+    estimated_g: bool,
+    stones: Tensor | None,
+    threshold: float,
+) -> NeededEstimates:
+    """Query what Algorithm 1 reads and no more (see the module docstring).
+
+    Args:
+        estimate: the model's posterior at agent-first queries (:data:`Estimator`).
+        g: ``[R]`` the broadcast ``G(z)`` (float64).
+        x, x_minus: ``[R, A, D]`` features of ``z`` and ``z_{-i}``; x_plus: ``[R, A, K, D]``.
+        estimated_g: eq. 4 (``reward.estimated_g``): both terms from the model, anchored at ``g``
+            exactly as :class:`~egr_gp.shaping.model_counterfactuals.ModelCounterfactuals` does.
+        stones: ``[R, A]`` bool, where stepping stones are on (``reward.stones_near_pois``), or
+            None (everywhere).
+        threshold: Algorithm 1's break on the raw std.
+    """
+    r, a, k, dim = x_plus.shape
+    base = [x_minus, *([x] if estimated_g else []), x_plus[:, :, -1]]
+    queries = _agent_first(torch.stack(base, dim=2)).reshape(a, r * len(base), dim)
+    mean, opt, std = estimate(queries)
+    mean, opt = (_agent_first(v.reshape(a, r, len(base))) for v in (mean, opt))
+    g_col = g[:, None]  # [R, 1]
+    g_hat = mean[..., 1] if estimated_g else None
+    g_minus = g_col - (g_hat - mean[..., 0]) if estimated_g else mean[..., 0]
+
+    def anchor(value: Tensor, g_at: Tensor, g_hat_at: Tensor | None) -> Tensor:
+        # eq. 4's anchoring (g + (value - g_hat)); the plain value otherwise
+        return value if g_hat_at is None else g_at + (value - g_hat_at)
+
+    g_plus = torch.full((r, a, k), float("-inf"), dtype=mean.dtype, device=mean.device)
+    g_plus_mean = torch.full_like(g_plus, float("nan"))
+    sd = None if std is None else torch.zeros_like(g_plus)
+    plus_at = torch.zeros(r, a, k, dtype=torch.bool, device=mean.device)
+    on = torch.ones(r, a, dtype=torch.bool, device=mean.device) if stones is None else stones
+
+    def store(n_idx: int, rows: Tensor, cols: Tensor, m: Tensor, o: Tensor, s: Tensor | None):
+        gh = None if g_hat is None else g_hat[rows, cols]
+        value = anchor(o, g[rows], gh)
+        g_plus[rows, cols, n_idx] = torch.where(on[rows, cols], value, float("-inf"))
+        g_plus_mean[rows, cols, n_idx] = anchor(m, g[rows], gh)
+        plus_at[rows, cols, n_idx] = True
+        if sd is not None:
+            sd[rows, cols, n_idx] = s
+
+    all_rows, all_cols = (t.reshape(-1) for t in torch.meshgrid(
+        torch.arange(r, device=mean.device), torch.arange(a, device=mean.device), indexing="ij"
+    ))
+    last = len(base) - 1
+    s_last = None if std is None else _agent_first(std.reshape(a, r, len(base)))[..., last]
+    store(k - 1, all_rows, all_cols, mean[..., last].reshape(-1), opt[..., last].reshape(-1),
+          None if s_last is None else s_last.reshape(-1))
+
+    # Algorithm 1's quantities, computed as algorithm1 computes them
+    n_all = torch.arange(1, k + 1, dtype=g_plus.dtype, device=g_plus.device)
+    d = g_col - g_minus
+    pending = ~((g_plus[..., -1] - g_col) / n_all[-1] <= d)  # not the early return
+    prev = d.clone()
+    for j in range(k - 1):  # n = j + 1; n = K is already queried
+        if not bool(pending.any()):
+            break
+        rows, real = _pending_index(pending)  # [A, Q]
+        agents = torch.arange(a, device=rows.device)[:, None].expand_as(rows)
+        m, o, s = estimate(x_plus[rows, agents, j])
+        rows, agents, m, o = rows[real], agents[real], m[real], o[real]
+        s = None if s is None else s[real]
+        store(j, rows, agents, m, o, s)
+        dpp = (g_plus[rows, agents, j] - g[rows]) / n_all[j]
+        stop = dpp > prev[rows, agents]  # the first improving n: Algorithm 1 returns it
+        if s is not None:
+            stop = stop | (s < threshold)  # the loop breaks here
+        prev[rows, agents] = dpp
+        pending[rows, agents] = ~stop
+    return NeededEstimates(g_minus, g_plus, g_plus_mean, sd, plus_at)

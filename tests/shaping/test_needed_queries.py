@@ -1,0 +1,171 @@
+"""reward.plus_queries=needed: only the z_{+n} Algorithm 1 reads are queried, and Algorithm 1
+returns what it returns with every estimate (against computing all of them)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from egr_gp.shaping.needed_queries import needed_plus_estimates
+from egr_gp.shaping.stepping_stones import ShapingConfig, algorithm1
+
+R, A, K, D = 40, 5, 6, 3
+
+
+def _features(seed=0):
+    gen = torch.Generator().manual_seed(seed)
+    x = torch.rand(R, A, D, generator=gen, dtype=torch.float64)
+    x_minus = x - 0.2 * torch.rand(R, A, D, generator=gen, dtype=torch.float64)
+    steps = torch.rand(R, A, K, D, generator=gen, dtype=torch.float64)
+    x_plus = x[:, :, None] + 0.3 * steps.cumsum(2)
+    g = 2 * torch.rand(R, generator=gen, dtype=torch.float64)
+    return g, x, x_minus, x_plus
+
+
+class _Closed:
+    """A closed-form 'posterior' per agent (mean and std smooth in the features), counting the
+    queries it answers."""
+
+    def __init__(self, alpha=0.8, uncertain=True):
+        self.alpha, self.uncertain, self.queries = alpha, uncertain, 0
+        self.w = torch.linspace(0.5, 2.0, A, dtype=torch.float64)[:, None]
+
+    def __call__(self, q):  # q [A, Q, D]
+        self.queries += q.shape[0] * q.shape[1]
+        mean = 3 * torch.sin(self.w * q.sum(-1))
+        if not self.uncertain:
+            return mean, mean, None
+        std = 0.1 + torch.cos(q[..., 0] * 5) ** 2
+        return mean, mean + self.alpha * std, std
+
+
+def _every(est, g, x, x_minus, x_plus, estimated_g, stones):
+    """Every estimate, anchored and masked as ModelCounterfactuals does with plus_queries=all."""
+    m, o, s = est(torch.cat([x_minus[:, :, None], x[:, :, None], x_plus], 2).transpose(0, 1)
+                  .reshape(A, -1, D))
+    m, o = (v.reshape(A, R, K + 2).transpose(0, 1) for v in (m, o))
+    s = None if s is None else s.reshape(A, R, K + 2).transpose(0, 1)[..., 2:]
+    g_minus, g_plus = m[..., 0], o[..., 2:]
+    if estimated_g:
+        g_minus = g[:, None] - (m[..., 1] - g_minus)
+        g_plus = g[:, None, None] + (g_plus - m[..., 1:2])
+    if stones is not None:
+        g_plus = torch.where(stones[..., None], g_plus, float("-inf"))
+    return g_minus, g_plus, s
+
+
+@pytest.mark.parametrize("estimated_g", [False, True])
+@pytest.mark.parametrize("threshold", [0.0, 0.35])
+@pytest.mark.parametrize("stones_on", [False, True])
+@pytest.mark.parametrize("uncertain", [True, False])
+def test_algorithm1_returns_the_same_with_only_the_needed_queries(
+    estimated_g, threshold, stones_on, uncertain
+):
+    g, x, x_minus, x_plus = _features()
+    stones = (x[..., 0] > 0.3) if stones_on else None
+    every = _Closed(uncertain=uncertain)
+    g_minus, g_plus, s = _every(every, g, x, x_minus, x_plus, estimated_g, stones)
+    want = algorithm1(g, g_minus, g_plus, s, threshold)
+    needed = _Closed(uncertain=uncertain)
+    est = needed_plus_estimates(
+        needed, g, x, x_minus, x_plus, estimated_g=estimated_g, stones=stones,
+        threshold=threshold,
+    )
+    got = algorithm1(g, est.g_minus, est.g_plus, est.std, threshold)
+    assert torch.equal(got.reward, want.reward) and torch.equal(got.partners, want.partners)
+    torch.testing.assert_close(est.g_minus, g_minus, rtol=0, atol=0)
+    # the queried entries are every estimate's; the others are the fills
+    at = est.plus_at
+    torch.testing.assert_close(est.g_plus[at], g_plus[at], rtol=0, atol=0)
+    assert bool(torch.isneginf(est.g_plus[~at]).all()) and bool(est.g_plus_mean[~at].isnan().all())
+    if uncertain:
+        torch.testing.assert_close(est.std[at], s[at], rtol=0, atol=0)
+        assert bool((est.std[~at] == 0).all())
+    else:
+        assert est.std is None
+    # what Algorithm 1 read was queried: n = K everywhere, n = 1 .. the chosen n where it chose
+    assert bool(at[..., -1].all())
+    n = torch.arange(1, K + 1)
+    chosen = want.partners > 0
+    assert bool(at[chosen & (n[None, None, :] <= want.partners[..., None]).any(-1)].any())
+    assert bool((at | ~(n <= want.partners[..., None]))[chosen].all())
+    # and fewer queries than every estimate: z_{-i}, [z,] z_{+K} and the loop's
+    assert needed.queries < every.queries
+    base = R * A * (2 + estimated_g)
+    assert needed.queries == base + int(at[..., :-1].sum()) + _padding(est, stones)
+
+
+def _padding(est, stones):
+    """The loop pads each agent's queries to the largest count; the padding is not stored."""
+    return sum(
+        int(at_n.sum(0).max()) * A - int(at_n.sum()) for at_n in est.plus_at[..., :-1].unbind(-1)
+    )
+
+
+def test_the_loop_stops_at_the_first_improving_n():
+    """Optimism that makes D++(1) beat D everywhere ends every search at n = 1: z_{-i}, z_{+K}
+    and z_{+1} per rover-step, nothing in between."""
+    g, x, x_minus, x_plus = _features(seed=3)
+    est_fn = _Closed(alpha=1000.0)
+    est = needed_plus_estimates(
+        est_fn, g, x, x_minus, x_plus, estimated_g=False, stones=None, threshold=0.0
+    )
+    out = algorithm1(g, est.g_minus, est.g_plus, est.std, 0.0)
+    assert bool((out.partners == 1).all())
+    assert torch.equal(est.plus_at.sum(-1), torch.full((R, A), 2))
+    assert est_fn.queries == R * A * 3
+
+
+def _sparse_source(plus_queries, shaping, features, n=4, k=3):
+    from egr_gp.models.sparse import SparseGPConfig, SparseGPRewardModel
+    from egr_gp.shaping.model_counterfactuals import ModelCounterfactuals
+
+    torch.manual_seed(0)
+    model = SparseGPRewardModel(n, 3, SparseGPConfig(fit_every=0, n_inducing=8))
+    return ModelCounterfactuals(
+        model, shaping, features, max_partners=k, world=(10.0, 10.0), plus_queries=plus_queries
+    )
+
+
+def _rollout(b=3, t=4, n=4, seed=1):
+    from egr_gp.shaping.counterfactuals import Rollout
+
+    gen = torch.Generator().manual_seed(seed)
+    positions = 4 + 2 * torch.rand(b, t + 1, n, 2, generator=gen)
+    obs = 2 * torch.rand(b, t, n, 8, generator=gen)
+    g = (torch.rand(b, t, generator=gen) > 0.5).float() * 3
+    return Rollout(positions, obs, g, None)
+
+
+@pytest.mark.parametrize("estimated_g", [False, True])
+@pytest.mark.parametrize("stones_near_pois", [0.0, 1.0])
+def test_the_sparse_gp_source_shapes_the_same_rewards(estimated_g, stones_near_pois):
+    """Through ModelCounterfactuals with a fitted sparse GP: the counterfactuals of
+    plus_queries=needed give Algorithm 1's rewards and partners of plus_queries=stones."""
+    from egr_gp.shaping.features import FeatureConfig
+    from egr_gp.shaping.rules import stepping_stones
+
+    shaping = ShapingConfig(alpha=0.5, estimated_g=estimated_g, stones_near_pois=stones_near_pois)
+    features = FeatureConfig(count_radius=2.0)
+    full = _sparse_source("stones", shaping, features)
+    lazy = _sparse_source("needed", shaping, features)
+    rollout = _rollout()
+    full.observe(rollout)
+    lazy.observe(rollout)
+    lazy.model.load_state_dict(full.model.state_dict())
+    a, b = full(_rollout(seed=2)), lazy(_rollout(seed=2))
+    assert a.plus_at is None and b.plus_at.shape == a.g_plus.shape
+    assert not bool(b.plus_at.all())  # something was skipped
+    torch.testing.assert_close(b.g_minus, a.g_minus, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(b.g_plus[b.plus_at], a.g_plus[b.plus_at], rtol=1e-12, atol=1e-12)
+    sa, sb = stepping_stones(a, 4, 0.0), stepping_stones(b, 4, 0.0)
+    torch.testing.assert_close(sb.reward, sa.reward, rtol=1e-6, atol=1e-9)
+    assert torch.equal(sb.partners, sa.partners)
+    assert sb.stats["posterior_std_mean"] == pytest.approx(float(a.std[b.plus_at].mean()))
+
+
+def test_bad_plus_queries_are_refused_with_the_field():
+    from egr_gp.shaping.features import FeatureConfig
+
+    with pytest.raises(ValueError, match="plus_queries must be one of"):
+        _sparse_source("some", ShapingConfig(), FeatureConfig())
