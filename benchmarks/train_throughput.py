@@ -2,7 +2,8 @@
 
 10 rovers, 18 POIs, coupling 3, B = 32 episodes of T = 50 steps per iteration, for each reward:
 G, D++ with the functional form (oracle), the neural baseline, EGR with the sparse GP (64
-inducing points) and EGR with the exact GP (window of 1000), with the trainer's defaults. After
+inducing points; ``egr_sparse_needed`` with ``reward.plus_queries=needed``, the model asked only
+what Algorithm 1 reads) and EGR with the exact GP (window of 1000), with the trainer's defaults. After
 one warm-up iteration, ``--iterations`` (20) iterations are timed: ``*_s_per_it`` is their
 median (a steady iteration), ``*_mean_s_per_it`` their mean, which includes the scheduled
 hyperparameter refits (every 10 iterations) amortised. ``egr_*_over_dpp`` compares medians,
@@ -17,7 +18,7 @@ hydra/launcher=local hydra.launcher.n_jobs=2 trainer.seed=range(0,10) trainer.th
 workers, as egr-reproduce ran them), both whole commands (``--seed-iterations`` iterations each,
 default 30, the world above, checkpoints every 10), for D++ and EGR with the sparse GP;
 ``seeds10_batched_over_separate_<reward>`` their ratio, ``seeds10_batched_over_separate`` the
-larger of the two (goal at most 0.25).
+larger of D++'s and EGR's (goal at most 0.25; ``egr_sparse_needed``'s is reported beside).
 
 Usage: ``python benchmarks/train_throughput.py`` (``--quick``: a few iterations of each, for the
 smoke test).
@@ -45,15 +46,18 @@ CASES = {
     "dpp": ("dpp", "sparse"),
     "nn": ("nn", "sparse"),
     "egr_sparse": ("egr", "sparse"),
+    "egr_sparse_needed": ("egr", "sparse"),  # reward.plus_queries=needed
     "egr_exact": ("egr", "exact"),
 }
+# cases whose model answers only the z_{+n} Algorithm 1 reads (no diagnostics: they need all)
+NEEDED = {"egr_sparse_needed"}
 
 
 def iteration_times(
-    reward: str, model: str, iterations: int, diagnostics: bool = False
+    reward: str, model: str, iterations: int, diagnostics: bool = False, plus_queries="stones"
 ) -> list[float]:
     cfg = Config(
-        reward=RewardConfig(kind=reward),
+        reward=RewardConfig(kind=reward, plus_queries=plus_queries),
         model=GP_MODELS[model].config(),
         trainer=TrainerConfig(
             iterations=iterations + 1, batch_size=32, progress=False, diagnostics=diagnostics
@@ -72,7 +76,11 @@ def iteration_times(
     return times
 
 
-SEED_AXIS = {"dpp": ["reward=dpp"], "egr_sparse": ["method=egr_sparse"]}
+SEED_AXIS = {
+    "dpp": ["reward=dpp"],
+    "egr_sparse": ["method=egr_sparse"],
+    "egr_sparse_needed": ["method=egr_sparse", "reward.plus_queries=needed"],
+}
 WORLD = [
     "env.n_rovers=10",
     "env.layout.n_pois=18",
@@ -127,15 +135,19 @@ def main() -> None:
         iters = (
             args.iterations if model == "sparse" or reward != "egr" else min(args.iterations, 10)
         )
-        times = iteration_times(reward, model, iters)
+        times = iteration_times(
+            reward, model, iters, plus_queries="needed" if name in NEEDED else "stones"
+        )
         median[name], mean[name] = statistics.median(times), statistics.fmean(times)
         out[f"{name}_it_per_s"] = round(1 / median[name], 3)
         out[f"{name}_s_per_it"] = round(median[name], 4)
         out[f"{name}_mean_s_per_it"] = round(mean[name], 4)
-    for name in ("egr_sparse", "egr_exact"):
+    for name in ("egr_sparse", "egr_sparse_needed", "egr_exact"):
         out[f"{name}_over_dpp"] = round(median[name] / median["dpp"], 2)
         out[f"{name}_mean_over_dpp"] = round(mean[name] / mean["dpp"], 2)
     for name, (reward, model) in CASES.items():
+        if name in NEEDED:
+            continue
         iters = min(args.iterations, 10) if name == "egr_exact" else args.iterations
         plain = statistics.fmean(iteration_times(reward, model, iters))  # same order as with
         diag = statistics.fmean(iteration_times(reward, model, iters, diagnostics=True))
@@ -148,8 +160,9 @@ def main() -> None:
         batched = seed_axis_wall(method, seeds, args.seed_iterations, batched=True)
         out[f"seeds10_{name}_separate_s"] = round(separate, 2)
         out[f"seeds10_{name}_batched_s"] = round(batched, 2)
-        ratios.append(batched / separate)
-        out[f"seeds10_batched_over_separate_{name}"] = round(ratios[-1], 3)
+        out[f"seeds10_batched_over_separate_{name}"] = round(batched / separate, 3)
+        if name not in NEEDED:
+            ratios.append(batched / separate)
     out["seeds10_batched_over_separate"] = round(max(ratios), 3)
     print(json.dumps(out))
 

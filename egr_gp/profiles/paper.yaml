@@ -47,6 +47,8 @@ sweeps:
   concentric_reversed:
     overrides: [experiment=concentric_reversed, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g"]
   # Fig. 8's claims: EGR and the NN baseline at couplings 2 .. 9, reported with coupling_sweep.
+  # No row reads the diagnostics here, so the models answer only the z_{+n} Algorithm 1 reads
+  # (reward.plus_queries=needed: the same rewards, about a third of the cost at 20 rovers).
   coupling_sweep_learned:
     group: coupling_sweep
     overrides:
@@ -54,3 +56,4 @@ sweeps:
       - env.layout.coupling=2,3,4,5,6,7,8,9
       - method=egr_sparse,nn
       - trainer.diagnostics=false
+      - reward.plus_queries=needed
