@@ -14,10 +14,10 @@
 # search's rover-local selection and egr_team its team selection (results/search/uniform_tight.csv,
 # tuning seeds 1000-1009 on the round-3 tight world); nn the neural baseline; dpp (D++ with the
 # functional form, the upper bound), d and g.
-# Budget (issue 17: 60 minutes): not met. The team GP costs about 20 minutes of the two cores for
-# 10 seeds of one world, so it runs on uniform_tight only, where the learned-credit question is
-# posed; the EGR and NN rows of the coupling sweep (coupling_sweep_learned) cost about an hour on
-# their own. The paper's variants on uniform_tight (variants_tight) are `--profile ablations`.
+# Budget (issue 17: 60 minutes): not met, 90 minutes (results/paper/timings.json). The team GP
+# costs about 20 minutes of the two cores for 10 seeds of one world, so it runs on uniform_tight
+# only, where the learned-credit question is posed; the EGR and NN rows of the coupling sweep
+# (coupling_sweep_learned) cost 40 minutes with plus_queries=needed (70 without). The paper's variants on uniform_tight (variants_tight) are `--profile ablations`.
 seeds: 10
 n_jobs: 2
 overrides: [trainer.threads=1, trainer.progress=false, trainer.diagnostics=true]

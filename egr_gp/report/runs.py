@@ -24,7 +24,10 @@ from egr_gp.shaping import REWARD_RULES
 from egr_gp.training import metrics as M
 
 # overrides that never distinguish groups
-IGNORED = {"trainer.seed", "resume", "trainer.threads", "trainer.progress"}
+# overrides that never split runs into facets or groups: bookkeeping, and reward.plus_queries,
+# which changes which z_{+n} a model is asked for, not the rewards (the paper profile's coupling
+# sweep sets it on the EGR and NN part only, and compares them with D++ coupling by coupling)
+IGNORED = {"trainer.seed", "resume", "trainer.threads", "trainer.progress", "reward.plus_queries"}
 METHOD_LABELS = {
     "egr_exact": "EGR (exact GP)",
     "egr_sparse": "EGR (sparse GP)",

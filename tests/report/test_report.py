@@ -71,6 +71,8 @@ def test_grouping_facets_by_the_other_varying_override(tmp_path):
                         "method": m,
                         "trainer.seed": s,
                         "trainer.threads": 1,
+                        # the learned part's cost setting, as in the paper profile: no facet
+                        **({"reward.plus_queries": "needed"} if m == "egr_sparse" else {}),
                     },
                     [1.0, 2.0],
                 )
