@@ -107,9 +107,11 @@ def needed_plus_estimates(
         # eq. 4's anchoring (g + (value - g_hat)); the plain value otherwise
         return value if g_hat_at is None else g_at + (value - g_hat_at)
 
-    g_plus = torch.full((r, a, k), float("-inf"), dtype=mean.dtype, device=mean.device)
+    # the dtypes of the full path: eq. 4's anchoring at the float64 G promotes a float32 model's
+    dtype = torch.promote_types(mean.dtype, g.dtype) if estimated_g else mean.dtype
+    g_plus = torch.full((r, a, k), float("-inf"), dtype=dtype, device=mean.device)
     g_plus_mean = torch.full_like(g_plus, float("nan"))
-    sd = None if std is None else torch.zeros_like(g_plus)
+    sd = None if std is None else torch.zeros(r, a, k, dtype=std.dtype, device=std.device)
     plus_at = torch.zeros(r, a, k, dtype=torch.bool, device=mean.device)
     on = torch.ones(r, a, dtype=torch.bool, device=mean.device) if stones is None else stones
 

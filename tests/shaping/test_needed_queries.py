@@ -41,8 +41,8 @@ class _Closed:
 
 def _every(est, g, x, x_minus, x_plus, estimated_g, stones):
     """Every estimate, anchored and masked as ModelCounterfactuals does with plus_queries=all."""
-    m, o, s = est(torch.cat([x_minus[:, :, None], x[:, :, None], x_plus], 2).transpose(0, 1)
-                  .reshape(A, -1, D))
+    queries = torch.cat([x_minus[:, :, None], x[:, :, None], x_plus], 2).transpose(0, 1)
+    m, o, s = est(queries.reshape(A, -1, x.shape[-1]))
     m, o = (v.reshape(A, R, K + 2).transpose(0, 1) for v in (m, o))
     s = None if s is None else s.reshape(A, R, K + 2).transpose(0, 1)[..., 2:]
     g_minus, g_plus = m[..., 0], o[..., 2:]
@@ -169,3 +169,89 @@ def test_bad_plus_queries_are_refused_with_the_field():
 
     with pytest.raises(ValueError, match="plus_queries must be one of"):
         _sparse_source("some", ShapingConfig(), FeatureConfig())
+
+
+class _Step:
+    """A model that knows each rover-step's G (feature 3) and sees a coupling: its estimate of
+    G(z_{+n}) is G + 0.2 (plus a small wobble) below the rover-step's own threshold (feature 1)
+    and jumps by ``value`` from there; at z_{-i} it is G - 2. So D = 2 beats D++(n) below the
+    jump, D++(n) falls with n until the jump, and searches run deep (up to n = K) where the
+    jump is late. With ``ties`` every estimate below the jump is G itself with std 0, so
+    D++(n) = D++(n - 1) = D = 0 exactly. Feature 0 is n (0 at z, -1 at z_{-i}), feature 2 a
+    per-entry wobble; outputs in ``dtype``."""
+
+    def __init__(self, dtype=torch.float64, value=20.0, ties=False, alpha=0.5):
+        self.dtype, self.value, self.ties, self.alpha = dtype, value, ties, alpha
+
+    def __call__(self, q):
+        count, jump_at, wobble, g = q.unbind(-1)
+        jump = self.value * ((count >= jump_at) & (count > 0)).to(q.dtype)
+        below = 0.0 if self.ties else 0.2 + 0.02 * torch.sin(7 * wobble)
+        minus = 0.0 if self.ties else -2.0
+        mean = g + torch.where(count < 0, minus, below + jump)
+        std = 0 * wobble if self.ties else 0.25 + 0.2 * torch.cos(5 * wobble)
+        mean, std = mean.to(self.dtype), std.to(self.dtype)
+        return mean, mean + self.alpha * std, std
+
+
+def _step_features(seed=0):
+    gen = torch.Generator().manual_seed(seed)
+    n = torch.arange(1, K + 1, dtype=torch.float64)
+    jump_at = torch.randint(1, K + 2, (R, A), generator=gen).double()  # K + 1: never
+    wobble = torch.rand(R, A, K + 2, generator=gen, dtype=torch.float64)
+    g = torch.randint(0, 24, (R,), generator=gen).double() / 8  # exact in float32 too
+
+    def feats(count, w):
+        return torch.stack([count, jump_at, w, g[:, None].expand(R, A)], -1)
+
+    x = feats(torch.zeros(R, A, dtype=torch.float64), wobble[..., 0])
+    x_minus = feats(-torch.ones(R, A, dtype=torch.float64), wobble[..., 1])
+    x_plus = torch.stack([feats(n[j].expand(R, A), wobble[..., 2 + j]) for j in range(K)], 2)
+    return g, x, x_minus, x_plus
+
+
+def _needed_reference(g, g_minus, g_plus, sigma, threshold):
+    """A slow loop over rover-steps: which z_{+n} (n < K) Algorithm 1 reads, for each."""
+    r, a, k = g_plus.shape
+    read = torch.zeros(r, a, k - 1, dtype=torch.bool)
+    for i in range(r):
+        for j in range(a):
+            d = float(g[i] - g_minus[i, j])
+            if float((g_plus[i, j, -1] - g[i]) / k) <= d:
+                continue  # the early return reads n = K only
+            prev = d
+            for n in range(1, k):
+                read[i, j, n - 1] = True
+                dpp = float((g_plus[i, j, n - 1] - g[i]) / n)
+                if dpp > prev or (sigma is not None and float(sigma[i, j, n - 1]) < threshold):
+                    break
+                prev = dpp
+    return read
+
+
+@pytest.mark.parametrize("estimated_g", [False, True])
+@pytest.mark.parametrize("threshold", [0.0, 0.1])
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+@pytest.mark.parametrize("ties", [False, True])
+def test_deep_searches_and_ties_query_exactly_what_algorithm1_reads(
+    estimated_g, threshold, dtype, ties
+):
+    """Searches that run to n = K (the jump at the last n, or none) and exact ties (an untrained
+    model's mean 0 and std 0): the same reward and partners as with every estimate, and the
+    queried z_{+n} below K are exactly those a slow loop over Algorithm 1 reads, no more."""
+    g, x, x_minus, x_plus = _step_features()
+    model = _Step(dtype=dtype, ties=ties)
+    g_minus, g_plus, s = _every(model, g, x, x_minus, x_plus, estimated_g, None)
+    want = algorithm1(g, g_minus, g_plus, s, threshold)
+    est = needed_plus_estimates(
+        model, g, x, x_minus, x_plus, estimated_g=estimated_g, stones=None, threshold=threshold
+    )
+    assert est.g_plus.dtype == g_plus.dtype  # float32 stays float32 unless eq. 4 promotes it
+    got = algorithm1(g, est.g_minus, est.g_plus, est.std, threshold)
+    assert torch.equal(got.reward, want.reward) and torch.equal(got.partners, want.partners)
+    read = _needed_reference(g, g_minus, g_plus, s, threshold)
+    assert torch.equal(est.plus_at[..., :-1], read)
+    # some searches reach n = K - 1 (not with ties and a threshold: std 0 breaks at n = 1) ...
+    assert bool(read[..., -1].any()) or ties and threshold > 0
+    assert bool((want.partners == K).any()) or threshold > 0  # ... and some return K (no break)
+    assert bool((want.partners == 0).any())  # and some return D
