@@ -27,7 +27,7 @@ sweeps:
   # GP first: its job is the longest, and the other worker runs the rest beside it.
   uniform_tight:
     overrides: [experiment=uniform_tight,
-                "method=egr_team,egr_sparse,egr_local_eq4,nn,dpp,d,g"]
+                "method=egr_team,egr_sparse,egr_local_eq4,nn,dpp,d,g,egr_team_gamma"]
   # Fig. 8's upper bound: D++ (and D, the margin's other side) at couplings 2 .. 9 on each
   # coupling's calibrated world (conf/experiment/coupling_sweep.yaml); no diagnostics (no row
   # reads them here). The report's final_pois.csv says where D++ learns.

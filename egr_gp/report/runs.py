@@ -34,6 +34,7 @@ METHOD_LABELS = {
     "egr_local": "EGR (sparse GP, poi_relative features)",
     "egr_local_eq4": "EGR (sparse GP, poi_relative features, eq. 4)",
     "egr_team": "EGR (team GP, fitted centrally)",
+    "egr_team_gamma": "EGR (team GP, Gamma priors, fitted centrally)",
     "nn": "NN baseline",
     "dpp": "D++ (functional form)",
     "d": "D",
