@@ -14,9 +14,12 @@
 # search's rover-local selection and egr_team its team selection (results/search/uniform_tight.csv,
 # tuning seeds 1000-1009 on the round-3 tight world); nn the neural baseline; dpp (D++ with the
 # functional form, the upper bound), d and g.
-# Budget (issue 17: 60 minutes): not met, 90 minutes (results/paper/timings.json). The team GP
-# costs about 20 minutes of the two cores for 10 seeds of one world, so it runs on uniform_tight
-# only, where the learned-credit question is posed; the EGR and NN rows of the coupling sweep
+# Budget (issue 17: 60 minutes): not met, 112 minutes summed over the invocations it ran in
+# (results/paper/timings.json). The team GP costs about 20 minutes of the two cores for 10 seeds
+# of one world, so it runs on uniform_tight only, where the learned-credit question is posed (two
+# of them: egr_team, the first team selection, and egr_team_gamma, the selection once the
+# search's last team rows were in; a fresh run would do better with egr_team_gamma second, it is
+# last so that the finished jobs kept their directories); the EGR and NN rows of the coupling sweep
 # (coupling_sweep_learned) cost 40 minutes with plus_queries=needed (70 without). The paper's variants on uniform_tight (variants_tight) are `--profile ablations`.
 seeds: 10
 n_jobs: 2
