@@ -1,15 +1,15 @@
 """Training iterations per second at the paper's uniform scale; prints one JSON line.
 
-10 rovers, 18 POIs, coupling 3, B = 32 episodes of T = 50 steps per iteration, for each reward:
-G, D++ with the functional form (oracle), the neural baseline, EGR with the sparse GP (64
-inducing points; ``egr_sparse_needed`` with ``reward.plus_queries=needed``, the model asked only
-what Algorithm 1 reads) and EGR with the exact GP (window of 1000), with the trainer's defaults. After
-one warm-up iteration, ``--iterations`` (20) iterations are timed: ``*_s_per_it`` is their
-median (a steady iteration), ``*_mean_s_per_it`` their mean, which includes the scheduled
-hyperparameter refits (every 10 iterations) amortised. ``egr_*_over_dpp`` compares medians,
-``egr_*_mean_over_dpp`` means, all in this run. ``*_diagnostics_over_plain``: the mean
-iteration with ``trainer.diagnostics=true`` (the counterfactual-fidelity metrics) over the mean
-without, per reward (issue 12 asks at most 1.5).
+10 rovers, 18 POIs, coupling 3, B = 32 episodes of T = 50 steps per iteration, for each reward: G,
+D++ with the functional form (oracle), the neural baseline, EGR with the sparse GP (64 inducing
+points; ``egr_sparse_needed`` with ``reward.plus_queries=needed``, the model asked only what
+Algorithm 1 reads) and EGR with the exact GP (window of 1000), with the trainer's defaults. After
+one warm-up iteration, ``--iterations`` (20) iterations are timed: ``*_s_per_it`` is their median
+(a steady iteration), ``*_mean_s_per_it`` their mean, which includes the scheduled hyperparameter
+refits (every 10 iterations) amortised. ``egr_*_over_dpp`` compares medians,
+``egr_*_mean_over_dpp`` means, all in this run. ``*_diagnostics_over_plain``: the mean iteration
+with ``trainer.diagnostics=true`` (the counterfactual-fidelity metrics) over the mean without, per
+reward (issue 12 asks at most 1.5).
 
 The seed axis (issue 17): ``seeds10_<reward>_batched_s`` is the wall time of ``egr-train
 trainer.seed=0 trainer.seed_batch=10 trainer.threads=2`` (10 seeds in one process on both cores),

@@ -124,13 +124,13 @@ def needed_plus_estimates(
         if sd is not None:
             sd[rows, cols, n_idx] = s
 
-    all_rows, all_cols = (t.reshape(-1) for t in torch.meshgrid(
-        torch.arange(r, device=mean.device), torch.arange(a, device=mean.device), indexing="ij"
-    ))
+    # n = K at every rover-step: whole-column writes, anchored and masked as in store()
     last = len(base) - 1
-    s_last = None if std is None else _agent_first(std.reshape(a, r, len(base)))[..., last]
-    store(k - 1, all_rows, all_cols, mean[..., last].reshape(-1), opt[..., last].reshape(-1),
-          None if s_last is None else s_last.reshape(-1))
+    g_plus[..., -1] = torch.where(on, anchor(opt[..., last], g_col, g_hat), float("-inf"))
+    g_plus_mean[..., -1] = anchor(mean[..., last], g_col, g_hat)
+    plus_at[..., -1] = True
+    if sd is not None:
+        sd[..., -1] = _agent_first(std.reshape(a, r, len(base)))[..., last]
 
     # Algorithm 1's quantities, computed as algorithm1 computes them
     n_all = torch.arange(1, k + 1, dtype=g_plus.dtype, device=g_plus.device)

@@ -36,8 +36,8 @@ from torch import Tensor
 from egr_gp.models import GP_MODELS, ROVER_GP_KINDS
 from egr_gp.shaping.counterfactuals import TIMINGS, Counterfactuals
 from egr_gp.shaping.features import FEATURE_MAPS
-from egr_gp.shaping.stepping_stones import algorithm1
 from egr_gp.shaping.needed_queries import PLUS_QUERIES
+from egr_gp.shaping.stepping_stones import algorithm1
 from egr_gp.shaping.team_counterfactuals import TEAM_PLUS_QUERIES
 
 

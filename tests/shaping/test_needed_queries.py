@@ -68,7 +68,13 @@ def test_algorithm1_returns_the_same_with_only_the_needed_queries(
     want = algorithm1(g, g_minus, g_plus, s, threshold)
     needed = _Closed(uncertain=uncertain)
     est = needed_plus_estimates(
-        needed, g, x, x_minus, x_plus, estimated_g=estimated_g, stones=stones,
+        needed,
+        g,
+        x,
+        x_minus,
+        x_plus,
+        estimated_g=estimated_g,
+        stones=stones,
         threshold=threshold,
     )
     got = algorithm1(g, est.g_minus, est.g_plus, est.std, threshold)

@@ -214,9 +214,8 @@ def test_profiles_merge_overrides_and_have_enough_seeds():
     methods = [o for o in paper["sweeps"]["uniform"]["overrides"] if o.startswith("method=")]
     assert set(methods[0][7:].split(",")) == {"egr_sparse", "egr_local_eq4", "nn", "dpp", "d", "g"}
     tight = [o for o in paper["sweeps"]["uniform_tight"]["overrides"] if o.startswith("method=")]
-    assert {"egr_sparse", "egr_local_eq4", "egr_team", "egr_team_gamma", "nn", "dpp", "d", "g"} == set(
-        tight[0][7:].split(",")
-    )
+    learned = {"egr_sparse", "egr_local_eq4", "egr_team", "egr_team_gamma", "nn"}
+    assert learned | {"dpp", "d", "g"} == set(tight[0][7:].split(","))
 
 
 def test_merge_overrides_later_wins_and_bad_items_are_named():
