@@ -19,6 +19,7 @@ in an ablation, the sweep's default setting); bootstrap intervals for ratios.
 from __future__ import annotations
 
 import argparse
+import csv
 import sys
 from collections import defaultdict
 from pathlib import Path
@@ -34,19 +35,29 @@ EXAMPLES = """examples:
   egr-report multirun/2026-12-14/10-00-00 --out results/mine  # any egr-train -m sweep
   egr-report multirun/a multirun/b --out results/both         # several roots, one report
   egr-report multirun/reproduce/paper --allow-partial         # include unfinished runs too
+  egr-report multirun/reproduce/paper --out results/paper --update  # rerun sweeps only; the
+                                       # other sweeps' tables and claims in results/paper stay
 
 Bad or unfinished runs are named on stderr and in summary.md and left out of the statistics
 (exit 2, nothing written, when no usable run is left).
 """
 
 
-def report(roots: list[str | Path], out: str | Path, allow_partial: bool = False) -> dict[str, Any]:
+def report(
+    roots: list[str | Path], out: str | Path, allow_partial: bool = False, update: bool = False
+) -> dict[str, Any]:
     """Write everything for the runs under ``roots`` into ``out``; returns what was written.
 
     Bad and unfinished runs (:func:`~egr_gp.report.runs.scan_runs`) are named on stderr and in
     ``summary.md`` and left out of the statistics (unfinished ones are kept with
     ``allow_partial``); with no usable run, or ``out`` an existing file, nothing is written (a
     ValueError).
+
+    With ``update``, the sweeps found replace their own outputs in ``out`` and every other sweep
+    of the report already there keeps its claims rows, its ``summary.md`` section and its folder
+    (for rerunning some sweeps of a profile whose other run directories are gone): claims.csv is
+    then the one a report of all the runs would write (rows in :data:`PAPER_CLAIMS` order, grouped
+    by sweep; tested).
     """
     out = Path(out)
     if out.exists() and not out.is_dir():
@@ -79,6 +90,8 @@ def report(roots: list[str | Path], out: str | Path, allow_partial: bool = False
         summaries.append((sweep, rows, diagnostics))
         written += _sweep_outputs(out / sweep, sweep, grouped, rows, diagnostics)
     claim_rows = judge_claims(by_sweep)
+    kept_claims, kept_sections = _kept(out, set(sweeps)) if update else ([], {})
+    claim_rows = _in_claim_order(claim_rows + kept_claims)
     tables.write_csv(out / "claims.csv", claim_rows, CLAIM_FIELDS)
     claim_table = ["| claim | statistic | ours | verdict |", "|---|---|---|---|"] + [
         f"| {c['claim']} | {c['statistic']} | {c['value']} | {c['verdict']} |" for c in claim_rows
@@ -91,6 +104,13 @@ def report(roots: list[str | Path], out: str | Path, allow_partial: bool = False
         "CI; tests against the reference row (Welch t, Mann-Whitney U).",
         "",
     ]
+    if kept_sections:
+        lines += [
+            f"Kept from the report already in this directory (egr-report --update): the "
+            f"sections and claims of {', '.join(sorted(kept_sections))}; their runs are not "
+            "counted above.",
+            "",
+        ]
     if skipped:
         lines += [
             "## Skipped runs",
@@ -104,16 +124,19 @@ def report(roots: list[str | Path], out: str | Path, allow_partial: bool = False
         ]
     if claim_rows:
         lines += ["## Claims", "", *claim_table, ""]
+    sections = dict(kept_sections)
     for sweep, rows, diagnostics in summaries:
-        lines += [f"## {sweep}", "", tables.markdown_table(rows), ""]
+        sections[sweep] = [f"## {sweep}", "", tables.markdown_table(rows), ""]
         if diagnostics:
-            lines += [
+            sections[sweep] += [
                 f"Counterfactual fidelity against the functional form ({sweep}; mean over "
                 "training per seed, mean [95 % CI] over seeds):",
                 "",
                 tables.diagnostic_markdown(diagnostics),
                 "",
             ]
+    for sweep in sorted(sections):
+        lines += sections[sweep]
     (out / "summary.md").write_text("\n".join(lines))
     criteria = [f"- {c.generic_text()}: {c.criterion.description}" for c in PAPER_CLAIMS]
     body = claim_table if claim_rows else ["(no sweep named uniform, concentric, ...)"]
@@ -129,6 +152,38 @@ def report(roots: list[str | Path], out: str | Path, allow_partial: bool = False
         "sweeps": sorted(sweeps),
         "figures": [str(p) for p in written],
     }
+
+
+NOT_SWEEPS = ("Claims", "Skipped runs")  # summary.md's own sections
+
+
+def _kept(out: Path, reported: set[str]) -> tuple[list[dict[str, str]], dict[str, list[str]]]:
+    """The claims rows (claims.csv) and summary.md sections of the sweeps of the report in
+    ``out`` that are not ``reported`` now (none where there is no report yet)."""
+    claims, sections = [], {}
+    if (out / "claims.csv").is_file():
+        with open(out / "claims.csv", newline="") as f:
+            claims = [r for r in csv.DictReader(f) if r.get("sweep") not in reported]
+    if (out / "summary.md").is_file():
+        name = None
+        for line in (out / "summary.md").read_text().split("\n"):  # "\n".join's inverse
+            if line.startswith("## "):
+                name = line[3:].strip()
+                name = None if name in NOT_SWEEPS or name in reported else name
+                if name is not None:
+                    sections[name] = []
+            if name is not None:
+                sections[name].append(line)
+    return claims, sections
+
+
+def _in_claim_order(rows: list[dict[str, str]]) -> list[dict[str, str]]:
+    """``rows`` grouped by sweep in the order the sweeps first appear in PAPER_CLAIMS (a stable
+    sort: within a sweep, the order judge_claims gave them)."""
+    first: dict[str, int] = {}
+    for i, c in enumerate(PAPER_CLAIMS):
+        first.setdefault(c.sweep, i)
+    return sorted(rows, key=lambda r: first.get(r["sweep"], len(first)))
 
 
 def _sweep_outputs(d: Path, sweep: str, grouped, rows, diagnostics) -> list[Path]:
@@ -191,9 +246,15 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="include unfinished runs (their row counts shown in the tables)",
     )
+    parser.add_argument(
+        "--update",
+        action="store_true",
+        help="keep the other sweeps' claims and summary sections of the report already in --out "
+        "(report only the sweeps that were rerun)",
+    )
     args = parser.parse_args(argv)
     try:
-        done = report(args.roots, args.out, args.allow_partial)
+        done = report(args.roots, args.out, args.allow_partial, args.update)
     except ValueError as e:
         print(f"egr-report: error: {e}", file=sys.stderr)
         return 2

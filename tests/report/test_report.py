@@ -496,3 +496,47 @@ def test_a_coupling_sweep_gets_final_pois_with_the_last_tenths_mean_and_t_interv
         assert float(row["pois_observed_final"]) == pytest.approx(np.mean(values), rel=1e-3)
         assert float(row["ci_lo"]) == pytest.approx(np.mean(values) - half, rel=1e-3)
         assert float(row["ci_hi"]) == pytest.approx(np.mean(values) + half, rel=1e-3)
+
+
+def test_update_keeps_the_other_sweeps_and_equals_a_report_of_all_runs(tmp_path):
+    """Report sweeps A, then rerun sweep B alone with --update: claims.csv is the one a report of
+    A and B together writes, A's summary section and folder stay, B's are the new ones."""
+    ring = {"objective_value15": lambda v: 0.8 * v, "objective_value5": lambda v: 0.2 * v}
+    _sweep(tmp_path / "all", "uniform", {"egr_sparse": 4.8, "nn": 2.0, "dpp": 5.0})
+    _sweep(
+        tmp_path / "all",
+        "concentric",
+        {"egr_sparse": 40.0, "dpp": 30.0},
+        extra={"egr_sparse": ring, "dpp": ring},
+    )
+    _sweep(tmp_path / "first", "uniform", {"egr_sparse": 4.8, "nn": 2.0, "dpp": 5.0})
+    _sweep(
+        tmp_path / "first",
+        "concentric",
+        {"egr_sparse": 1.0, "dpp": 30.0},
+        extra={"egr_sparse": ring, "dpp": ring},
+    )  # concentric's first runs: EGR far behind
+    _sweep(
+        tmp_path / "rerun",
+        "concentric",
+        {"egr_sparse": 40.0, "dpp": 30.0},
+        extra={"egr_sparse": ring, "dpp": ring},
+    )
+    full, out = tmp_path / "full", tmp_path / "out"
+    assert report.main([str(tmp_path / "all"), "--out", str(full)]) == 0
+    assert report.main([str(tmp_path / "first"), "--out", str(out)]) == 0
+    ahead = "concentric: EGR (sparse GP) ends ahead of D++"
+    first = {r["claim"]: r["verdict"] for r in csv.DictReader(open(out / "claims.csv"))}
+    assert first[ahead] == "not"
+    uniform_csv = (out / "uniform" / "final_scores.csv").read_text()
+    assert report.main([str(tmp_path / "rerun"), "--out", str(out), "--update"]) == 0
+    assert (out / "claims.csv").read_text() == (full / "claims.csv").read_text()
+    assert (out / "uniform" / "final_scores.csv").read_text() == uniform_csv  # untouched
+    summary = (out / "summary.md").read_text()
+    assert "## uniform" in summary and "## concentric" in summary
+    assert "the sections and claims of uniform" in summary
+    sections = summary.split("\n## ")
+    assert sections[-1] == (full / "summary.md").read_text().split("\n## ")[-1]  # uniform's
+    # without --update a rerun report drops the other sweeps
+    assert report.main([str(tmp_path / "rerun"), "--out", str(out)]) == 0
+    assert {r["sweep"] for r in csv.DictReader(open(out / "claims.csv"))} == {"concentric"}
