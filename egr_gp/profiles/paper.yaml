@@ -41,8 +41,9 @@ sweeps:
       - method=dpp,d
       - trainer.diagnostics=false
   # Figs. 3 and 4: EGR vs the neural baseline, D++, D and G on 18 uniform POIs, coupling 3.
+  # The team selection last (added 2026-12-18, so that the other jobs keep their directories).
   uniform:
-    overrides: [experiment=uniform, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g"]
+    overrides: [experiment=uniform, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g,egr_team_gamma"]
   # Figs. 5 and 7: outer ring worth 15, inner ring worth 5.
   concentric:
     overrides: [experiment=concentric, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g"]

@@ -203,7 +203,9 @@ def _mechanism_claims(sweep: str, where: str) -> list[Claim]:
 def _credit_claims(sweep: str, where: str) -> list[Claim]:
     """Does a learned model give D++'s credit without the functional form (issue 19's goal)?
     Written on 2026-12-15 before any reporting run of egr_local_eq4 or egr_team; egr_team_gamma
-    added under the same bars on 2026-12-16 before its reporting run."""
+    added under the same bars on 2026-12-16 before its reporting run. The uniform world's rows
+    (the same bars) were added on 2026-12-18 before any team-GP run on that world, after the
+    uniform rows of egr_sparse and egr_local_eq4 had been reported (results/paper/uniform)."""
     out = []
     for m in LEARNED:
         out += [
@@ -244,6 +246,7 @@ PAPER_CLAIMS: list[Claim] = [
     *_mechanism_claims("uniform", "uniform"),
     *_mechanism_claims("uniform_tight", "uniform_tight"),
     *_credit_claims("uniform_tight", "uniform_tight"),
+    *_credit_claims("uniform", "uniform"),
     Claim(
         "concentric",
         "concentric: D++ settles on the inner ring",
