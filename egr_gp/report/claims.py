@@ -205,7 +205,8 @@ def _credit_claims(sweep: str, where: str) -> list[Claim]:
     Written on 2026-12-15 before any reporting run of egr_local_eq4 or egr_team; egr_team_gamma
     added under the same bars on 2026-12-16 before its reporting run. The uniform world's rows
     (the same bars) were added on 2026-12-18 before any team-GP run on that world, after the
-    uniform rows of egr_sparse and egr_local_eq4 had been reported (results/paper/uniform)."""
+    uniform rows of egr_sparse and egr_local_eq4 had been reported (results/paper/uniform);
+    the concentric world's the same day, likewise."""
     out = []
     for m in LEARNED:
         out += [
@@ -247,6 +248,7 @@ PAPER_CLAIMS: list[Claim] = [
     *_mechanism_claims("uniform_tight", "uniform_tight"),
     *_credit_claims("uniform_tight", "uniform_tight"),
     *_credit_claims("uniform", "uniform"),
+    *_credit_claims("concentric", "concentric"),
     Claim(
         "concentric",
         "concentric: D++ settles on the inner ring",
