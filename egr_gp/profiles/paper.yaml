@@ -46,7 +46,7 @@ sweeps:
     overrides: [experiment=uniform, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g,egr_team_gamma"]
   # Figs. 5 and 7: outer ring worth 15, inner ring worth 5.
   concentric:
-    overrides: [experiment=concentric, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g"]
+    overrides: [experiment=concentric, "method=egr_team_gamma,egr_sparse,egr_local_eq4,nn,dpp,d,g"]
   # Fig. 6: the values reversed.
   concentric_reversed:
     overrides: [experiment=concentric_reversed, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g"]
