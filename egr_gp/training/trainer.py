@@ -47,7 +47,7 @@ from egr_gp.models import GP_MODELS, NeuralRewardModel, RewardModel, TeamGPRewar
 from egr_gp.shaping import REWARD_RULES, ModelCounterfactuals, Rollout, TrueCounterfactuals
 from egr_gp.shaping.counterfactuals import GroupedCounterfactuals
 from egr_gp.shaping.features import feature_dim
-from egr_gp.shaping.rules import Shaped, shaped_stats
+from egr_gp.shaping.rules import Shaped, check_reward_model, shaped_stats
 from egr_gp.shaping.team_counterfactuals import TeamCounterfactuals
 from egr_gp.training import checkpoint
 from egr_gp.training import metrics as M
@@ -105,6 +105,8 @@ class Trainer(TrainerIO):
     def __init__(self, cfg: Config, out_dir: str | Path, seeds: list[int] | None = None) -> None:
         self.cfg = cfg
         t = cfg.trainer
+        # the config checks' reward/model pairing, also for a Trainer built without them
+        check_reward_model(cfg.reward, cfg.model, diagnostics=t.diagnostics)
         # the seed axis: seed_batch consecutive seeds (or the given ones), each its own directory
         self.seeds = list(seeds) if seeds is not None else [t.seed + k for k in range(t.seed_batch)]
         self.n_seeds = s = len(self.seeds)

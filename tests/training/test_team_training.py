@@ -156,6 +156,25 @@ def test_bad_combinations_are_refused_naming_the_field(tmp_path, overrides, mess
     assert not (tmp_path / "run").exists()  # nothing written
 
 
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        ["method=egr_sparse", "reward.plus_queries=needed"],  # TINY has the diagnostics
+        ["method=egr_team", "reward.plus_queries=needed"],
+        ["reward=egr_team", "model=sparse"],
+    ],
+)
+def test_a_trainer_built_directly_refuses_what_the_config_checks_refuse(tmp_path, overrides):
+    """Without cli.run's checks (a Trainer from Python), the reward/model pairing and
+    plus_queries are still checked, with the config checks' own message."""
+    cfg = _config([*TINY, *overrides])
+    with pytest.raises(ValueError) as from_cli:
+        cli.run(_compose([*TINY, *overrides]), tmp_path / "cli")
+    with pytest.raises(ValueError) as direct:
+        Trainer(cfg, tmp_path / "direct")
+    assert str(direct.value) == str(from_cli.value)
+
+
 def test_the_command_line_refuses_the_team_model_for_per_rover_egr(tmp_path, monkeypatch, capsys):
     run_dir = tmp_path / "run"
     argv = ["egr-train", *TINY, "reward=egr", "model=team", f"hydra.run.dir={run_dir}"]
