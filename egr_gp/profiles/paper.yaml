@@ -11,16 +11,18 @@
 #
 # Methods: egr_sparse is EGR as the paper writes it (a sparse GP per rover over its position and
 # neighbour count; the exact GP, 20x its cost, is `--profile ablations`); egr_local_eq4 the
-# search's rover-local selection and egr_team its team selection (results/search/uniform_tight.csv,
-# tuning seeds 1000-1009 on the round-3 tight world); nn the neural baseline; dpp (D++ with the
-# functional form, the upper bound), d and g.
-# Budget (issue 17: 60 minutes): not met, 112 minutes summed over the invocations it ran in
-# (results/paper/timings.json). The team GP costs about 20 minutes of the two cores for 10 seeds
-# of one world, so it runs on uniform_tight only, where the learned-credit question is posed (two
-# of them: egr_team, the first team selection, and egr_team_gamma, the selection once the
-# search's last team rows were in; a fresh run would do better with egr_team_gamma second, it is
-# last so that the finished jobs kept their directories); the EGR and NN rows of the coupling sweep
-# (coupling_sweep_learned) cost 40 minutes with plus_queries=needed (70 without). The paper's variants on uniform_tight (variants_tight) are `--profile ablations`.
+# search's rover-local selection and egr_team_botorch its team selection (the additive team GP
+# with BoTorch's priors, fitted centrally; results/search/uniform_tight.csv, tuning seeds
+# 1000-1009 on the round-3 tight world, the table complete on 2026-12-18; the earlier team
+# selections egr_team and egr_team_gamma are methods still, reported in REPRODUCTION.md); nn the
+# neural baseline; dpp (D++ with the functional form, the upper bound), d and g.
+# Budget (issue 17: 60 minutes): not met (results/paper/timings.json). The team GP costs about
+# 23 minutes of one core for 10 seeds of uniform_tight, about 2.4x that on uniform (stepping
+# stones anywhere: every rover-step's z_{+n}) and 1.3x on the rings, more on the coupling
+# sweep's larger teams; it runs on uniform_tight and uniform, not on the rings or the coupling
+# sweep. The EGR and NN rows of the coupling sweep (coupling_sweep_learned) cost 40 minutes with
+# plus_queries=needed (70 without). The paper's variants on uniform_tight (variants_tight) are
+# `--profile ablations`.
 seeds: 10
 n_jobs: 2
 overrides: [trainer.threads=1, trainer.progress=false, trainer.diagnostics=true]
@@ -30,7 +32,7 @@ sweeps:
   # GP first: its job is the longest, and the other worker runs the rest beside it.
   uniform_tight:
     overrides: [experiment=uniform_tight,
-                "method=egr_team,egr_sparse,egr_local_eq4,nn,dpp,d,g,egr_team_gamma"]
+                "method=egr_team_botorch,egr_sparse,egr_local_eq4,nn,dpp,d,g"]
   # Fig. 8's upper bound: D++ (and D, the margin's other side) at couplings 2 .. 9 on each
   # coupling's calibrated world (conf/experiment/coupling_sweep.yaml); no diagnostics (no row
   # reads them here). The report's final_pois.csv says where D++ learns.
@@ -41,12 +43,12 @@ sweeps:
       - method=dpp,d
       - trainer.diagnostics=false
   # Figs. 3 and 4: EGR vs the neural baseline, D++, D and G on 18 uniform POIs, coupling 3.
-  # The team selection last (added 2026-12-18, so that the other jobs keep their directories).
+  # The team selection last (added 2026-12-18, so that the other jobs kept their directories).
   uniform:
-    overrides: [experiment=uniform, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g,egr_team_gamma"]
+    overrides: [experiment=uniform, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g,egr_team_botorch"]
   # Figs. 5 and 7: outer ring worth 15, inner ring worth 5.
   concentric:
-    overrides: [experiment=concentric, "method=egr_team_gamma,egr_sparse,egr_local_eq4,nn,dpp,d,g"]
+    overrides: [experiment=concentric, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g"]
   # Fig. 6: the values reversed.
   concentric_reversed:
     overrides: [experiment=concentric_reversed, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g"]

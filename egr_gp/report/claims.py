@@ -50,10 +50,10 @@ from egr_gp.training.calibration import (
 
 EGR = ("egr_exact", "egr_sparse")
 # the learned models the credit rows judge (issue 19): EGR as the paper writes it (the reference
-# row) and the search's selections for the rover-local and the team family (egr_team_gamma since
-# the search's last team rows, 2026-12-16, before its reporting run; egr_team, the earlier
-# selection, stays a row)
-LEARNED = ("egr_sparse", "egr_local_eq4", "egr_team", "egr_team_gamma")
+# row) and the search's selections for the rover-local and the team family: egr_team first,
+# egr_team_gamma once the search's late team rows were in (2026-12-16), egr_team_botorch once its
+# table was complete (2026-12-18), each added before its reporting run
+LEARNED = ("egr_sparse", "egr_local_eq4", "egr_team", "egr_team_gamma", "egr_team_botorch")
 # the learned-credit goal (issue 19), the search's own criteria (egr_gp.report.credit_search),
 # each on the conservative end of its 95 % interval
 MIN_SPEARMAN, MIN_COSINE, MIN_SCORE_RATIO = 0.6, 0.5, 0.7
@@ -203,7 +203,8 @@ def _mechanism_claims(sweep: str, where: str) -> list[Claim]:
 def _credit_claims(sweep: str, where: str) -> list[Claim]:
     """Does a learned model give D++'s credit without the functional form (issue 19's goal)?
     Written on 2026-12-15 before any reporting run of egr_local_eq4 or egr_team; egr_team_gamma
-    added under the same bars on 2026-12-16 before its reporting run. The uniform world's rows
+    added under the same bars on 2026-12-16 before its reporting run, egr_team_botorch on
+    2026-12-18 before its. The uniform world's rows
     (the same bars) were added on 2026-12-18 before any team-GP run on that world, after the
     uniform rows of egr_sparse and egr_local_eq4 had been reported (results/paper/uniform);
     the concentric world's the same day, likewise."""

@@ -35,6 +35,7 @@ METHOD_LABELS = {
     "egr_local_eq4": "EGR (sparse GP, poi_relative features, eq. 4)",
     "egr_team": "EGR (team GP, fitted centrally)",
     "egr_team_gamma": "EGR (team GP, Gamma priors, fitted centrally)",
+    "egr_team_botorch": "EGR (team GP, BoTorch's priors, fitted centrally)",
     "nn": "NN baseline",
     "dpp": "D++ (functional form)",
     "d": "D",

@@ -15,7 +15,7 @@ from egr_gp.domain.env import RoverEnv, RoverEnvConfig
 from egr_gp.domain.layouts import UniformLayoutConfig
 from egr_gp.models import SparseGPConfig, SparseGPRewardModel
 from egr_gp.models.gp import fit_due
-from egr_gp.report import reproduce
+from egr_gp.report import credit_search, reproduce
 from egr_gp.shaping.features import FeatureConfig
 from egr_gp.training import cli
 from egr_gp.training.analysis import posterior_maps
@@ -211,11 +211,15 @@ def test_profiles_merge_overrides_and_have_enough_seeds():
         assert "trainer.iterations=4" in sweep["overrides"], name  # quick's value won
         assert sweep["seeds"] == 2
     assert "env.layout.coupling=2,9" in quick["sweeps"]["coupling_sweep"]["overrides"]
-    methods = [o for o in paper["sweeps"]["uniform"]["overrides"] if o.startswith("method=")]
-    assert set(methods[0][7:].split(",")) == {"egr_sparse", "egr_local_eq4", "nn", "dpp", "d", "g"}
-    tight = [o for o in paper["sweeps"]["uniform_tight"]["overrides"] if o.startswith("method=")]
-    learned = {"egr_sparse", "egr_local_eq4", "egr_team", "egr_team_gamma", "nn"}
-    assert learned | {"dpp", "d", "g"} == set(tight[0][7:].split(","))
+    # issue 19, item 3: EGR as the paper writes it, the search's two selections, the NN baseline,
+    # D++, D and G on the question's world and on uniform (the team GP's cost keeps it off the rest)
+    table = Path(__file__).parents[2] / "results" / "search" / f"{credit_search.WORLD}.csv"
+    selected = credit_search.select(credit_search.read_table(table))
+    rows = {"egr_sparse", "nn", "dpp", "d", "g", selected["rover_local"], selected["team"]}
+    assert rows == {"egr_sparse", "egr_local_eq4", "egr_team_botorch", "nn", "dpp", "d", "g"}
+    for name in ("uniform", "uniform_tight"):
+        over = [o for o in paper["sweeps"][name]["overrides"] if o.startswith("method=")]
+        assert set(over[0][7:].split(",")) == rows, name
 
 
 def test_merge_overrides_later_wins_and_bad_items_are_named():
