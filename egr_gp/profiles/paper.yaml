@@ -43,9 +43,14 @@ sweeps:
       - method=dpp,d
       - trainer.diagnostics=false
   # Figs. 3 and 4: EGR vs the neural baseline, D++, D and G on 18 uniform POIs, coupling 3.
-  # The team selection last (added 2026-12-18, so that the other jobs kept their directories).
   uniform:
-    overrides: [experiment=uniform, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g,egr_team_botorch"]
+    overrides: [experiment=uniform, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g"]
+  # The team selection on uniform (added 2026-12-18), a part of uniform's grid reported with it:
+  # its job is the profile's longest (about 2.4x the team GP's on uniform_tight: every rover-step
+  # estimates z_{+n} here, stepping stones being on anywhere).
+  uniform_team:
+    group: uniform
+    overrides: [experiment=uniform, method=egr_team_botorch]
   # Figs. 5 and 7: outer ring worth 15, inner ring worth 5.
   concentric:
     overrides: [experiment=concentric, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g"]

@@ -217,9 +217,10 @@ def test_profiles_merge_overrides_and_have_enough_seeds():
     selected = credit_search.select(credit_search.read_table(table))
     rows = {"egr_sparse", "nn", "dpp", "d", "g", selected["rover_local"], selected["team"]}
     assert rows == {"egr_sparse", "egr_local_eq4", "egr_team_botorch", "nn", "dpp", "d", "g"}
-    for name in ("uniform", "uniform_tight"):
-        over = [o for o in paper["sweeps"][name]["overrides"] if o.startswith("method=")]
-        assert set(over[0][7:].split(",")) == rows, name
+    for world in ("uniform", "uniform_tight"):  # a sweep and the parts of its grid (group)
+        parts = [s for n, s in paper["sweeps"].items() if n == world or s.get("group") == world]
+        over = [o for s in parts for o in s["overrides"] if o.startswith("method=")]
+        assert {m for o in over for m in o[7:].split(",")} == rows, world
 
 
 def test_merge_overrides_later_wins_and_bad_items_are_named():
