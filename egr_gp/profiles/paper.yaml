@@ -19,8 +19,8 @@
 # Budget (issue 17: 60 minutes): not met (results/paper/timings.json). The team GP costs about
 # 23 minutes of one core for 10 seeds of uniform_tight, about 2.4x that on uniform (stepping
 # stones anywhere: every rover-step's z_{+n}) and 1.3x on the rings, more on the coupling
-# sweep's larger teams; it runs on uniform_tight and uniform, not on the rings or the coupling
-# sweep. The EGR and NN rows of the coupling sweep (coupling_sweep_learned) cost 40 minutes with
+# sweep's larger teams; it runs on uniform_tight, uniform and concentric, not on the reversed
+# rings or the coupling sweep. The EGR and NN rows of the coupling sweep (coupling_sweep_learned) cost 40 minutes with
 # plus_queries=needed (70 without). The paper's variants on uniform_tight (variants_tight) are
 # `--profile ablations`.
 seeds: 10
@@ -54,6 +54,10 @@ sweeps:
   # Figs. 5 and 7: outer ring worth 15, inner ring worth 5.
   concentric:
     overrides: [experiment=concentric, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g"]
+  # The team selection on the rings (added 2026-12-18), reported with concentric.
+  concentric_team:
+    group: concentric
+    overrides: [experiment=concentric, method=egr_team_botorch]
   # Fig. 6: the values reversed.
   concentric_reversed:
     overrides: [experiment=concentric_reversed, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g"]
