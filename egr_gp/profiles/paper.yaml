@@ -16,11 +16,11 @@
 # 1000-1009 on the round-3 tight world, the table complete on 2026-12-18; the earlier team
 # selections egr_team and egr_team_gamma are methods still, reported in REPRODUCTION.md); nn the
 # neural baseline; dpp (D++ with the functional form, the upper bound), d and g.
-# Budget (issue 17: 60 minutes): not met (results/paper/timings.json). The team GP costs about
-# 23 minutes of one core for 10 seeds of uniform_tight, about 2.4x that on uniform (stepping
-# stones anywhere: every rover-step's z_{+n}) and 1.3x on the rings, more on the coupling
-# sweep's larger teams; it runs on uniform_tight, uniform and concentric, not on the reversed
-# rings or the coupling sweep. The EGR and NN rows of the coupling sweep (coupling_sweep_learned) cost 40 minutes with
+# Budget (issue 17: 60 minutes): not met (results/paper/timings.json). The team GP's job is the
+# longest: 10 seeds took 31 minutes of one core on uniform_tight and 36 on uniform (2026-12-18,
+# each beside one other one-thread job); it runs on those two worlds, not on the rings or the
+# coupling sweep (a concentric part was started on 2026-12-18 and stopped for time). The EGR and
+# NN rows of the coupling sweep (coupling_sweep_learned) cost 40 minutes with
 # plus_queries=needed (70 without). The paper's variants on uniform_tight (variants_tight) are
 # `--profile ablations`.
 seeds: 10
@@ -45,19 +45,14 @@ sweeps:
   # Figs. 3 and 4: EGR vs the neural baseline, D++, D and G on 18 uniform POIs, coupling 3.
   uniform:
     overrides: [experiment=uniform, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g"]
-  # The team selection on uniform (added 2026-12-18), a part of uniform's grid reported with it:
-  # its job is the profile's longest (about 2.4x the team GP's on uniform_tight: every rover-step
-  # estimates z_{+n} here, stepping stones being on anywhere).
+  # The team selection on uniform (added 2026-12-18), a part of uniform's grid reported with it
+  # (its own sweep directory, so that it can run beside the rest): the profile's longest job.
   uniform_team:
     group: uniform
     overrides: [experiment=uniform, method=egr_team_botorch]
   # Figs. 5 and 7: outer ring worth 15, inner ring worth 5.
   concentric:
     overrides: [experiment=concentric, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g"]
-  # The team selection on the rings (added 2026-12-18), reported with concentric.
-  concentric_team:
-    group: concentric
-    overrides: [experiment=concentric, method=egr_team_botorch]
   # Fig. 6: the values reversed.
   concentric_reversed:
     overrides: [experiment=concentric_reversed, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g"]
