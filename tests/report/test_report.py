@@ -502,26 +502,16 @@ def test_update_keeps_the_other_sweeps_and_equals_a_report_of_all_runs(tmp_path)
     """Report sweeps A, then rerun sweep B alone with --update: claims.csv is the one a report of
     A and B together writes, A's summary section and folder stay, B's are the new ones."""
     ring = {"objective_value15": lambda v: 0.8 * v, "objective_value5": lambda v: 0.2 * v}
-    _sweep(tmp_path / "all", "uniform", {"egr_sparse": 4.8, "nn": 2.0, "dpp": 5.0})
-    _sweep(
-        tmp_path / "all",
-        "concentric",
-        {"egr_sparse": 40.0, "dpp": 30.0},
-        extra={"egr_sparse": ring, "dpp": ring},
-    )
-    _sweep(tmp_path / "first", "uniform", {"egr_sparse": 4.8, "nn": 2.0, "dpp": 5.0})
-    _sweep(
-        tmp_path / "first",
-        "concentric",
-        {"egr_sparse": 1.0, "dpp": 30.0},
-        extra={"egr_sparse": ring, "dpp": ring},
-    )  # concentric's first runs: EGR far behind
-    _sweep(
-        tmp_path / "rerun",
-        "concentric",
-        {"egr_sparse": 40.0, "dpp": 30.0},
-        extra={"egr_sparse": ring, "dpp": ring},
-    )
+
+    def worlds(root, egr_on_rings, uniform=True):
+        if uniform:
+            _sweep(tmp_path / root, "uniform", {"egr_sparse": 4.8, "nn": 2.0, "dpp": 5.0})
+        levels = {"egr_sparse": egr_on_rings, "dpp": 30.0}
+        _sweep(tmp_path / root, "concentric", levels, extra={"egr_sparse": ring, "dpp": ring})
+
+    worlds("all", 40.0)
+    worlds("first", 1.0)  # concentric's first runs: EGR far behind
+    worlds("rerun", 40.0, uniform=False)
     full, out = tmp_path / "full", tmp_path / "out"
     assert report.main([str(tmp_path / "all"), "--out", str(full)]) == 0
     assert report.main([str(tmp_path / "first"), "--out", str(out)]) == 0
