@@ -53,9 +53,17 @@ sweeps:
   # Figs. 5 and 7: outer ring worth 15, inner ring worth 5.
   concentric:
     overrides: [experiment=concentric, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g"]
+  # The team selection on the rings (added 2026-12-18, sixth session), a part of concentric's
+  # grid reported with it, for the same reason as uniform_team.
+  concentric_team:
+    group: concentric
+    overrides: [experiment=concentric, method=egr_team_botorch]
   # Fig. 6: the values reversed.
   concentric_reversed:
     overrides: [experiment=concentric_reversed, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g"]
+  concentric_reversed_team:
+    group: concentric_reversed
+    overrides: [experiment=concentric_reversed, method=egr_team_botorch]
   # Fig. 8's claims: EGR and the NN baseline at couplings 2 .. 9, reported with coupling_sweep.
   # No row reads the diagnostics here, so the models answer only the z_{+n} Algorithm 1 reads
   # (reward.plus_queries=needed: the same rewards, about a third of the cost at 20 rovers).

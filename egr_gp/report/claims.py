@@ -207,7 +207,9 @@ def _credit_claims(sweep: str, where: str) -> list[Claim]:
     2026-12-18 before its. The uniform world's rows
     (the same bars) were added on 2026-12-18 before any team-GP run on that world, after the
     uniform rows of egr_sparse and egr_local_eq4 had been reported (results/paper/uniform);
-    the concentric world's the same day, likewise."""
+    the concentric world's the same day, likewise; the reversed rings' on 2026-12-18 (the next
+    session) before any team-GP run there, after their egr_sparse and egr_local_eq4 rows had
+    been reported."""
     out = []
     for m in LEARNED:
         out += [
@@ -250,6 +252,7 @@ PAPER_CLAIMS: list[Claim] = [
     *_credit_claims("uniform_tight", "uniform_tight"),
     *_credit_claims("uniform", "uniform"),
     *_credit_claims("concentric", "concentric"),
+    *_credit_claims("concentric_reversed", "concentric reversed"),
     Claim(
         "concentric",
         "concentric: D++ settles on the inner ring",

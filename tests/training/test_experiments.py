@@ -212,13 +212,14 @@ def test_profiles_merge_overrides_and_have_enough_seeds():
         assert sweep["seeds"] == 2
     assert "env.layout.coupling=2,9" in quick["sweeps"]["coupling_sweep"]["overrides"]
     # issue 19, item 3: EGR as the paper writes it, the search's two selections, the NN baseline,
-    # D++, D and G on the question's world and on uniform (the team GP's cost keeps it off the
-    # rings and the coupling sweep)
+    # D++, D and G on the question's world, on uniform and on the rings (the team GP's cost keeps
+    # it off the coupling sweep)
     table = Path(__file__).parents[2] / "results" / "search" / f"{credit_search.WORLD}.csv"
     selected = credit_search.select(credit_search.read_table(table))
     rows = {"egr_sparse", "nn", "dpp", "d", "g", selected["rover_local"], selected["team"]}
     assert rows == {"egr_sparse", "egr_local_eq4", "egr_team_botorch", "nn", "dpp", "d", "g"}
-    for world in ("uniform", "uniform_tight"):  # a sweep and the parts of its grid
+    for world in ("uniform", "uniform_tight", "concentric", "concentric_reversed"):
+        # a sweep and the parts of its grid
         parts = [s for n, s in paper["sweeps"].items() if n == world or s.get("group") == world]
         over = [o for s in parts for o in s["overrides"] if o.startswith("method=")]
         assert {m for o in over for m in o[7:].split(",")} == rows, world
