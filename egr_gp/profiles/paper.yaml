@@ -75,3 +75,15 @@ sweeps:
       - method=egr_sparse,nn
       - trainer.diagnostics=false
       - reward.plus_queries=needed
+  # The search's rover-local selection at couplings 2 .. 9 (added 2026-12-18, sixth session),
+  # a part of the same grid with its own sweep directory, so that it can run beside the rest.
+  # The team selection does not run here: its cost grows with N^2 K (22 rovers and 8 partners at
+  # coupling 9), against about 20 minutes of one core for the rings' 10 rovers and 12 steps.
+  coupling_sweep_local:
+    group: coupling_sweep
+    overrides:
+      - experiment=coupling_sweep
+      - env.layout.coupling=2,3,4,5,6,7,8,9
+      - method=egr_local_eq4
+      - trainer.diagnostics=false
+      - reward.plus_queries=needed

@@ -313,6 +313,21 @@ PAPER_CLAIMS: list[Claim] = [
         Both(RatioPerFacet(EGR, "dpp", only=(2,)), RatioPerFacet("nn", "dpp", only=(2,))),
         BothAtLeast(0.9, 0.7),
     ),
+    # issue 19's score bar at every coupling, for the learned selections the sweep runs (the
+    # rover-local one since 2026-12-18): written on 2026-12-18 before any coupling-sweep run of
+    # egr_local_eq4; egr_sparse's coupling rows had been reported (the first host's)
+    *(
+        Claim(
+            "coupling_sweep",
+            f"coupling sweep credit: {{a}} ends at least {MIN_SCORE_RATIO:g}x D++ at every "
+            "coupling (the lower end of the ratio's 95 % interval)",
+            RatioPerFacet(m, "dpp", keep_infinite=True),
+            EveryFacet(
+                at_least=MIN_SCORE_RATIO, key="lo", labels=CHECK, expected=COUPLINGS
+            ),
+        )
+        for m in LEARNED
+    ),
 ]
 
 CLAIM_FIELDS = ["sweep", "claim", "statistic", "value", "verdict", "criterion"]

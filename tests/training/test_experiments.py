@@ -223,6 +223,11 @@ def test_profiles_merge_overrides_and_have_enough_seeds():
         parts = [s for n, s in paper["sweeps"].items() if n == world or s.get("group") == world]
         over = [o for s in parts for o in s["overrides"] if o.startswith("method=")]
         assert {m for o in over for m in o[7:].split(",")} == rows, world
+    # the coupling sweep: the rover-local selection, not the team's (its cost; paper.yaml)
+    parts = [s for n, s in paper["sweeps"].items() if "coupling_sweep" in (n, s.get("group"))]
+    over = [o for s in parts for o in s["overrides"] if o.startswith("method=")]
+    methods = {m for o in over for m in o[7:].split(",")}
+    assert methods == rows - {selected["team"], "g"}
 
 
 def test_merge_overrides_later_wins_and_bad_items_are_named():
