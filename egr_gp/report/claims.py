@@ -322,9 +322,7 @@ PAPER_CLAIMS: list[Claim] = [
             f"coupling sweep credit: {{a}} ends at least {MIN_SCORE_RATIO:g}x D++ at every "
             "coupling (the lower end of the ratio's 95 % interval)",
             RatioPerFacet(m, "dpp", keep_infinite=True),
-            EveryFacet(
-                at_least=MIN_SCORE_RATIO, key="lo", labels=CHECK, expected=COUPLINGS
-            ),
+            EveryFacet(at_least=MIN_SCORE_RATIO, key="lo", labels=CHECK, expected=COUPLINGS),
         )
         for m in LEARNED
     ),
