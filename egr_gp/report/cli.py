@@ -187,10 +187,28 @@ def _in_claim_order(rows: list[dict[str, str]]) -> list[dict[str, str]]:
 
 
 def _sweep_outputs(d: Path, sweep: str, grouped, rows, diagnostics) -> list[Path]:
-    """One sweep's tables and figures."""
+    """One sweep's tables and figures (returns the figures); then the report outputs
+    (``*.csv``, ``*.png``) that an earlier report left in ``d`` and this one did not write are
+    removed, so that a rerun sweep's folder shows no figures of methods or facets it no longer
+    has. Other files in ``d`` stay."""
     tables.write_csv(d / "final_scores.csv", rows, tables.TABLE_FIELDS + tables.share_columns(rows))
+    csvs = [d / "final_scores.csv"]
     if diagnostics:
         tables.write_csv(d / "diagnostics.csv", diagnostics, tables.DIAGNOSTIC_FIELDS)
+        csvs.append(d / "diagnostics.csv")
+    written = _sweep_figures(d, sweep, grouped, csvs)
+    for stale in sorted(set(d.glob("*.png")) | set(d.glob("*.csv"))):
+        if stale not in {*written, *csvs}:
+            stale.unlink()
+            print(
+                f"egr-report: removed {stale} (an earlier report's; not written now)",
+                file=sys.stderr,
+            )
+    return written
+
+
+def _sweep_figures(d: Path, sweep: str, grouped, csvs: list[Path]) -> list[Path]:
+    """The sweep's figures (and ``final_pois.csv``, appended to ``csvs``)."""
     written = [figures.plot_curves(d / "curves.png", grouped, sweep)]
     first = next(iter(next(iter(grouped.values())).values()))[0]
     for col, value in M.value_columns(first.metrics).items():
@@ -204,6 +222,7 @@ def _sweep_outputs(d: Path, sweep: str, grouped, rows, diagnostics) -> list[Path
         pois = tables.pois_table(sweep, grouped)
         if pois:
             tables.write_csv(d / "final_pois.csv", pois, tables.POIS_FIELDS)
+            csvs.append(d / "final_pois.csv")
         written.append(
             figures.plot_final_vs(
                 d / "final_vs_coupling.png", grouped, "env.layout.coupling", sweep

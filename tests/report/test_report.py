@@ -498,6 +498,31 @@ def test_a_coupling_sweep_gets_final_pois_with_the_last_tenths_mean_and_t_interv
         assert float(row["ci_hi"]) == pytest.approx(np.mean(values) + half, rel=1e-3)
 
 
+def test_a_rerun_sweeps_folder_loses_the_outputs_it_no_longer_has(tmp_path):
+    """A sweep reported with per-ring value columns, then rerun without them into the same
+    --out: the per-value curves go, everything the rerun writes is there, a user's file stays,
+    and the other sweep's folder is untouched under --update."""
+    ring = {"objective_value15": lambda v: 0.8 * v, "objective_value5": lambda v: 0.2 * v}
+    both = {"egr_sparse": ring, "dpp": ring}
+    _sweep(tmp_path / "first", "concentric", {"egr_sparse": 3.0, "dpp": 5.0}, extra=both)
+    _sweep(tmp_path / "first", "uniform", {"egr_sparse": 3.0, "dpp": 5.0})
+    _sweep(tmp_path / "rerun", "concentric", {"egr_sparse": 3.0, "dpp": 5.0})
+    out = tmp_path / "out"
+    assert report.main([str(tmp_path / "first"), "--out", str(out)]) == 0
+    per_value = out / "concentric" / "curves_objective_value15.png"
+    assert per_value.exists()
+    (out / "concentric" / "notes.txt").write_text("mine")
+    uniform_before = sorted(p.name for p in (out / "uniform").iterdir())
+    assert report.main([str(tmp_path / "rerun"), "--out", str(out), "--update"]) == 0
+    assert not per_value.exists()
+    fresh = tmp_path / "fresh"  # what the rerun alone writes
+    assert report.main([str(tmp_path / "rerun"), "--out", str(fresh)]) == 0
+    left = {p.name for p in (out / "concentric").iterdir()}
+    assert left == {p.name for p in (fresh / "concentric").iterdir()} | {"notes.txt"}
+    assert "curves.png" in left and "final_scores.csv" in left
+    assert sorted(p.name for p in (out / "uniform").iterdir()) == uniform_before
+
+
 def test_update_keeps_the_other_sweeps_and_equals_a_report_of_all_runs(tmp_path):
     """Report sweeps A, then rerun sweep B alone with --update: claims.csv is the one a report of
     A and B together writes, A's summary section and folder stay, B's are the new ones."""
