@@ -8,3 +8,4 @@ overrides: [trainer.iterations=4, trainer.batch_size=4, trainer.map_resolution=8
 sweep_overrides:
   coupling_sweep: ["env.layout.coupling=2,9"]
   coupling_sweep_learned: ["env.layout.coupling=2,9"]
+  coupling_sweep_local: ["env.layout.coupling=2,9"]

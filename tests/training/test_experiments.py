@@ -210,7 +210,9 @@ def test_profiles_merge_overrides_and_have_enough_seeds():
         assert len(keys) == len(set(keys)), name  # one value per key
         assert "trainer.iterations=4" in sweep["overrides"], name  # quick's value won
         assert sweep["seeds"] == 2
-    assert "env.layout.coupling=2,9" in quick["sweeps"]["coupling_sweep"]["overrides"]
+    for name, sweep in quick["sweeps"].items():  # the sweep and its parts at couplings 2 and 9
+        if "coupling_sweep" in (name, sweep.get("group")):
+            assert "env.layout.coupling=2,9" in sweep["overrides"], name
     # issue 19, item 3: EGR as the paper writes it, the search's two selections, the NN baseline,
     # D++, D and G on the question's world, on uniform and on the rings (the team GP's cost keeps
     # it off the coupling sweep)
