@@ -26,12 +26,23 @@ COLORS = {
     "dpp": "tab:green",
     "d": "tab:purple",
     "g": "tab:gray",
+    "egr_local_eq4": "tab:orange",
+    "egr_team_botorch": "tab:brown",
+    "egr_team": "tab:pink",
+    "egr_team_gamma": "tab:olive",
+    "egr_local": "gold",
 }
+# for groups without a method colour (variants, other sweeps): colours no method has
+_OTHERS = ("black", "darkblue", "darkred", "darkgreen", "magenta", "teal", "navy", "salmon")
 
 
 def _color(group: tuple, i: int) -> str:
-    m = dict(group).get("method")
-    return COLORS.get(m, f"C{i % 10}")
+    """A group's line colour: its method's where the method is all that names the group, else
+    the i-th of the colours no method has (so that, e.g., two variants of one method differ)."""
+    g = dict(group)
+    if set(g) == {"method"} and g["method"] in COLORS:
+        return COLORS[g["method"]]
+    return _OTHERS[i % len(_OTHERS)]
 
 
 def _band(ax, runs: list[Run], column: str, color: str, name: str, lw: float, alpha: float):

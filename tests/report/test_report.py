@@ -555,3 +555,18 @@ def test_update_keeps_the_other_sweeps_and_equals_a_report_of_all_runs(tmp_path)
     # without --update a rerun report drops the other sweeps
     assert report.main([str(tmp_path / "rerun"), "--out", str(out)]) == 0
     assert {r["sweep"] for r in csv.DictReader(open(out / "claims.csv"))} == {"concentric"}
+
+
+def test_every_method_and_every_unnamed_group_gets_its_own_colour():
+    """The paper profile's methods in one figure never share a colour (the team selection and
+    D++ once did), and groups named by more than a method (variants) differ from each other and
+    from every method."""
+    from egr_gp.report import figures
+
+    methods = sorted(p.stem for p in (Path(__file__).parents[2] / "conf" / "method").glob("*.yaml"))
+    methods = [m for m in methods if m != "none"]
+    colours = [figures._color((("method", m),), i) for i, m in enumerate(methods)]
+    assert len(set(colours)) == len(colours), dict(zip(methods, colours, strict=True))
+    variants = [(("method", "egr_sparse"), ("variant", v)) for v in ("none", "eq4", "alpha0")]
+    others = [figures._color(g, i) for i, g in enumerate(variants)]
+    assert len(set(others)) == 3 and not set(others) & set(colours)
