@@ -1,0 +1,145 @@
+"""``python -m egr_gp.report.windows``: a sweep's metrics in windows of training iterations.
+
+How the diagnostics move over training (REPRODUCTION.md, "Why not yet"): for each method (and
+facet) of the sweeps found under the roots, each column's mean over the iterations of each
+window per seed (blanks left out), then the mean over seeds with its 95 % t interval (seeds whose
+window is all blank are left out, and the count says so). Prints one markdown table, or writes a
+CSV with ``--csv``.
+
+    python -m egr_gp.report.windows multirun/reproduce/paper --windows 0-29,135-164,270-299
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+
+import numpy as np
+
+from egr_gp.report.runs import Run, facet_label, group_runs, label, scan_runs
+from egr_gp.report.stats import mean_ci
+from egr_gp.training import metrics as M
+
+PROG = "python -m egr_gp.report.windows"
+COLUMNS = (
+    M.DIAG_GRAD_COSINE,
+    M.DIAG_REWARD_SPEARMAN,
+    M.DIAG_GMINUS_RMSE,
+    M.DIAG_GMINUS_RMSE_TRIVIAL,
+    M.DIAG_PARTNERS_AGREE,
+)
+FIELDS = ["sweep", "facet", "method", "column", "window", "mean", "lo", "hi", "seeds"]
+
+
+def parse_windows(spec: str) -> list[tuple[int, int]]:
+    """``"0-29,135-164"`` -> ``[(0, 29), (135, 164)]`` (inclusive), or a ValueError naming the
+    bad item."""
+    out = []
+    for item in spec.split(","):
+        lo, sep, hi = item.strip().partition("-")
+        try:
+            a, b = int(lo), int(hi)
+        except ValueError:
+            a = b = -1
+        if not sep or a < 0 or b < a:
+            raise ValueError(
+                f"--windows: {item.strip()!r} must be first-last with 0 <= first <= last"
+            )
+        out.append((a, b))
+    return out
+
+
+def seed_window_mean(run: Run, column: str, window: tuple[int, int]) -> float:
+    """The mean of ``column`` over the run's iterations in ``window`` (inclusive), blanks left
+    out; nan when none (or the run lacks the column)."""
+    if column not in run.metrics:
+        return math.nan
+    it = run.metrics[M.ITERATION]
+    values = run.metrics[column][(it >= window[0]) & (it <= window[1])]
+    values = values[np.isfinite(values)]
+    return float(values.mean()) if values.size else math.nan
+
+
+def window_rows(
+    runs: list[Run], columns: tuple[str, ...], windows: list[tuple[int, int]]
+) -> list[dict]:
+    """Rows of :data:`FIELDS`: per sweep, facet, method, column and window."""
+    by_sweep: dict[str, list[Run]] = {}
+    for r in runs:
+        by_sweep.setdefault(r.sweep, []).append(r)
+    rows = []
+    for sweep, sruns in sorted(by_sweep.items()):
+        for facet, groups in group_runs(sruns).items():
+            for group, gruns in groups.items():
+                for column in columns:
+                    for w in windows:
+                        per_seed = np.array([seed_window_mean(r, column, w) for r in gruns])
+                        per_seed = per_seed[np.isfinite(per_seed)]
+                        m, lo, hi = mean_ci(per_seed) if per_seed.size else (math.nan,) * 3
+                        rows.append(
+                            {
+                                "sweep": sweep,
+                                "facet": facet_label(facet),
+                                "method": label(group),
+                                "column": column,
+                                "window": f"{w[0]}-{w[1]}",
+                                "mean": m,
+                                "lo": lo,
+                                "hi": hi,
+                                "seeds": f"{per_seed.size}/{len(gruns)}",
+                            }
+                        )
+    return rows
+
+
+def markdown(rows: list[dict], windows: list[tuple[int, int]]) -> str:
+    """One line per sweep, facet, method and column: the windows' means ``a / b / c``."""
+    spans = [f"{a}-{b}" for a, b in windows]
+    lines = [
+        f"| sweep | facet | method | column | {' / '.join(spans)} | seeds |",
+        "|---|---|---|---|---|---|",
+    ]
+    keyed: dict[tuple, dict[str, dict]] = {}
+    for r in rows:
+        keyed.setdefault((r["sweep"], r["facet"], r["method"], r["column"]), {})[r["window"]] = r
+    for (sweep, facet, method, column), by_w in keyed.items():
+        means = " / ".join(f"{by_w[s]['mean']:.2f}" for s in spans)
+        seeds = ", ".join(sorted({by_w[s]["seeds"] for s in spans}))
+        lines.append(f"| {sweep} | {facet or '-'} | {method} | {column} | {means} | {seeds} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    parser.add_argument("roots", nargs="+", help="sweep directories (egr-train -m outputs)")
+    parser.add_argument("--windows", default="0-29,135-164,270-299", help="first-last,...")
+    parser.add_argument("--columns", default=",".join(COLUMNS), help="metrics.csv columns")
+    parser.add_argument("--csv", help="write the rows here instead of printing a table")
+    args = parser.parse_args(argv)
+    try:
+        windows = parse_windows(args.windows)
+    except ValueError as err:
+        print(f"{PROG}: error: {err}", file=sys.stderr)
+        return 2
+    columns = tuple(c.strip() for c in args.columns.split(",") if c.strip())
+    runs = []
+    for root in args.roots:
+        runs += scan_runs(root)[0]
+    if not runs:
+        print(f"{PROG}: error: no finished runs under {args.roots}", file=sys.stderr)
+        return 2
+    rows = window_rows(runs, columns, windows)
+    if args.csv:
+        with open(args.csv, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=FIELDS)
+            writer.writeheader()
+            writer.writerows(rows)
+    else:
+        print(markdown(rows, windows))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
