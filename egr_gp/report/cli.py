@@ -186,24 +186,36 @@ def _in_claim_order(rows: list[dict[str, str]]) -> list[dict[str, str]]:
     return sorted(rows, key=lambda r: first.get(r["sweep"], len(first)))
 
 
+# the names of what _sweep_outputs writes into a sweep's folder (and only these are removed)
+REPORT_FILES = (
+    "final_scores.csv",
+    "diagnostics.csv",
+    "final_pois.csv",
+    "curves*.png",
+    "final_vs_coupling.png",
+    "trajectories*.png",
+    "diagnostics*.png",
+    "posterior_std_*.png",
+)
+
+
 def _sweep_outputs(d: Path, sweep: str, grouped, rows, diagnostics) -> list[Path]:
-    """One sweep's tables and figures (returns the figures); then the report outputs
-    (``*.csv``, ``*.png``) that an earlier report left in ``d`` and this one did not write are
-    removed, so that a rerun sweep's folder shows no figures of methods or facets it no longer
-    has. Other files in ``d`` stay."""
+    """One sweep's tables and figures (returns the figures); then the files of the report's own
+    names (:data:`REPORT_FILES`) that an earlier report left in ``d`` and this one did not write
+    are removed, so that a rerun sweep's folder shows no figures of methods or facets it no
+    longer has. Other files in ``d`` (another tool's tables, say) stay."""
     tables.write_csv(d / "final_scores.csv", rows, tables.TABLE_FIELDS + tables.share_columns(rows))
     csvs = [d / "final_scores.csv"]
     if diagnostics:
         tables.write_csv(d / "diagnostics.csv", diagnostics, tables.DIAGNOSTIC_FIELDS)
         csvs.append(d / "diagnostics.csv")
     written = _sweep_figures(d, sweep, grouped, csvs)
-    for stale in sorted(set(d.glob("*.png")) | set(d.glob("*.csv"))):
-        if stale not in {*written, *csvs}:
-            stale.unlink()
-            print(
-                f"egr-report: removed {stale} (an earlier report's; not written now)",
-                file=sys.stderr,
-            )
+    ours = {p for pattern in REPORT_FILES for p in d.glob(pattern) if p.is_file()}
+    for stale in sorted(ours - {*written, *csvs}):
+        stale.unlink()
+        print(
+            f"egr-report: removed {stale} (an earlier report's; not written now)", file=sys.stderr
+        )
     return written
 
 

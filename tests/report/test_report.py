@@ -512,13 +512,14 @@ def test_a_rerun_sweeps_folder_loses_the_outputs_it_no_longer_has(tmp_path):
     per_value = out / "concentric" / "curves_objective_value15.png"
     assert per_value.exists()
     (out / "concentric" / "notes.txt").write_text("mine")
+    (out / "concentric" / "table.csv").write_text("another tool's")  # not one of the report's
     uniform_before = sorted(p.name for p in (out / "uniform").iterdir())
     assert report.main([str(tmp_path / "rerun"), "--out", str(out), "--update"]) == 0
     assert not per_value.exists()
     fresh = tmp_path / "fresh"  # what the rerun alone writes
     assert report.main([str(tmp_path / "rerun"), "--out", str(fresh)]) == 0
     left = {p.name for p in (out / "concentric").iterdir()}
-    assert left == {p.name for p in (fresh / "concentric").iterdir()} | {"notes.txt"}
+    assert left == {p.name for p in (fresh / "concentric").iterdir()} | {"notes.txt", "table.csv"}
     assert "curves.png" in left and "final_scores.csv" in left
     assert sorted(p.name for p in (out / "uniform").iterdir()) == uniform_before
 
