@@ -321,7 +321,7 @@ PAPER_CLAIMS: list[Claim] = [
             "coupling_sweep",
             f"coupling sweep credit: {{a}} ends at least {MIN_SCORE_RATIO:g}x D++ at every "
             "coupling (the lower end of the ratio's 95 % interval)",
-            RatioPerFacet(m, "dpp", keep_infinite=True),
+            RatioPerFacet(m, "dpp"),
             EveryFacet(at_least=MIN_SCORE_RATIO, key="lo", labels=CHECK, expected=COUPLINGS),
         )
         for m in LEARNED
