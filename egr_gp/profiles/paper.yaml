@@ -17,9 +17,9 @@
 # selections egr_team and egr_team_gamma are methods still, reported in REPRODUCTION.md); nn the
 # neural baseline; dpp (D++ with the functional form, the upper bound), d and g.
 # Budget (issue 17: 60 minutes): not met (results/paper/timings.json). The team GP's job is the
-# longest: 10 seeds took 31 minutes of one core on uniform_tight and 36 on uniform (2026-12-18,
-# each beside one other one-thread job); it runs on those two worlds, not on the rings or the
-# coupling sweep (a concentric part was started on 2026-12-18 and stopped for time). The EGR and
+# longest: 10 seeds took 31 minutes of one core on uniform_tight, 36 on uniform and 18-21 on
+# the rings (2026-12-18, each beside one other one-thread job); it does not run on the coupling
+# sweep (its cost there: coupling_sweep_local's comment). The EGR and
 # NN rows of the coupling sweep (coupling_sweep_learned) cost 40 minutes with
 # plus_queries=needed (70 without). The paper's variants on uniform_tight (variants_tight) are
 # `--profile ablations`.

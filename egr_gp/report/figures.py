@@ -33,7 +33,7 @@ COLORS = {
     "egr_local": "gold",
 }
 # for groups without a method colour (variants, other sweeps): colours no method has
-_OTHERS = ("black", "darkblue", "darkred", "darkgreen", "magenta", "teal", "navy", "salmon")
+_OTHERS = ("black", "darkblue", "darkred", "darkgreen", "magenta", "teal", "lime", "salmon")
 
 
 def _color(group: tuple, i: int) -> str:
