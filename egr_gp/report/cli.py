@@ -108,7 +108,8 @@ def report(
         lines += [
             f"Kept from the report already in this directory (egr-report --update): the "
             f"sections and claims of {', '.join(sorted(kept_sections))}; their runs are not "
-            "counted above.",
+            "counted above, and their claims rows are as judged then (a claim written since "
+            "has no row for them until they are reported again).",
             "",
         ]
     if skipped:
