@@ -57,7 +57,8 @@ def report(
     of the report already there keeps its claims rows, its ``summary.md`` section and its folder
     (for rerunning some sweeps of a profile whose other run directories are gone): claims.csv is
     then the one a report of all the runs would write (rows in :data:`PAPER_CLAIMS` order, grouped
-    by sweep; tested).
+    by sweep; tested), with the kept sweeps' rows as judged when they were reported (a claim
+    written since has no row for them).
     """
     out = Path(out)
     if out.exists() and not out.is_dir():

@@ -18,7 +18,7 @@ import sys
 
 import numpy as np
 
-from egr_gp.report.runs import Run, facet_label, group_runs, label, scan_runs
+from egr_gp.report.runs import METHOD_LABELS, Run, facet_label, group_runs, label, scan_runs
 from egr_gp.report.stats import mean_ci
 from egr_gp.training import metrics as M
 
@@ -73,6 +73,9 @@ def window_rows(
     for sweep, sruns in sorted(by_sweep.items()):
         for facet, groups in group_runs(sruns).items():
             for group, gruns in groups.items():
+                # a sweep of one method names no group: name its method
+                method = gruns[0].method
+                name = label(group) if group else METHOD_LABELS.get(method, method)
                 for column in columns:
                     for w in windows:
                         per_seed = np.array([seed_window_mean(r, column, w) for r in gruns])
@@ -82,7 +85,7 @@ def window_rows(
                             {
                                 "sweep": sweep,
                                 "facet": facet_label(facet),
-                                "method": label(group),
+                                "method": name,
                                 "column": column,
                                 "window": f"{w[0]}-{w[1]}",
                                 "mean": m,
@@ -115,7 +118,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
     parser.add_argument("roots", nargs="+", help="sweep directories (egr-train -m outputs)")
     parser.add_argument("--windows", default="0-29,135-164,270-299", help="first-last,...")
-    parser.add_argument("--columns", default=",".join(COLUMNS), help="metrics.csv columns")
+    parser.add_argument(
+        "--columns", help=f"metrics.csv columns (default: those of {','.join(COLUMNS)} present)"
+    )
     parser.add_argument("--csv", help="write the rows here instead of printing a table")
     args = parser.parse_args(argv)
     try:
@@ -123,21 +128,46 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return 2
-    columns = tuple(c.strip() for c in args.columns.split(",") if c.strip())
     runs = []
     for root in args.roots:
-        runs += scan_runs(root)[0]
+        found, skipped = scan_runs(root)
+        runs += found
+        for s in skipped:
+            print(f"{PROG}: skipped {s.path}: {s.reason}", file=sys.stderr)
     if not runs:
         print(f"{PROG}: error: no finished runs under {args.roots}", file=sys.stderr)
         return 2
+    known = set().union(*(r.metrics for r in runs))
+    if args.columns is None:  # the diagnostics these runs have
+        columns = tuple(c for c in COLUMNS if c in known)
+    else:
+        columns = tuple(c.strip() for c in args.columns.split(",") if c.strip())
+    unknown = [c for c in columns if c not in known]
+    if unknown or not columns:
+        print(
+            f"{PROG}: error: --columns {unknown or '(none)'} are not columns of these runs' "
+            f"metrics.csv (they have: {', '.join(sorted(known))})",
+            file=sys.stderr,
+        )
+        return 2
+    last = min(int(r.metrics[M.ITERATION].max()) for r in runs)
+    if any(a > last for a, _ in windows):
+        print(
+            f"{PROG}: warning: a window starts after iteration {last}, the last of some runs",
+            file=sys.stderr,
+        )
     rows = window_rows(runs, columns, windows)
-    if args.csv:
+    if not args.csv:
+        print(markdown(rows, windows))
+        return 0
+    try:
         with open(args.csv, "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=FIELDS)
             writer.writeheader()
             writer.writerows(rows)
-    else:
-        print(markdown(rows, windows))
+    except OSError as err:
+        print(f"{PROG}: error: --csv {args.csv}: {err.strerror}", file=sys.stderr)
+        return 2
     return 0
 
 

@@ -49,3 +49,30 @@ def test_a_missing_column_is_blank_not_zero():
 def test_bad_windows_are_named_and_exit_2(spec, capsys):
     assert W.main(["/nowhere", f"--windows={spec}"]) == 2
     assert "--windows" in capsys.readouterr().err
+
+
+def _on_disk(root, name, values):
+    d = root / "sweep" / name
+    (d / ".hydra").mkdir(parents=True)
+    (d / ".hydra" / "overrides.yaml").write_text(f"- method=g\n- trainer.seed={name}\n")
+    rows = ["iteration,objective_mean,diag_grad_cosine"]
+    rows += [f"{i},1.0,{v}" for i, v in enumerate(values)]
+    (d / "metrics.csv").write_text("\n".join(rows) + "\n")
+
+
+def test_the_command_prints_writes_and_names_bad_columns_and_paths(tmp_path, capsys):
+    _on_disk(tmp_path / "m", "0", [0.2, 0.4, 0.6, 0.8])
+    _on_disk(tmp_path / "m", "1", [0.4, 0.6, 0.8, 1.0])
+    root = str(tmp_path / "m")
+    assert W.main([root, "--windows", "0-1,2-3", "--columns", "diag_grad_cosine"]) == 0
+    assert "| sweep | - | G | diag_grad_cosine | 0.40 / 0.80 | 2/2 |" in capsys.readouterr().out
+    assert W.main([root, "--columns", "diag_grad_cosin"]) == 2
+    assert "diag_grad_cosin" in capsys.readouterr().err
+    bad = str(tmp_path / "no" / "such" / "dir" / "w.csv")
+    assert W.main([root, "--windows", "0-3", "--csv", bad]) == 2
+    assert "--csv" in capsys.readouterr().err
+    good = tmp_path / "w.csv"
+    assert (
+        W.main([root, "--windows", "0-3", "--columns", "diag_grad_cosine", "--csv", str(good)]) == 0
+    )
+    assert "0.6" in good.read_text() and "2/2" in good.read_text()
