@@ -16,12 +16,13 @@
 # 1000-1009 on the round-3 tight world, the table complete on 2026-12-18; the earlier team
 # selections egr_team and egr_team_gamma are methods still, reported in REPRODUCTION.md); nn the
 # neural baseline; dpp (D++ with the functional form, the upper bound), d and g.
-# Budget (issue 17: 60 minutes): not met (results/paper/timings.json). The team GP's job is the
-# longest: 10 seeds took 31 minutes of one core on uniform_tight, 36 on uniform and 18-21 on
-# the rings (2026-12-18, each beside one other one-thread job); it does not run on the coupling
-# sweep (its cost there: coupling_sweep_local's comment). The EGR and
-# NN rows of the coupling sweep (coupling_sweep_learned) cost 40 minutes with
-# plus_queries=needed (70 without). The paper's variants on uniform_tight (variants_tight) are
+# Budget (issue 17: 60 minutes): not met. On 2026-12-18 every part ran as a one-worker job, two
+# at a time: 21,897 s of one core in all, about 182 minutes as two workers
+# (results/paper/timings.json). The longest parts: coupling_sweep_learned 90 minutes of one core
+# (with plus_queries=needed; the first host's 40 minutes were two workers, 70 without needed),
+# coupling_sweep_local 65, uniform_tight 59 (its team GP job 31), uniform_team 36, the rings'
+# team parts 18 and 21. The team GP does not run on the coupling sweep (its cost there:
+# coupling_sweep_local's comment). The paper's variants on uniform_tight (variants_tight) are
 # `--profile ablations`.
 seeds: 10
 n_jobs: 2
