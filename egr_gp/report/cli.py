@@ -202,27 +202,12 @@ REPORT_FILES = (
 
 
 def _sweep_outputs(d: Path, sweep: str, grouped, rows, diagnostics) -> list[Path]:
-    """One sweep's tables and figures (returns the figures); then the files of the report's own
-    names (:data:`REPORT_FILES`) that an earlier report left in ``d`` and this one did not write
-    are removed, so that a rerun sweep's folder shows no figures of methods or facets it no
-    longer has. Other files in ``d`` (another tool's tables, say) stay."""
+    """One sweep's tables and figures (returns the figures); then :func:`_remove_stale`."""
     tables.write_csv(d / "final_scores.csv", rows, tables.TABLE_FIELDS + tables.share_columns(rows))
     csvs = [d / "final_scores.csv"]
     if diagnostics:
         tables.write_csv(d / "diagnostics.csv", diagnostics, tables.DIAGNOSTIC_FIELDS)
         csvs.append(d / "diagnostics.csv")
-    written = _sweep_figures(d, sweep, grouped, csvs)
-    ours = {p for pattern in REPORT_FILES for p in d.glob(pattern) if p.is_file()}
-    for stale in sorted(ours - {*written, *csvs}):
-        stale.unlink()
-        print(
-            f"egr-report: removed {stale} (an earlier report's; not written now)", file=sys.stderr
-        )
-    return written
-
-
-def _sweep_figures(d: Path, sweep: str, grouped, csvs: list[Path]) -> list[Path]:
-    """The sweep's figures (and ``final_pois.csv``, appended to ``csvs``)."""
     written = [figures.plot_curves(d / "curves.png", grouped, sweep)]
     first = next(iter(next(iter(grouped.values())).values()))[0]
     for col, value in M.value_columns(first.metrics).items():
@@ -262,7 +247,20 @@ def _sweep_figures(d: Path, sweep: str, grouped, csvs: list[Path]) -> list[Path]
             )
             if p:
                 written.append(p)
+    _remove_stale(d, {*written, *csvs})
     return written
+
+
+def _remove_stale(d: Path, keep: set[Path]) -> None:
+    """Remove the files of the report's own names (:data:`REPORT_FILES`) in ``d`` that are not
+    in ``keep`` (what this report wrote): an earlier report's figures of methods or facets a
+    rerun sweep no longer has. Other files in ``d`` (another tool's tables, say) stay."""
+    ours = {p for pattern in REPORT_FILES for p in d.glob(pattern) if p.is_file()}
+    for stale in sorted(ours - keep):
+        stale.unlink()
+        print(
+            f"egr-report: removed {stale} (an earlier report's; not written now)", file=sys.stderr
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
