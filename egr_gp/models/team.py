@@ -18,8 +18,9 @@ linear-Gaussian model ``phi_t^T u + eps_t`` with the summed features
   ``s2 (w^T C_SS w - a^T (C^{-1} - Q^{-1}) a)``: the collapsed-bound (SGPR) predictive of a
   linear functional, ``phi^T Sigma_u phi`` plus the part of the prior the inducing inputs do not
   explain (so far from ``U`` the std returns to the prior's, not to 0). With ``U`` at the data
-  and N = 1 it is the exact GP posterior (tested). :meth:`predict_around` takes sums that
-  differ from a base sum in a few terms (counterfactuals) through the changed terms only.
+  and N = 1 it is the exact GP posterior (tested). :meth:`predict_around` (R queries per base) and
+  :meth:`predict_at` (each query names its base) take sums that differ from a base sum in a few
+  terms (counterfactuals) through the changed terms only.
 * **Refits** (``fit()``, or on the ``fit_every`` / ``fit_growth`` schedule of observe calls) of
   the lengthscales, outputscale, noise and (``learn_inducing``) ``U`` to Titsias' collapsed bound
   over a bounded reservoir of steps (:mod:`egr_gp.models.team_bound`, through BoTorch's
@@ -61,7 +62,14 @@ from egr_gp.models.team_bound import (
     initial_inducing,
     reservoir_insert,
 )
-from egr_gp.models.team_features import as_states, as_weights, features_around, summed_features
+from egr_gp.models.team_features import (
+    as_states,
+    as_weights,
+    base_sums,
+    features_around,
+    features_at,
+    summed_features,
+)
 
 log = logging.getLogger(__name__)
 
@@ -377,6 +385,41 @@ class TeamGPRewardModel:
             )
             parts.append(self._moments(a.flatten(2), prior.flatten(1)))
         return tuple(torch.cat([p[i] for p in parts], dim=1).reshape(g, c, r) for i in range(2))
+
+    @torch.no_grad()
+    def predict_at(
+        self, base: Tensor, base_mask: Tensor, states: Tensor, mask: Tensor, base_of: Tensor
+    ) -> tuple[Tensor, Tensor]:
+        """:meth:`predict` of ``states [G, Q, J, D]`` (``mask [G, Q, J]``), query ``[g, q]``
+        being base sum ``base_of[g, q]`` of ``base [G, c, J, D]`` (``base_mask [G, c, J]``)
+        with some terms changed: the bases' features once, then each query's changed terms
+        (:func:`~egr_gp.models.team_features.features_at`; for queries of a few bases each, as
+        Algorithm 1's pending ``z_{+n}``). Returns ``(mean, std)``, each ``[G, Q]``."""
+        base = self._check_states(base, "base")
+        states = self._check_states(states, "states")
+        base_w = self._weights(base, base_mask)
+        w_terms = self._weights(states, mask)
+        base_of = torch.as_tensor(base_of, device=self.device)
+        if base_of.shape != states.shape[:2] or base_of.dtype != torch.long:
+            raise ValueError(
+                f"base_of must be a long tensor of shape {tuple(states.shape[:2])}, got "
+                f"{base_of.dtype} {tuple(base_of.shape)}"
+            )
+        if base_of.numel() and (int(base_of.min()) < 0 or int(base_of.max()) >= base.shape[1]):
+            raise ValueError(f"base_of must index the {base.shape[1]} base sums")
+        sums = base_sums(self.hypers, base, base_w)
+        step = self.config.query_chunk
+        parts = []
+        for lo in range(0, states.shape[1], step):
+            sl = slice(lo, lo + step)
+            a, prior = features_at(
+                self.hypers, base, base_w, sums, states[:, sl], w_terms[:, sl], base_of[:, sl]
+            )
+            parts.append(self._moments(a, prior))
+        if not parts:
+            empty = states.new_zeros(self.n_groups, 0)
+            return empty, empty.clone()
+        return tuple(torch.cat([p[i] for p in parts], dim=1) for i in range(2))
 
     def _moments(self, a: Tensor, prior: Tensor) -> tuple[Tensor, Tensor]:
         """``(mean [G, q], std [G, q])`` of q sums from their features ``a [G, M, q]`` and

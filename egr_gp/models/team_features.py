@@ -5,9 +5,11 @@ A rover's counterfactual joint states differ from the state they are drawn from 
 ``z_{-i}`` drops rover ``i``'s term and changes the terms of the rovers that counted it,
 ``z_{+n}`` changes rover ``i``'s multiplicity and the terms of the rovers that see its place.
 
-:func:`features_around` therefore computes ``a`` of each query as its base's ``a`` plus
-the changed terms only (``+ w c(U, s)`` for the query's term, ``- w c(U, s)`` for the base's),
-exact up to floating-point order, at a fraction of the kernel evaluations (tested against
+:func:`features_around` (R queries per base sum) and :func:`features_at` (each query names
+its base; the bases' own features, :func:`base_sums`, computed once for all its queries)
+therefore compute ``a`` of each query as its base's ``a`` plus the changed terms only
+(``+ w c(U, s)`` for the query's term, ``- w c(U, s)`` for the base's), exact up to
+floating-point order, at a fraction of the kernel evaluations (tested against
 :func:`summed_features` of the queries themselves).
 
 Shapes: G groups, q (or c) sums, J terms per sum, R queries per base sum, M inducing inputs,
@@ -15,6 +17,8 @@ D state dimensions.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import torch
 from torch import Tensor
@@ -59,6 +63,30 @@ def summed_features(hypers: TeamHypers, states: Tensor, weights: Tensor | None =
     return c.sum(-1) if weights is None else (c * weights.unsqueeze(1)).sum(-1)
 
 
+class BaseSums(NamedTuple):
+    """A set of base sums' kernel features, shared by every query around them.
+
+    Attributes:
+        terms: ``[G, M, c J]`` ``c(U, s)`` of every base term; a: ``[G, M, c]`` the bases'
+            summed features; prior: ``[G, c]`` their unit-outputscale prior variances.
+    """
+
+    terms: Tensor
+    a: Tensor
+    prior: Tensor
+
+
+def base_sums(hypers: TeamHypers, base: Tensor, base_weights: Tensor) -> BaseSums:
+    """:class:`BaseSums` of ``base [G, c, J, D]`` with ``base_weights [G, c, J]``."""
+    g, c, j, d = base.shape
+    cb = hypers.corr(base.reshape(g, c * j, d))  # [G, M, c J]
+    m = cb.shape[1]
+    a = (cb.reshape(g, m, c, j) * base_weights.unsqueeze(1)).sum(-1)
+    w_b = base_weights.unsqueeze(-1) * base_weights.unsqueeze(-2)
+    prior = (hypers.within(base) * w_b).sum((-1, -2))
+    return BaseSums(cb, a, prior)
+
+
 def features_around(
     hypers: TeamHypers, base: Tensor, base_weights: Tensor, states: Tensor, weights: Tensor
 ) -> tuple[Tensor, Tensor]:
@@ -66,28 +94,54 @@ def features_around(
     ``weights [G, c, R, J]`` and each sum's unit-outputscale prior variance ``sum_jk w_j w_k
     c(s_j, s_k)``, where query ``[g, t, r]`` is the base sum ``base[g, t] [J, D]``
     (``base_weights [G, c, J]``) with some terms changed (term ``j`` of a query replaces term
-    ``j`` of its base).
+    ``j`` of its base): :func:`features_at` with R queries per base."""
+    g, c, r, j, d = states.shape
+    base_of = torch.arange(c, device=states.device).repeat_interleave(r).expand(g, c * r)
+    a, prior = features_at(
+        hypers,
+        base,
+        base_weights,
+        base_sums(hypers, base, base_weights),
+        states.reshape(g, c * r, j, d),
+        weights.reshape(g, c * r, j),
+        base_of,
+    )
+    return a.reshape(g, -1, c, r), prior.reshape(g, c, r)
+
+
+def features_at(
+    hypers: TeamHypers,
+    base: Tensor,
+    base_weights: Tensor,
+    sums: BaseSums,
+    states: Tensor,
+    weights: Tensor,
+    base_of: Tensor,
+) -> tuple[Tensor, Tensor]:
+    """``(a [G, M, Q], prior [G, Q])`` of the queries ``states [G, Q, J, D]`` (``weights
+    [G, Q, J]``), query ``q`` being base sum ``base_of[g, q]`` of ``base [G, c, J, D]``
+    (``base_weights [G, c, J]``, features ``sums``: :func:`base_sums`) with some terms changed.
 
     With Delta a query's changed terms, its prior variance is its base's plus, per changed term,
     ``w_j (2 sum_k w_k c_jk - sum_{k in Delta} w_k c_jk)`` over the query's terms minus the same
     over the base's (the pairs outside Delta are the base's own)."""
-    g, c, r, j, d = states.shape
-    cb = hypers.corr(base.reshape(g, c * j, d))  # [G, M, c J]
+    g, q, j, d = states.shape
+    cb = sums.terms
     m = cb.shape[1]
-    a = (cb.reshape(g, m, c, j) * base_weights.unsqueeze(1)).sum(-1)  # the bases' [G, M, c]
-    a = a.unsqueeze(-1).expand(g, m, c, r).reshape(g, m, c * r).clone()
-    w_b = base_weights.unsqueeze(-1) * base_weights.unsqueeze(-2)
-    prior = (hypers.within(base) * w_b).sum((-1, -2))  # the bases' [G, c]
-    prior = prior.unsqueeze(-1).expand(g, c, r).reshape(g, c * r).clone()
-    changed = (states != base.unsqueeze(2)).any(-1) | (weights != base_weights.unsqueeze(2))
-    flat = changed.reshape(g, c * r * j)
+    a = sums.a.gather(2, base_of.unsqueeze(1).expand(g, m, q))  # each query's base's [G, M, Q]
+    prior = sums.prior.gather(1, base_of)  # [G, Q]
+    at_base = base_of[..., None, None].expand(g, q, j, d)
+    query_base = base.gather(1, at_base)  # [G, Q, J, D]
+    query_base_w = base_weights.gather(1, base_of.unsqueeze(-1).expand(g, q, j))
+    changed = (states != query_base).any(-1) | (weights != query_base_w)
+    flat = changed.reshape(g, q * j)
     n_max = int(flat.sum(-1).max()) if flat.numel() else 0
     if n_max:
         # the changed terms first (a stable sort keeps their order), padded to the largest count
         idx = torch.argsort((~flat).to(torch.uint8), dim=-1, stable=True)[:, :n_max]  # [G, n]
         valid = flat.gather(1, idx)
-        query, term = idx // j, idx % j  # the query (in c R) and term of each changed entry
-        step = query // r  # its base sum
+        query, term = idx // j, idx % j  # the query and term of each changed entry
+        step = base_of.gather(1, query)  # its base sum
         base_idx = step * j + term  # the base term it replaces (in c J)
         x = states.reshape(g, -1, d).gather(1, idx.unsqueeze(-1).expand(-1, -1, d))
         w_new = torch.where(valid, weights.reshape(g, -1).gather(1, idx), 0.0)
@@ -96,20 +150,19 @@ def features_around(
         contrib = hypers.corr(x) * w_new.unsqueeze(1) - old * w_old.unsqueeze(1)  # [G, M, n]
         a.scatter_add_(2, query.unsqueeze(1).expand(-1, m, -1), contrib)
         # the prior: each changed term's row of kernels in its query and in its base
-        delta = changed.reshape(g, c * r, j).gather(1, query.unsqueeze(-1).expand(-1, -1, j))
+        delta = changed.gather(1, query.unsqueeze(-1).expand(-1, -1, j))
         x_b = base.reshape(g, -1, d).gather(1, base_idx.unsqueeze(-1).expand(-1, -1, d))
         rows = []
-        for own, terms, tw, w_own in (
-            (x, states.reshape(g, c * r, j, d), weights.reshape(g, c * r, j), w_new),
-            (x_b, base, base_weights, w_old),
+        for own, terms, tw, w_own, at in (
+            (x, states, weights, w_new, query),
+            (x_b, base, base_weights, w_old, step),
         ):
-            at = query if terms.shape[1] == c * r else step
             s = terms.gather(1, at[..., None, None].expand(-1, -1, j, d))  # [G, n, J, D]
             sw = tw.gather(1, at.unsqueeze(-1).expand(-1, -1, j))  # [G, n, J]
             k = _rows(hypers, own, s) * sw  # [G, n, J]
             rows.append(w_own * (2 * k.sum(-1) - (k * delta).sum(-1)))
         prior.scatter_add_(1, query, rows[0] - rows[1])
-    return a.reshape(g, m, c, r), prior.reshape(g, c, r)
+    return a, prior
 
 
 def _rows(hypers: TeamHypers, x: Tensor, s: Tensor) -> Tensor:

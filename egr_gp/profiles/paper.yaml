@@ -21,8 +21,8 @@
 # (results/paper/timings.json). The longest parts: coupling_sweep_learned 90 minutes of one core
 # (with plus_queries=needed; the first host's 40 minutes were two workers, 70 without needed),
 # coupling_sweep_local 65, uniform_tight 59 (its team GP job 31), uniform_team 36, the rings'
-# team parts 18 and 21. The team GP does not run on the coupling sweep (its cost there:
-# coupling_sweep_local's comment). The paper's variants on uniform_tight (variants_tight) are
+# team parts 18 and 21. The team GP's coupling sweep (coupling_sweep_team, 2026-12-20) is not
+# in those figures. The paper's variants on uniform_tight (variants_tight) are
 # `--profile ablations`.
 seeds: 10
 n_jobs: 2
@@ -78,13 +78,33 @@ sweeps:
       - reward.plus_queries=needed
   # The search's rover-local selection at couplings 2 .. 9 (added 2026-12-18, sixth session),
   # a part of the same grid with its own sweep directory, so that it can run beside the rest.
-  # The team selection does not run here: its cost grows with N^2 K (22 rovers and 8 partners at
-  # coupling 9), against about 20 minutes of one core for the rings' 10 rovers and 12 steps.
+  # The team selection runs in coupling_sweep_team (below).
   coupling_sweep_local:
     group: coupling_sweep
     overrides:
       - experiment=coupling_sweep
       - env.layout.coupling=2,3,4,5,6,7,8,9
       - method=egr_local_eq4
+      - trainer.diagnostics=false
+      - reward.plus_queries=needed
+  # The team selection at couplings 2 .. 9 (added 2026-12-20, seventh session), reported as its
+  # own sweep with its own D++ rows: the claims' ratio needs D++'s per-seed scores in the same
+  # report, and coupling_sweep's run directories (2026-12-18) were not kept. The D++ rows are
+  # the same seeds and code as coupling_sweep's (REPRODUCTION.md compares them). The team GP
+  # estimates only the z_{+n} Algorithm 1 reads (reward.plus_queries=needed: the same rewards,
+  # about 4.6x faster at coupling 9, where K = 8); its cost still grows with N^2 (22 rovers at
+  # coupling 9). Stones anywhere, the sweep's setting, as for egr_sparse and egr_local_eq4.
+  coupling_sweep_team:
+    overrides:
+      - experiment=coupling_sweep
+      - env.layout.coupling=2,3,4,5,6,7,8,9
+      - method=dpp
+      - trainer.diagnostics=false
+  coupling_sweep_team_gp:
+    group: coupling_sweep_team
+    overrides:
+      - experiment=coupling_sweep
+      - env.layout.coupling=2,3,4,5,6,7,8,9
+      - method=egr_team_botorch
       - trainer.diagnostics=false
       - reward.plus_queries=needed

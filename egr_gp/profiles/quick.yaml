@@ -9,3 +9,5 @@ sweep_overrides:
   coupling_sweep: ["env.layout.coupling=2,9"]
   coupling_sweep_learned: ["env.layout.coupling=2,9"]
   coupling_sweep_local: ["env.layout.coupling=2,9"]
+  coupling_sweep_team: ["env.layout.coupling=2,9"]
+  coupling_sweep_team_gp: ["env.layout.coupling=2,9"]

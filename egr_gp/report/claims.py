@@ -326,6 +326,27 @@ PAPER_CLAIMS: list[Claim] = [
         )
         for m in LEARNED
     ),
+    # the team selection's coupling sweep (issue 19), its own sweep with its own D++ rows (the
+    # profile's coupling_sweep_team): the same calibration bar on those D++ rows and the same
+    # score bar; written on 2026-12-20 before any coupling-sweep run of egr_team_botorch
+    Claim(
+        "coupling_sweep_team",
+        f"coupling sweep (team GP's sweep) calibration: D++ observes at least "
+        f"{MIN_FINAL_POIS:g} POI per episode at every coupling (the lower end of the 95 % "
+        "interval)",
+        ColumnPerFacet("dpp", M.POIS_OBSERVED),
+        EveryFacet(at_least=MIN_FINAL_POIS, key="lo", labels=CHECK, expected=COUPLINGS),
+    ),
+    *(
+        Claim(
+            "coupling_sweep_team",
+            f"coupling sweep credit: {{a}} ends at least {MIN_SCORE_RATIO:g}x D++ at every "
+            "coupling (the lower end of the ratio's 95 % interval)",
+            RatioPerFacet(m, "dpp"),
+            EveryFacet(at_least=MIN_SCORE_RATIO, key="lo", labels=CHECK, expected=COUPLINGS),
+        )
+        for m in LEARNED
+    ),
 ]
 
 CLAIM_FIELDS = ["sweep", "claim", "statistic", "value", "verdict", "criterion"]

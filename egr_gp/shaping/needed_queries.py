@@ -102,18 +102,74 @@ def needed_plus_estimates(
     g_col = g[:, None]  # [R, 1]
     g_hat = mean[..., 1] if estimated_g else None
     g_minus = g_col - (g_hat - mean[..., 0]) if estimated_g else mean[..., 0]
+    last = len(base) - 1
+    std_last = None if std is None else _agent_first(std.reshape(a, r, len(base)))[..., last]
+    return algorithm1_queries(
+        g,
+        g_minus,
+        g_hat,
+        (mean[..., last], opt[..., last], std_last),
+        lambda j, rows, agents: estimate(x_plus[rows, agents, j]),
+        partners=k,
+        stones=stones,
+        threshold=threshold,
+    )
+
+
+# (n - 1, rows [A, Q], agents [A, Q]) -> (mean, optimistic value, raw std or None), each [A, Q]
+PlusQuery = Callable[[int, Tensor, Tensor], tuple[Tensor, Tensor, Tensor | None]]
+
+
+def algorithm1_queries(
+    g: Tensor,
+    g_minus: Tensor,
+    g_hat: Tensor | None,
+    last: tuple[Tensor, Tensor, Tensor | None],
+    query: PlusQuery,
+    *,
+    partners: int,
+    stones: Tensor | None,
+    threshold: float,
+) -> NeededEstimates:
+    """Algorithm 1's loop over ``n`` on estimates made on demand: the ``z_{+n}`` of the
+    rover-steps still looking, ``n = 1, 2, ...``, from ``query`` (shared by the per-rover
+    models, :func:`needed_plus_estimates`, and the team GP,
+    :class:`~egr_gp.shaping.team_counterfactuals.TeamCounterfactuals`).
+
+    Args:
+        g: ``[R]`` the broadcast ``G(z)`` (float64); g_minus: ``[R, A]`` the estimate of
+            ``G(z_{-i})`` as Algorithm 1 reads it (already anchored where the form anchors).
+        g_hat: ``[R, A]`` the model's ``G_hat(z)`` to anchor the ``z_{+n}`` values at
+            (``g + (value - g_hat)``), or None for the model's own values.
+        last: ``(mean, optimistic value, raw std or None)``, each ``[R, A]``, of ``z_{+K}`` at
+            every rover-step (Algorithm 1's early return reads it everywhere).
+        query: ``n - 1``, ``rows [A, Q]`` and ``agents [A, Q]`` -> the estimates at those
+            rover-steps' ``z_{+n}`` (:data:`PlusQuery`; entries past an agent's pending count
+            repeat row 0 and are dropped).
+        partners: K; stones: ``[R, A]`` bool where stepping stones are on, or None (everywhere);
+        threshold: Algorithm 1's break on the raw std.
+    """
+    mean_last, opt_last, std_last = last
+    r, a = g_minus.shape
+    k = partners
+    g_col = g[:, None]  # [R, 1]
 
     def anchor(value: Tensor, g_at: Tensor, g_hat_at: Tensor | None) -> Tensor:
         # eq. 4's anchoring (g + (value - g_hat)); the plain value otherwise
         return value if g_hat_at is None else g_at + (value - g_hat_at)
 
     # the dtypes of the full path: eq. 4's anchoring at the float64 G promotes a float32 model's
-    dtype = torch.promote_types(mean.dtype, g.dtype) if estimated_g else mean.dtype
-    g_plus = torch.full((r, a, k), float("-inf"), dtype=dtype, device=mean.device)
+    dtype = torch.promote_types(mean_last.dtype, g.dtype) if g_hat is not None else mean_last.dtype
+    device = mean_last.device
+    g_plus = torch.full((r, a, k), float("-inf"), dtype=dtype, device=device)
     g_plus_mean = torch.full_like(g_plus, float("nan"))
-    sd = None if std is None else torch.zeros(r, a, k, dtype=std.dtype, device=std.device)
-    plus_at = torch.zeros(r, a, k, dtype=torch.bool, device=mean.device)
-    on = torch.ones(r, a, dtype=torch.bool, device=mean.device) if stones is None else stones
+    sd = (
+        None
+        if std_last is None
+        else torch.zeros(r, a, k, dtype=std_last.dtype, device=std_last.device)
+    )
+    plus_at = torch.zeros(r, a, k, dtype=torch.bool, device=device)
+    on = torch.ones(r, a, dtype=torch.bool, device=device) if stones is None else stones
 
     def store(n_idx: int, rows: Tensor, cols: Tensor, m: Tensor, o: Tensor, s: Tensor | None):
         gh = None if g_hat is None else g_hat[rows, cols]
@@ -125,12 +181,11 @@ def needed_plus_estimates(
             sd[rows, cols, n_idx] = s
 
     # n = K at every rover-step: whole-column writes, anchored and masked as in store()
-    last = len(base) - 1
-    g_plus[..., -1] = torch.where(on, anchor(opt[..., last], g_col, g_hat), float("-inf"))
-    g_plus_mean[..., -1] = anchor(mean[..., last], g_col, g_hat)
+    g_plus[..., -1] = torch.where(on, anchor(opt_last, g_col, g_hat), float("-inf"))
+    g_plus_mean[..., -1] = anchor(mean_last, g_col, g_hat)
     plus_at[..., -1] = True
     if sd is not None:
-        sd[..., -1] = _agent_first(std.reshape(a, r, len(base)))[..., last]
+        sd[..., -1] = std_last
 
     # Algorithm 1's quantities, computed as algorithm1 computes them
     n_all = torch.arange(1, k + 1, dtype=g_plus.dtype, device=g_plus.device)
@@ -142,7 +197,7 @@ def needed_plus_estimates(
             break
         rows, real = _pending_index(pending)  # [A, Q]
         agents = torch.arange(a, device=rows.device)[:, None].expand_as(rows)
-        m, o, s = estimate(x_plus[rows, agents, j])
+        m, o, s = query(j, rows, agents)
         rows, agents, m, o = rows[real], agents[real], m[real], o[real]
         s = None if s is None else s[real]
         store(j, rows, agents, m, o, s)

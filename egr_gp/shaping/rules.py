@@ -38,7 +38,6 @@ from egr_gp.shaping.counterfactuals import TIMINGS, Counterfactuals
 from egr_gp.shaping.features import FEATURE_MAPS
 from egr_gp.shaping.needed_queries import PLUS_QUERIES
 from egr_gp.shaping.stepping_stones import algorithm1
-from egr_gp.shaping.team_counterfactuals import TEAM_PLUS_QUERIES
 
 
 class Shaped(NamedTuple):
@@ -145,7 +144,7 @@ def _check_plus_queries(reward: Any, rule: RewardRule, diagnostics: bool) -> Non
     """``reward.plus_queries``: ``stones`` and ``all`` for every learned source (the team GP
     skips the rover-steps without stepping stones under ``stones``; a per-rover model estimates
     them all either way), ``needed`` (only what Algorithm 1 reads,
-    :mod:`~egr_gp.shaping.needed_queries`) for the per-rover models without the diagnostics,
+    :mod:`~egr_gp.shaping.needed_queries`) for every learned source without the diagnostics,
     which compare every estimate."""
     value, kind = getattr(reward, "plus_queries", "stones"), reward.kind
     if value not in PLUS_QUERIES:
@@ -154,12 +153,12 @@ def _check_plus_queries(reward: Any, rule: RewardRule, diagnostics: bool) -> Non
         )
     if value != "needed":
         return
-    if rule.source != "model":
-        per_rover = "|".join(k for k, x in REWARD_RULES.items() if x.source == "model")
+    if rule.source not in ("model", "team"):
+        learned = "|".join(k for k, x in REWARD_RULES.items() if x.source in ("model", "team"))
         raise ValueError(
-            f"reward.plus_queries=needed is read only by the per-rover learned models "
-            f"(reward.kind={per_rover}), not by reward.kind={kind}; the team GP takes "
-            f"{'|'.join(TEAM_PLUS_QUERIES)}"
+            f"reward.plus_queries=needed is read only by the learned models "
+            f"(reward.kind={learned}), not by reward.kind={kind} (the functional form computes "
+            "every z_{+n} exactly)"
         )
     if diagnostics:
         raise ValueError(

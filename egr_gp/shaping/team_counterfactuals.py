@@ -43,10 +43,11 @@ from torch import Tensor
 from egr_gp.models.team import TeamGPRewardModel
 from egr_gp.shaping.acquisition import optimistic_value
 from egr_gp.shaping.counterfactuals import Counterfactuals, Rollout
-from egr_gp.shaping.features import FeatureConfig, PoiSites, make_feature_map
+from egr_gp.shaping.features import FeatureConfig, PoiSites, TeamStates, make_feature_map
+from egr_gp.shaping.needed_queries import NeededEstimates, algorithm1_queries
 from egr_gp.shaping.stepping_stones import ShapingConfig
 
-TEAM_PLUS_QUERIES = ("stones", "all")
+TEAM_PLUS_QUERIES = ("stones", "all", "needed")
 
 
 class TeamCounterfactuals:
@@ -107,6 +108,7 @@ class TeamCounterfactuals:
                 f"plus_queries must be one of {TEAM_PLUS_QUERIES}, got {plus_queries!r}"
             )
         self.anchored, self.chunk = anchored, chunk
+        self.needed = plus_queries == "needed"
         # where the stones are off everywhere but near POIs, estimate z_{+n} only there
         self.stones_only = plus_queries == "stones" and shaping.stones_near_pois > 0
 
@@ -149,36 +151,48 @@ class TeamCounterfactuals:
         self.model.observe(states.double(), rollout.g.reshape(positions.shape[:2]).double())
         return {f"model_{k}": v for k, v in self.model.stats().items()}
 
+    def _team_states(self, positions, obs, sites) -> tuple[TeamStates, Tensor, Tensor]:
+        """``(team states, z [G, c, N, D] float64, G_hat(z) [G, c])`` of one block."""
+        g, c, n = positions.shape[:3]
+        ts = self.fmap.team_states(
+            positions.flatten(0, 1),
+            obs.flatten(0, 1),
+            self.max_partners,
+            layout=None if sites is None else PoiSites(*(s.flatten(0, 1) for s in sites)),
+        )
+        z = ts.z.reshape(g, c, n, ts.z.shape[-1]).double()
+        g_hat, _ = self.model.predict(z, z.new_ones(g, c, n))
+        return ts, z, g_hat
+
+    def _minus(self, ts: TeamStates, z: Tensor) -> Tensor:
+        """``[G, c, N]`` ``G_hat(z_{-i})``: z with rover i's term dropped and its neighbours'
+        changed, around z."""
+        g, c, n, d = z.shape
+        mean, _ = self.model.predict_around(
+            z,
+            z.new_ones(g, c, n),
+            ts.minus.reshape(g, c, n, n, d).double(),
+            ts.minus_weight.expand(g, c, n, n).double(),
+        )
+        return mean
+
     def _block(self, positions, obs, sites, minus: bool, plus: bool):
         """The model's means and stds for one block ``[G, c, ...]`` of world-steps:
         ``(g_hat [G, c], minus [G, c, N], plus (mean, std, prior std or None) [G, c, N, K])``."""
         g, c, n = positions.shape[:3]
         k = self.max_partners
-        ts = self.fmap.team_states(
-            positions.flatten(0, 1),
-            obs.flatten(0, 1),
-            k,
-            layout=None if sites is None else PoiSites(*(s.flatten(0, 1) for s in sites)),
-        )
-        d = ts.z.shape[-1]
-        z = ts.z.reshape(g, c, n, d)
-        ones = z.new_ones(g, c, n)
-        g_hat, _ = self.model.predict(z.double(), ones.double())
+        ts, z, g_hat = self._team_states(positions, obs, sites)
+        d = z.shape[-1]
         g_minus = plus_out = None
-        if minus:  # each query is z with rover i's term dropped and its neighbours' changed
-            g_minus, _ = self.model.predict_around(
-                z.double(),
-                ones.double(),
-                ts.minus.reshape(g, c, n, n, d).double(),
-                ts.minus_weight.expand(g, c, n, n).double(),
-            )
+        if minus:
+            g_minus = self._minus(ts, z)
         if plus:
             states = ts.plus.reshape(g, c, n, k, n, d)
             weights = ts.plus_weight.expand(g, c, n, k, n)
             if self.stones_only:
                 plus_out = self._plus_where_stones(z, states, weights, obs)
             else:
-                plus_out = self._plus(z.double(), states.flatten(2, 3), weights.flatten(2, 3))
+                plus_out = self._plus(z, states.flatten(2, 3), weights.flatten(2, 3))
                 plus_out = tuple(None if x is None else x.reshape(g, c, n, k) for x in plus_out)
         return g_hat, g_minus, plus_out
 
@@ -227,6 +241,107 @@ class TeamCounterfactuals:
             near,
         )
 
+    def _optimistic(self, mean: Tensor, std: Tensor, states: Tensor, weights: Tensor) -> Tensor:
+        """eq. 12's optimistic value of sums ``[G, ...]`` (``states [G, ..., N, D]``)."""
+        s = self.shaping
+        g = mean.shape[0]
+        prior = None
+        if s.std_transform == "normalize":
+            prior = self.model.prior_std_at(
+                states.reshape(g, -1, *states.shape[-2:]), weights.reshape(g, -1, weights.shape[-1])
+            ).reshape(mean.shape)
+        unit = 1.0
+        if s.std_units == "reward_scale":
+            unit = self.model.reward_scale.reshape(g, *([1] * (mean.ndim - 1)))
+        return optimistic_value(
+            mean, std, s.alpha, s.std_transform, tuple(s.std_range), prior, unit
+        )
+
+    def _needed_block(self, positions, obs, sites, g_obs: Tensor) -> NeededEstimates:
+        """``plus_queries=needed`` for one block ``[G, c, ...]`` of world-steps (``g_obs [G, c]``
+        the observed G): :func:`~egr_gp.shaping.needed_queries.algorithm1_queries` over its
+        R = G c rover-steps' rows (group-major), each ``z_{+n}`` a sum around its world-step's."""
+        g, c, n = positions.shape[:3]
+        k = self.max_partners
+        ts, z, g_hat = self._team_states(positions, obs, sites)
+        d = z.shape[-1]
+        est = self._minus(ts, z)
+        plus = ts.plus.reshape(g, c, n, k, n, d)
+        plus_w = ts.plus_weight.expand(g, c, n, k, n)
+
+        # z_{+K} of every rover-step
+        last_s, last_w = plus[:, :, :, -1].double(), plus_w[:, :, :, -1].double()
+        mean, std = self.model.predict_around(z, z.new_ones(g, c, n), last_s, last_w)
+        opt = self._optimistic(mean, std, last_s, last_w)
+
+        def query(j: int, rows: Tensor, agents: Tensor):
+            # each (row, agent) pair's z_{+j+1} as a sum around its world-step, padded per group
+            flat_rows, flat_agents = rows.reshape(-1), agents.reshape(-1)
+            group, step = flat_rows // c, flat_rows % c
+            order = torch.argsort(group, stable=True)
+            counts = torch.bincount(group, minlength=g)
+            start = torch.cumsum(counts, 0) - counts
+            pos = torch.empty_like(order)
+            pos[order] = torch.arange(order.numel(), device=order.device) - start[group[order]]
+            p = int(counts.max())
+            at_step = torch.zeros(g, p, dtype=torch.long, device=rows.device)
+            at_agent = torch.zeros_like(at_step)
+            at_step[group, pos], at_agent[group, pos] = step, flat_agents
+            gi = torch.arange(g, device=rows.device)[:, None]
+            s_q = plus[gi, at_step, at_agent, j].double()  # [G, P, N, D]
+            w_q = plus_w[gi, at_step, at_agent, j].double()  # [G, P, N]
+            # the block's world-step sums are the bases (their features once per call)
+            m, sd = self.model.predict_at(z, z.new_ones(g, c, n), s_q, w_q, at_step)
+            o = self._optimistic(m, sd, s_q, w_q)
+            return tuple(v[group, pos].reshape(rows.shape) for v in (m, o, sd))
+
+        flat = lambda x: x.reshape(g * c, *x.shape[2:])  # noqa: E731
+        g_rows = flat(g_obs)
+        g_hat_rows = flat(g_hat)[:, None].expand(g * c, n)
+        g_minus = g_rows[:, None] - (g_hat_rows - flat(est)) if self.anchored else flat(est)
+        stones = None
+        if self.shaping.stones_near_pois > 0:
+            stones = flat(obs[..., :4].amax(-1) >= self.shaping.stones_near_pois)
+        return algorithm1_queries(
+            g_rows,
+            g_minus,
+            g_hat_rows if self.anchored else None,
+            (flat(mean), flat(opt), flat(std)),
+            query,
+            partners=k,
+            stones=stones,
+            threshold=self.shaping.threshold,
+        )
+
+    def _needed(self, rollout: Rollout, positions, obs, sites) -> Counterfactuals:
+        """The counterfactuals of ``plus_queries=needed``, block by block."""
+        b, steps = rollout.g.shape
+        n, per, k = positions.shape[2], positions.shape[1], self.max_partners
+        g_obs = rollout.g.reshape(self.groups, per).double()
+        parts = []
+        for lo in range(0, per, self.chunk):
+            part = slice(lo, lo + self.chunk)
+            est = self._needed_block(
+                positions[:, part],
+                obs[:, part],
+                None if sites is None else PoiSites(*(s[:, part] for s in sites)),
+                g_obs[:, part],
+            )
+            # back to [G, c, ...] so that the blocks join along the world-steps
+            parts.append([x.reshape(self.groups, -1, *x.shape[1:]) for x in est])
+        g_minus, g_plus, g_plus_mean, std, plus_at = (
+            torch.cat([p[j] for p in parts], dim=1) for j in range(5)
+        )
+        return Counterfactuals(
+            rollout.g.double(),
+            g_minus.reshape(b, steps, n),
+            g_plus.reshape(b, steps, n, k),
+            std.reshape(b, steps, n, k),
+            estimated=True,
+            g_plus_mean=g_plus_mean.reshape(b, steps, n, k),
+            plus_at=plus_at.reshape(b, steps, n, k),
+        )
+
     def __call__(
         self, rollout: Rollout, *, minus: bool = True, plus: bool = True
     ) -> Counterfactuals:
@@ -234,6 +349,8 @@ class TeamCounterfactuals:
         std [B, T, N, K] or None, estimated=True, g_plus_mean)`` (module docstring)."""
         b, steps = rollout.g.shape
         positions, obs, sites = self._steps(rollout)
+        if self.needed and minus and plus:
+            return self._needed(rollout, positions, obs, sites)
         n, per = positions.shape[2], positions.shape[1]
         blocks = []
         for lo in range(0, per, self.chunk):  # blocks of world-steps bound the memory

@@ -222,6 +222,66 @@ def test_plus_queries_where_stones_are_on_equal_all_queries_there(transform):
     assert stats["posterior_std_mean"] == pytest.approx(float(all_.std[near].mean()), rel=1e-10)
 
 
+@pytest.mark.parametrize("transform", ["clip", "normalize"])
+@pytest.mark.parametrize("anchored", [True, False])
+@pytest.mark.parametrize("stones_near_pois, threshold", [(0.0, 0.0), (0.6, 0.0), (0.0, 0.3)])
+def test_needed_queries_give_algorithm1_what_all_queries_give(
+    transform, anchored, stones_near_pois, threshold
+):
+    """plus_queries=needed estimates z_{+K} everywhere and z_{+n} only where Algorithm 1 is
+    still looking: every estimate it makes equals plus_queries=all's (two groups, blocks of 3
+    world-steps, K = 3 so that the loop over n runs twice), the rest is -inf / NaN / 0 and marked
+    by plus_at, and Algorithm 1's rewards and partner counts are the same."""
+    from egr_gp.shaping.stepping_stones import algorithm1
+
+    features, k = FEATURES[0], 3
+    model = _trained(features)
+    rollout = _rollout(seed=5)
+    shaping = ShapingConfig(
+        alpha=0.7,
+        stones_near_pois=stones_near_pois,
+        std_transform=transform,
+        threshold=threshold,
+    )
+
+    def source(plus_queries):
+        return TeamCounterfactuals(
+            model,
+            shaping,
+            features,
+            max_partners=k,
+            world=WORLD,
+            groups=G,
+            anchored=anchored,
+            chunk=3,
+            plus_queries=plus_queries,
+        )(rollout)
+
+    all_, needed = source("all"), source("needed")
+    at = needed.plus_at
+    assert at.shape == (B, T, N, k) and bool(at[..., -1].all())
+    assert 0 < int(at.sum()) < at.numel()  # some z_{+n} were skipped
+    torch.testing.assert_close(needed.g_minus, all_.g_minus, rtol=1e-12, atol=1e-12)
+    for name in ("g_plus", "g_plus_mean", "std"):
+        x, y = getattr(needed, name), getattr(all_, name)
+        torch.testing.assert_close(x[at], y[at], rtol=1e-12, atol=1e-12)
+    assert bool(torch.isneginf(needed.g_plus[~at]).all())
+    assert bool(torch.isnan(needed.g_plus_mean[~at]).all()) and bool((needed.std[~at] == 0).all())
+
+    def shaped(cf):
+        return algorithm1(
+            cf.g.reshape(-1),
+            cf.g_minus.reshape(B * T, N),
+            cf.g_plus.reshape(B * T, N, k),
+            cf.std.reshape(B * T, N, k),
+            threshold,
+        )
+
+    r_all, r_needed = shaped(all_), shaped(needed)
+    torch.testing.assert_close(r_needed.reward, r_all.reward, rtol=1e-12, atol=1e-12)
+    assert torch.equal(r_needed.partners, r_all.partners)
+
+
 def test_normalised_std_uses_the_prior_std_of_each_sum():
     features = FEATURES[0]
     model = TeamGPRewardModel(G, 3, TeamGPConfig(fit_every=0))
@@ -241,7 +301,9 @@ def test_bad_arguments_are_refused_with_the_field():
         _source(FeatureConfig(), TeamGPRewardModel(G, 8))
     with pytest.raises(ValueError, match=r"groups \(2\) must divide the number of worlds B = 3"):
         _source(FEATURES[0], model)(_rollout(b=3))
-    with pytest.raises(ValueError, match=r"plus_queries must be one of \('stones', 'all'\)"):
+    with pytest.raises(
+        ValueError, match=r"plus_queries must be one of \('stones', 'all', 'needed'\)"
+    ):
         _source(FEATURES[0], model, plus_queries="near")
     with pytest.raises(ValueError, match=r"groups \(1\) must equal"):
         TeamCounterfactuals(model, ShapingConfig(), FEATURES[0], max_partners=K, world=WORLD)

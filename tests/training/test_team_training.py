@@ -129,11 +129,14 @@ def test_the_rover_local_method_is_the_sparse_gp_over_poi_relative_features():
         (["method=egr_team", "reward.estimated_g=true"], r"^reward.estimated_g=true is eq. 4"),
         (["method=egr_sparse", "reward.anchored=false"], r"^reward.anchored=false is read only"),
         (
-            ["method=egr_team", "reward.plus_queries=needed"],
-            r"^reward.plus_queries=needed is read only by the per-rover learned models "
-            r"\(reward.kind=nn\|egr\), not by reward.kind=egr_team; the team GP takes stones\|all",
+            ["method=egr_team", "reward.plus_queries=needed"],  # TINY has the diagnostics
+            r"^reward.plus_queries=needed leaves the z_\{\+n\} that Algorithm 1 does not read",
         ),
-        (["method=dpp", "reward.plus_queries=needed"], r"not by reward.kind=dpp"),
+        (
+            ["method=dpp", "reward.plus_queries=needed"],
+            r"^reward.plus_queries=needed is read only by the learned models "
+            r"\(reward.kind=nn\|egr\|egr_team\), not by reward.kind=dpp",
+        ),
         (
             ["method=egr_sparse", "reward.plus_queries=needed"],  # TINY has the diagnostics
             r"^reward.plus_queries=needed leaves the z_\{\+n\} that Algorithm 1 does not read",
