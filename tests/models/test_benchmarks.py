@@ -46,3 +46,24 @@ def test_the_refit_benchmark_prints_one_json_line(capsys):
     # in quick mode both fit 2 steps: the direct and GPyTorch's bound must give the same fit
     assert abs(out["new_nll_per_point"] - out["old_nll_per_point"]) < 2e-4
     assert {"mean", "sd"} <= set(out["dnll_new_old"])
+
+
+@pytest.mark.slow
+def test_the_team_counterfactual_benchmark_times_both_plus_queries(capsys):
+    """benchmarks/team_counterfactual_cost.py --quick: plus_queries=all and needed in one run,
+    needed estimating a part of the z_{+n} and Algorithm 1 returning the same either way."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).parents[2] / "benchmarks" / "team_counterfactual_cost.py"
+    spec = importlib.util.spec_from_file_location("team_counterfactual_cost", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    module.main(["--quick", "--reps", "1"])
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 1
+    out = json.loads(lines[0])
+    assert out["all_s"] > 0 and out["needed_s"] > 0
+    assert 1 / out["K"] <= out["needed_share_of_plus_queries"] < 1
+    assert out["reward_max_abs_diff"] < 1e-9 and out["partners_differ"] == 0
+    assert 0 < out["g_positive_share"] < 1  # the rollouts have coordination events and misses

@@ -99,3 +99,29 @@ def test_predict_around_is_predict_of_the_queries():
     torch.testing.assert_close(mean, ref_mean.reshape(g, c, r), rtol=1e-9, atol=1e-10)
     torch.testing.assert_close(std, ref_std.reshape(g, c, r), rtol=1e-9, atol=1e-10)
     assert float(std.std()) > 0 and float(mean.std()) > 0  # the comparison is not of constants
+
+
+def test_predict_at_named_bases_is_predict_of_the_queries():
+    """Queries that each name their base (in any order, several per base, some bases none):
+    predict_at equals predict of the queries themselves; a bad base_of is refused by name."""
+    gen = torch.Generator().manual_seed(5)
+    cfg = TeamGPConfig(fit_every=0, reward_scale=1.0, query_chunk=4)  # several blocks
+    model = TeamGPRewardModel(2, 3, cfg)
+    x = torch.rand(2, 40, 4, 3, generator=gen, dtype=torch.float64)
+    model.observe(x, torch.sin(3 * x[..., 0]).sum(-1))
+    base, base_w, states, weights = _queries(gen)
+    g, c, r, j, d = states.shape
+    q = 9
+    base_of = torch.randint(0, c - 1, (g, q), generator=gen)  # base c - 1 is never named
+    pick = torch.randint(0, r, (g, q), generator=gen)
+    gi = torch.arange(g)[:, None]
+    s_q, w_q = states[gi, base_of, pick], weights[gi, base_of, pick]  # [G, Q, J, D], [G, Q, J]
+    mean, std = model.predict_at(base, base_w, s_q, w_q, base_of)
+    ref_mean, ref_std = model.predict(s_q, w_q)
+    torch.testing.assert_close(mean, ref_mean, rtol=1e-9, atol=1e-10)
+    torch.testing.assert_close(std, ref_std, rtol=1e-9, atol=1e-10)
+    assert float(std.std()) > 0 and float(mean.std()) > 0
+    with pytest.raises(ValueError, match=r"base_of must index the 6 base sums"):
+        model.predict_at(base, base_w, s_q, w_q, base_of + c)
+    with pytest.raises(ValueError, match=r"base_of must be a long tensor of shape \(2, 9\)"):
+        model.predict_at(base, base_w, s_q, w_q, base_of[:, :3])
