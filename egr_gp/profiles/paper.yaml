@@ -90,7 +90,8 @@ sweeps:
   # The team selection at couplings 2 .. 9 (added 2026-12-20, seventh session), reported as its
   # own sweep with its own D++ rows: the claims' ratio needs D++'s per-seed scores in the same
   # report, and coupling_sweep's run directories (2026-12-18) were not kept. The D++ rows are
-  # the same seeds and code as coupling_sweep's (REPRODUCTION.md compares them). The team GP
+  # the same seeds and code as coupling_sweep's (equal to them: REPRODUCTION.md). G, which no
+  # other part runs on this sweep, is its other reference row. The team GP
   # estimates only the z_{+n} Algorithm 1 reads (reward.plus_queries=needed: the same rewards,
   # about 4.6x faster at coupling 9, where K = 8); its cost still grows with N^2 (22 rovers at
   # coupling 9). Stones anywhere, the sweep's setting, as for egr_sparse and egr_local_eq4.
@@ -98,7 +99,7 @@ sweeps:
     overrides:
       - experiment=coupling_sweep
       - env.layout.coupling=2,3,4,5,6,7,8,9
-      - method=dpp
+      - method=dpp,g
       - trainer.diagnostics=false
   coupling_sweep_team_gp:
     group: coupling_sweep_team
