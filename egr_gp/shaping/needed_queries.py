@@ -28,7 +28,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-# reward.plus_queries: which z_{+n} a source estimates (the team GP takes the first two)
+# reward.plus_queries: which z_{+n} a learned source estimates (every one takes all three)
 PLUS_QUERIES = ("stones", "all", "needed")
 
 # (queries [A, Q, D]) -> (mean [A, Q], optimistic value [A, Q], raw std [A, Q] or None)

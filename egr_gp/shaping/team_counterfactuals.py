@@ -65,8 +65,8 @@ class TeamCounterfactuals:
         anchored: the anchored estimates (default) or the model's own values.
         chunk: world-steps per group per block (bounds the memory of the ``z_{+n}`` states,
             ``G * chunk * N * K * N * D`` floats).
-        plus_queries: ``stones`` (estimate ``z_{+n}`` only where stepping stones are on) or
-            ``all`` (module docstring).
+        plus_queries: ``stones`` (estimate ``z_{+n}`` only where stepping stones are on),
+            ``all`` or ``needed`` (only what Algorithm 1 reads; module docstring).
     """
 
     def __init__(

@@ -23,8 +23,9 @@ POLICY_STD = "policy_std"
 POIS_OBSERVED = "pois_observed"
 PARTNERS = "partners_mean"
 # the mean posterior std at the z_{+n} estimated (Counterfactuals.plus_at): every one by
-# default; with the team GP's stones only where stepping stones are on; with a per-rover model's
-# plus_queries=needed mostly n = 1 and n = K, so not comparable across those settings
+# default; with the team GP's stones only where stepping stones are on; with plus_queries=needed
+# (per-rover or team) mostly n = 1 and n = K at every rover-step, stones on or not, so not
+# comparable across those settings
 POSTERIOR_STD = "posterior_std_mean"
 MODEL_PREFIX = "model_"
 # the team model's stats (reward.kind=egr_team, TeamGPRewardModel.stats; one model per seed, so

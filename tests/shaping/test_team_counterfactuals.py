@@ -222,26 +222,43 @@ def test_plus_queries_where_stones_are_on_equal_all_queries_there(transform):
     assert stats["posterior_std_mean"] == pytest.approx(float(all_.std[near].mean()), rel=1e-10)
 
 
+# (alpha, stones_near_pois, threshold, std_units, reward scale, what the case must reach): with
+# the trained fixture, alpha 0 leaves some rover-steps looking past n = 1 (n = 2 is queried),
+# threshold 1.0 breaks the loop at some std (min std 0.93), and a reward scale of 3 in
+# reward_scale units changes which rover-steps stop where
+NEEDED_CASES = {
+    "deep": (0.0, 0.0, 0.0, "absolute", None, "n2"),
+    "break": (0.1, 0.0, 1.0, "absolute", None, "break"),
+    "stones": (0.7, 0.6, 0.0, "absolute", None, "n1"),
+    "scale_units": (0.7, 0.0, 0.0, "reward_scale", 3.0, "n1"),
+}
+
+
 @pytest.mark.parametrize("transform", ["clip", "normalize"])
 @pytest.mark.parametrize("anchored", [True, False])
-@pytest.mark.parametrize("stones_near_pois, threshold", [(0.0, 0.0), (0.6, 0.0), (0.0, 0.3)])
-def test_needed_queries_give_algorithm1_what_all_queries_give(
-    transform, anchored, stones_near_pois, threshold
-):
+@pytest.mark.parametrize("case", list(NEEDED_CASES))
+def test_needed_queries_give_algorithm1_what_all_queries_give(transform, anchored, case):
     """plus_queries=needed estimates z_{+K} everywhere and z_{+n} only where Algorithm 1 is
     still looking: every estimate it makes equals plus_queries=all's (two groups, blocks of 3
-    world-steps, K = 3 so that the loop over n runs twice), the rest is -inf / NaN / 0 and marked
-    by plus_at, and Algorithm 1's rewards and partner counts are the same."""
+    world-steps, K = 3), the rest is -inf / NaN / 0 and marked by plus_at, and Algorithm 1's
+    rewards and partner counts are the same; the cases reach n = 2, the std break, stones near
+    POIs only and the std in reward-scale units."""
     from egr_gp.shaping.stepping_stones import algorithm1
 
+    alpha, stones_near_pois, threshold, units, scale, reach = NEEDED_CASES[case]
     features, k = FEATURES[0], 3
-    model = _trained(features)
+    fmap = make_feature_map(features, world=WORLD)
+    model = TeamGPRewardModel(
+        G, fmap.dim, TeamGPConfig(fit_every=0, n_inducing=16, reward_scale=scale)
+    )
+    _source(features, model).observe(_rollout(seed=1, b=2 * G))
     rollout = _rollout(seed=5)
     shaping = ShapingConfig(
-        alpha=0.7,
+        alpha=alpha,
         stones_near_pois=stones_near_pois,
         std_transform=transform,
         threshold=threshold,
+        std_units=units,
     )
 
     def source(plus_queries):
@@ -260,7 +277,11 @@ def test_needed_queries_give_algorithm1_what_all_queries_give(
     all_, needed = source("all"), source("needed")
     at = needed.plus_at
     assert at.shape == (B, T, N, k) and bool(at[..., -1].all())
-    assert 0 < int(at.sum()) < at.numel()  # some z_{+n} were skipped
+    assert bool(at[..., :-1].any()) and not bool(at[..., :-1].all())  # some n < K, not all
+    if reach == "n2":
+        assert bool(at[..., 1].any())  # the loop's second pass ran
+    if reach == "break":
+        assert bool((needed.std[at] < threshold).any())  # the break fired somewhere
     torch.testing.assert_close(needed.g_minus, all_.g_minus, rtol=1e-12, atol=1e-12)
     for name in ("g_plus", "g_plus_mean", "std"):
         x, y = getattr(needed, name), getattr(all_, name)
@@ -280,6 +301,7 @@ def test_needed_queries_give_algorithm1_what_all_queries_give(
     r_all, r_needed = shaped(all_), shaped(needed)
     torch.testing.assert_close(r_needed.reward, r_all.reward, rtol=1e-12, atol=1e-12)
     assert torch.equal(r_needed.partners, r_all.partners)
+    assert bool((r_all.partners > 0).any())  # some rover-steps take a stepping stone
 
 
 def test_normalised_std_uses_the_prior_std_of_each_sum():
