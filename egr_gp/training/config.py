@@ -101,8 +101,7 @@ class RewardConfig(ShapingConfig):
         anchored: ``egr_team`` only: ``G(z) - (G_hat(z) - G_hat(z_{-i}))`` (the team's eq. 4;
             ``estimated_g`` is the per-rover models'); false: the model's own values.
         plus_queries: which ``z_{+n}`` a learned source estimates: ``stones`` (default), ``all``,
-            ``needed`` (learned models without the diagnostics;
-            :func:`~egr_gp.shaping.rules.check_reward_model`).
+            ``needed`` (no diagnostics; :func:`~egr_gp.shaping.rules.check_reward_model`).
         alpha, std_transform, std_range, threshold, max_partners, std_units: inherited from
             :class:`~egr_gp.shaping.ShapingConfig`.
     """
