@@ -32,7 +32,7 @@ demo: install
 	@echo "demo outputs: outputs/demo (metrics.csv, learning_curve.png, trajectory.png)"
 
 # The paper's experiments through Hydra multiruns (joblib, 2 workers): PROFILE=quick (CI, a few
-# minutes, toy sizes) or PROFILE=paper (10 seeds, about an hour and a half here; REPRODUCTION.md).
+# minutes, toy sizes) or PROFILE=paper (10 seeds, about 5-6 hours here; REPRODUCTION.md).
 # Sweeps go to multirun/reproduce/$(PROFILE), figures and tables to results/$(PROFILE).
 # Rerunning continues interrupted runs from their checkpoints.
 PROFILE ?= quick
