@@ -22,7 +22,7 @@
 # (with plus_queries=needed; the first host's 40 minutes were two workers, 70 without needed),
 # coupling_sweep_local 65, uniform_tight 59 (its team GP job 31), uniform_team 36, the rings'
 # team parts 18 and 21. The team GP's coupling sweep (coupling_sweep_team, 2026-12-20) adds
-# 18,335 s of one core (its coupling-9 job 94 minutes; coupling 7 not run then). The paper's variants on uniform_tight (variants_tight) are
+# 19,354 s of one core (its coupling-9 job 94 minutes). The paper's variants on uniform_tight (variants_tight) are
 # `--profile ablations`.
 seeds: 10
 n_jobs: 2
