@@ -243,6 +243,20 @@ def _credit_claims(sweep: str, where: str) -> list[Claim]:
     return out
 
 
+def _coupling_credit_claims(sweep: str) -> list[Claim]:
+    """Issue 19's score bar at every coupling of a coupling sweep, one row per learned model."""
+    return [
+        Claim(
+            sweep,
+            f"coupling sweep credit: {{a}} ends at least {MIN_SCORE_RATIO:g}x D++ at every "
+            "coupling (the lower end of the ratio's 95 % interval)",
+            RatioPerFacet(m, "dpp"),
+            EveryFacet(at_least=MIN_SCORE_RATIO, key="lo", labels=CHECK, expected=COUPLINGS),
+        )
+        for m in LEARNED
+    ]
+
+
 PAPER_CLAIMS: list[Claim] = [
     *_uniform_claims("uniform", "uniform, coupling 3"),
     *_calibration_claims("uniform_tight"),
@@ -316,16 +330,7 @@ PAPER_CLAIMS: list[Claim] = [
     # issue 19's score bar at every coupling, for the learned selections the sweep runs (the
     # rover-local one since 2026-12-18): written on 2026-12-18 before any coupling-sweep run of
     # egr_local_eq4; egr_sparse's coupling rows had been reported (the first host's)
-    *(
-        Claim(
-            "coupling_sweep",
-            f"coupling sweep credit: {{a}} ends at least {MIN_SCORE_RATIO:g}x D++ at every "
-            "coupling (the lower end of the ratio's 95 % interval)",
-            RatioPerFacet(m, "dpp"),
-            EveryFacet(at_least=MIN_SCORE_RATIO, key="lo", labels=CHECK, expected=COUPLINGS),
-        )
-        for m in LEARNED
-    ),
+    *_coupling_credit_claims("coupling_sweep"),
     # the team selection's coupling sweep (issue 19), its own sweep with its own D++ rows (the
     # profile's coupling_sweep_team): the same calibration bar on those D++ rows and the same
     # score bar; written on 2026-12-20 before any coupling-sweep run of egr_team_botorch
@@ -337,16 +342,7 @@ PAPER_CLAIMS: list[Claim] = [
         ColumnPerFacet("dpp", M.POIS_OBSERVED),
         EveryFacet(at_least=MIN_FINAL_POIS, key="lo", labels=CHECK, expected=COUPLINGS),
     ),
-    *(
-        Claim(
-            "coupling_sweep_team",
-            f"coupling sweep credit: {{a}} ends at least {MIN_SCORE_RATIO:g}x D++ at every "
-            "coupling (the lower end of the ratio's 95 % interval)",
-            RatioPerFacet(m, "dpp"),
-            EveryFacet(at_least=MIN_SCORE_RATIO, key="lo", labels=CHECK, expected=COUPLINGS),
-        )
-        for m in LEARNED
-    ),
+    *_coupling_credit_claims("coupling_sweep_team"),
 ]
 
 CLAIM_FIELDS = ["sweep", "claim", "statistic", "value", "verdict", "criterion"]

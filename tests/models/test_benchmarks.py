@@ -64,6 +64,8 @@ def test_the_team_counterfactual_benchmark_times_both_plus_queries(capsys):
     assert len(lines) == 1
     out = json.loads(lines[0])
     assert out["all_s"] > 0 and out["needed_s"] > 0
-    assert 1 / out["K"] <= out["needed_share_of_plus_queries"] < 1
+    # z_{+K} is asked everywhere (1 / K); more means the loop over n asked some, less than 1
+    # that it skipped some
+    assert 1 / out["K"] < out["needed_share_of_plus_queries"] < 1
     assert out["reward_max_abs_diff"] < 1e-9 and out["partners_differ"] == 0
     assert 0 < out["g_positive_share"] < 1  # the rollouts have coordination events and misses
