@@ -39,7 +39,7 @@ LAUNCHERS = ("local", "slurm")
 PLAIN_NAME = re.compile(r"(?!.*\.\.)[A-Za-z0-9_][A-Za-z0-9_.-]*")
 EXAMPLES = """examples:
   egr-reproduce                                  # the quick profile: every sweep at toy size
-  egr-reproduce --profile paper                  # 10 seeds of everything (about 2 hours here)
+  egr-reproduce --profile paper                  # 10 seeds of everything (about 5-6 hours here)
   egr-reproduce --profile paper --only uniform,concentric
   egr-reproduce --profile paper --launcher slurm # each run a SLURM job (submitit)
   egr-reproduce --profile paper --dry-run        # print the egr-train -m commands only
