@@ -1,4 +1,4 @@
-# The world of the worked numbers in shared/spec/rover-domain.md: four POIs near the corners of a
+# The world of the worked numbers in docs/domain.md ("Worked numbers"): four POIs near the corners of a
 # 30 x 30 world, radius 3, and six rovers starting in the middle.
 world: [30, 30]
 pois:
