@@ -31,16 +31,18 @@ demo: install
 	$(BIN)/egr-train experiment=demo hydra.run.dir=outputs/demo
 	@echo "demo outputs: outputs/demo (metrics.csv, learning_curve.png, trajectory.png)"
 
-# The paper's experiments through Hydra multiruns (joblib, 2 workers): PROFILE=quick (CI, a few
-# minutes, toy sizes) or PROFILE=paper (10 seeds, about 5-6 hours here; REPRODUCTION.md).
-# Sweeps go to multirun/reproduce/$(PROFILE), figures and tables to results/$(PROFILE).
+# The paper's reproduction (paper/, not part of the installed package) through Hydra multiruns
+# (joblib, 2 workers): PROFILE=quick (CI, a few minutes, toy sizes) or PROFILE=paper (10 seeds;
+# paper/README.md). DRY_RUN=1 prints the egr-train -m commands without running them. Sweeps go to
+# multirun/reproduce/$(PROFILE); the report to paper/results (PROFILE=paper) or results/$(PROFILE).
 # Rerunning continues interrupted runs from their checkpoints.
 PROFILE ?= quick
+RESULTS = $(if $(filter paper,$(PROFILE)),paper/results,results/$(PROFILE))
 reproduce: install
-	$(BIN)/egr-reproduce --profile $(PROFILE)
+	$(BIN)/python -m paper.reproduce --profile $(PROFILE) $(if $(DRY_RUN),--dry-run)
 
-report: install  # redraw results/$(PROFILE) from existing sweeps
-	$(BIN)/egr-report multirun/reproduce/$(PROFILE) --out results/$(PROFILE)
+report: install  # redraw the report of the profile's existing sweeps, with the paper's claims
+	$(BIN)/python -m paper.report multirun/reproduce/$(PROFILE) --out $(RESULTS)
 
 rollout: install  # the random-rover rollout of the domain alone
 	$(BIN)/egr-demo

@@ -12,7 +12,7 @@ defaults:
   - _self_
   - method: none
   - experiment: none
-  - variant: none
+  - optional variant: none
   - override hydra/job_logging: egr
 
 hydra:

@@ -1,7 +1,7 @@
-"""``python -m egr_gp.report.calibrate``: judge a world candidate by both calibration criteria
+"""``python -m paper.calibrate``: judge a world candidate by both calibration criteria
 and add its row to the experiment's calibration table.
 
-* Criterion 1 (:func:`egr_gp.training.calibration.criterion_1`): the untrained policies observe
+* Criterion 1 (:func:`paper.calibration.criterion_1`): the untrained policies observe
   at most :data:`MAX_UNTRAINED_POIS` POIs per episode (B = 256) on the worst seed.
 * Criterion 2, with a margin (:data:`CRITERION_2`, written before any run it judges): D++ (the
   functional form), D and G are trained on the seeds (one in-process
@@ -13,7 +13,7 @@ and add its row to the experiment's calibration table.
   the LOWER end of both intervals is >= :data:`CRITERION_2`: a mean above it is not enough.
 
 The verdict passes iff both criteria hold. One row per (experiment, candidate, seeds) is appended
-to ``results/calibration/<experiment>.csv`` (:data:`COLUMNS`; an existing row is replaced only
+to ``paper/results/calibration/<experiment>.csv`` (:data:`COLUMNS`; an existing row is replaced only
 with ``--replace``) and printed as one JSON line. Tuning seeds are 1000 and up; the reporting
 seeds (below 1000) only with ``--reporting``.
 """
@@ -35,7 +35,8 @@ import numpy as np
 
 from egr_gp.report.runs import per_seed, scan_runs
 from egr_gp.report.stats import BOOTSTRAP, ratio_ci
-from egr_gp.training.calibration import (
+from paper import configs
+from paper.calibration import (
     CALIBRATION_BATCH,
     FIRST_TUNING_SEED,
     MAX_UNTRAINED_POIS,
@@ -45,7 +46,7 @@ from egr_gp.training.calibration import (
     parse_seeds,
 )
 
-PROG = "python -m egr_gp.report.calibrate"
+PROG = "python -m paper.calibrate"
 # criterion 2: the lower end of the 95 % interval of D++ / D and of D++ / G must reach this
 CRITERION_2 = MIN_RATIO_LOWER_END
 METHODS = ("dpp", "d", "g")  # D++ with the functional form, D, G (conf/method/)
@@ -212,16 +213,7 @@ def _cell(value) -> str:
 
 def _compose(overrides: list[str]):
     """The DictConfig and the validated Config that ``egr-train overrides`` would run."""
-    from hydra import compose, initialize_config_module
-    from omegaconf import OmegaConf
-
-    from egr_gp.training.config import validate_config
-
-    with initialize_config_module("egr_gp.conf", version_base="1.3"):
-        cfg = compose("config", overrides=list(overrides))
-    config = OmegaConf.to_object(cfg)
-    validate_config(config)
-    return cfg, config
+    return configs.compose(overrides)
 
 
 def _train_overrides(experiment, rest, method, seeds, iterations) -> list[str]:
@@ -287,7 +279,7 @@ def calibrate(
     _, base = _compose(world)
     iterations = iterations or base.trainer.iterations
     root = Path(root or Path("multirun", "calibration", experiment, name))
-    table = Path(table or Path("results", "calibration", f"{experiment}.csv"))
+    table = Path(table or Path("paper", "results", "calibration", f"{experiment}.csv"))
     key = (experiment, name, seed_spec(seeds))
     check_new(table, key, replace)
     jobs = []
@@ -370,7 +362,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", default="1000-1009", help="first-last (default 1000-1009)")
     parser.add_argument("--name", required=True, help="the candidate's name (plain)")
     parser.add_argument("--root", help="runs' directory (multirun/calibration/<exp>/<name>)")
-    parser.add_argument("--table", help="the table (results/calibration/<experiment>.csv)")
+    parser.add_argument("--table", help="the table (paper/results/calibration/<experiment>.csv)")
     parser.add_argument("--iterations", type=int, help="training iterations (the experiment's)")
     parser.add_argument("--reporting", action="store_true", help="allow seeds below 1000")
     parser.add_argument("--replace", action="store_true", help="replace the candidate's row")

@@ -1,17 +1,17 @@
-"""``python -m egr_gp.report.calibrate_coupling``: judge one coupling's world of the coupling
-sweep (issue 18, item 2) and add its row to ``results/calibration/coupling_sweep.csv``.
+"""``python -m paper.calibrate_coupling``: judge one coupling's world of the coupling
+sweep (issue 18, item 2) and add its row to ``paper/results/calibration/coupling_sweep.csv``.
 
 The world is ``experiment=coupling_sweep env.layout.coupling=<c>`` (its per-coupling table of
 episode length, iterations, POIs and rovers) plus the candidate's overrides. D++ with the
 functional form and, from coupling :data:`MARGIN_FROM_COUPLING`, D are trained on the seeds
 through the seed axis (one in-process :func:`egr_gp.training.launch.run` each, ``resume=auto``).
-The criteria, written before any run they judge (:mod:`egr_gp.training.calibration`):
+The criteria, written before any run they judge (:mod:`paper.calibration`):
 
 * ``pois``: the lower end of the 95 % t interval over seeds of D++'s POIs observed per episode
   (each seed's mean over the last 10 % of iterations) is >= :data:`MIN_FINAL_POIS`;
 * ``margin`` (coupling >= :data:`MARGIN_FROM_COUPLING`): the lower end of the bootstrap 95 %
   interval of D++ / D (final scores) is >= :data:`MIN_RATIO_LOWER_END`, as in
-  :mod:`egr_gp.report.calibrate`, with one difference (:func:`margin_interval`): a resample in
+  :mod:`paper.calibrate`, with one difference (:func:`margin_interval`): a resample in
   which D's mean is 0 and D++'s is not is an infinite ratio, kept in the percentiles, not dropped
   (at high coupling D often scores exactly 0, and D++ > 0 then clears it by any margin; this
   rule was written after the first screening row, coupling 6, showed D = 0 on every seed; that
@@ -30,7 +30,10 @@ import math
 import sys
 from pathlib import Path
 
-from egr_gp.report.calibrate import (
+from egr_gp.report.runs import per_seed
+from egr_gp.report.stats import BOOTSTRAP, mean_ci, ratio_ci
+from egr_gp.training import metrics as M
+from paper.calibrate import (
     PLAIN_NAME,
     CalibrationError,
     _cell,
@@ -43,10 +46,7 @@ from egr_gp.report.calibrate import (
     seed_spec,
     write_table,
 )
-from egr_gp.report.runs import per_seed
-from egr_gp.report.stats import BOOTSTRAP, mean_ci, ratio_ci
-from egr_gp.training import metrics as M
-from egr_gp.training.calibration import (
+from paper.calibration import (
     MARGIN_FROM_COUPLING,
     MIN_FINAL_POIS,
     MIN_RATIO_LOWER_END,
@@ -54,7 +54,7 @@ from egr_gp.training.calibration import (
     parse_seeds,
 )
 
-PROG = "python -m egr_gp.report.calibrate_coupling"
+PROG = "python -m paper.calibrate_coupling"
 EXPERIMENT = "coupling_sweep"
 COUPLINGS = range(2, 10)
 TRAIN_SETTINGS = (
@@ -160,7 +160,7 @@ def calibrate_coupling(
     _, base = _compose(world)
     iterations = iterations or base.trainer.iterations
     root = Path(root or Path("multirun", "calibration", EXPERIMENT, f"c{coupling}", name))
-    table = Path(table or Path("results", "calibration", f"{EXPERIMENT}.csv"))
+    table = Path(table or Path("paper", "results", "calibration", f"{EXPERIMENT}.csv"))
     key = (str(coupling), name, seed_spec(seeds))
     rows = read_rows(table, COLUMNS)
     if not replace and any(_key(r) == key for r in rows):
@@ -228,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", default="1000-1009", help="first-last (default 1000-1009)")
     parser.add_argument("--name", required=True, help="the candidate's name (plain)")
     parser.add_argument("--root", help="runs (multirun/calibration/coupling_sweep/c<c>/<name>)")
-    parser.add_argument("--table", help="the table (results/calibration/coupling_sweep.csv)")
+    parser.add_argument("--table", help="the table (paper/results/calibration/coupling_sweep.csv)")
     parser.add_argument("--iterations", type=int, help="training iterations (the table's)")
     parser.add_argument("--reporting", action="store_true", help="allow seeds below 1000")
     parser.add_argument("--replace", action="store_true", help="replace the candidate's row")

@@ -6,7 +6,7 @@ experiment's config and REPRODUCTION.md before any EGR run on it) are that the u
 observes at most 0.05 POIs per episode (mean over B = 256 episodes; :func:`untrained_observations`)
 and that after training D++ with the functional form ends at least 1.5x D and 1.5x G (10 seeds;
 the report's calibration claims). Criterion 2 is judged with a margin (issue 18) by
-:mod:`egr_gp.report.calibrate`, which trains D++, D and G on the seeds: the LOWER end of the
+:mod:`paper.calibrate`, which trains D++, D and G on the seeds: the LOWER end of the
 bootstrap 95 % interval of each ratio must reach :data:`MIN_RATIO_LOWER_END` (a mean above it is
 not enough: round 2's world passed at a mean of 1.57 on its tuning seeds and failed on the
 reporting seeds, 1.23 [0.98, 1.48]).
@@ -70,17 +70,11 @@ def criterion_1(overrides: list[str], seeds: range) -> dict:
 
 
 def compose_config(overrides: list[str]) -> Config:
-    """The validated :class:`Config` that ``egr-train`` would run with ``overrides``."""
-    from hydra import compose, initialize_config_module
-    from omegaconf import OmegaConf
+    """The validated :class:`Config` that ``egr-train overrides`` would run (the paper's configs
+    on the search path)."""
+    from paper import configs
 
-    from egr_gp.training.config import validate_config
-
-    with initialize_config_module("egr_gp.conf", version_base="1.3"):
-        cfg = compose("config", overrides=list(overrides))
-    config = OmegaConf.to_object(cfg)
-    validate_config(config)
-    return config
+    return configs.compose(overrides)[1]
 
 
 def one_line(error: Exception) -> str:
@@ -126,7 +120,7 @@ def parse_seeds(spec: str) -> range:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m egr_gp.training.calibration [--seeds 0-9] [overrides ...]``: criterion 1 per
+    """``python -m paper.calibration [--seeds 0-9] [overrides ...]``: criterion 1 per
     seed as one JSON line (mean, max, per seed, and whether it holds). A bad argument or config
     stops it with one line naming it and exit status 2."""
     import argparse
@@ -137,10 +131,9 @@ def main(argv: list[str] | None = None) -> int:
     from omegaconf.errors import OmegaConfBaseException
 
     parser = argparse.ArgumentParser(
-        prog="python -m egr_gp.training.calibration",
+        prog="python -m paper.calibration",
         description="untrained POIs observed per episode (B = 256) of a world, per seed",
-        epilog="example: python -m egr_gp.training.calibration --seeds 1000-1009 "
-        "experiment=uniform_tight",
+        epilog="example: python -m paper.calibration --seeds 1000-1009 experiment=uniform_tight",
     )
     parser.add_argument(
         "--seeds", default="0-9", help="first-last, inclusive, or one seed (default 0-9)"

@@ -1,4 +1,4 @@
-"""Criteria that turn a claim's :class:`~egr_gp.report.claim_statistics.Measurement` into a
+"""Criteria that turn a claim's :class:`~paper.claim_statistics.Measurement` into a
 verdict: ``reproduced``, ``partly ...`` or ``not`` for the paper's claims; ``holds``, ``partly``
 or ``fails`` for a calibration or a mechanism row (``labels``). Each has a ``description``, the
 sentence ``claims.md`` prints, so the report states the rule the code applies."""
@@ -10,7 +10,7 @@ from typing import Protocol
 
 import numpy as np
 
-from egr_gp.report.claim_statistics import Measurement
+from paper.claim_statistics import Measurement
 
 # "explores the outer ring" needs the ring to bring at least this share of the objective at the
 # peak (added after the first paper run: a significant but 2 % share is not what Fig. 6 shows)

@@ -2,7 +2,7 @@
 criterion that turns the statistic into a verdict, once.
 
 A :class:`Claim` is ``(sweep, text, statistic, criterion)``: statistics are in
-:mod:`egr_gp.report.claim_statistics`, criteria in :mod:`egr_gp.report.claim_criteria`, and both
+:mod:`paper.claim_statistics`, criteria in :mod:`paper.claim_criteria`, and both
 carry the ``description`` that ``claims.md`` prints, so the criteria in the report are the ones
 the code applies. :data:`PAPER_CLAIMS` is the list judged by ``egr-report``; a new claim is one
 entry.
@@ -13,7 +13,15 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from egr_gp.report.claim_criteria import (
+from egr_gp.report.runs import METHOD_LABELS
+from egr_gp.training import metrics as M
+from paper.calibration import (
+    MARGIN_FROM_COUPLING,
+    MAX_UNTRAINED_POIS,
+    MIN_FINAL_POIS,
+    MIN_RATIO_LOWER_END,
+)
+from paper.claim_criteria import (
     CHECK,
     AtLeast,
     AtMost,
@@ -26,7 +34,7 @@ from egr_gp.report.claim_criteria import (
     ShareAbove,
     ShareBelow,
 )
-from egr_gp.report.claim_statistics import (
+from paper.claim_statistics import (
     Both,
     ColumnMean,
     ColumnPerFacet,
@@ -39,14 +47,6 @@ from egr_gp.report.claim_statistics import (
     Statistic,
     ValueShare,
 )
-from egr_gp.report.runs import METHOD_LABELS
-from egr_gp.training import metrics as M
-from egr_gp.training.calibration import (
-    MARGIN_FROM_COUPLING,
-    MAX_UNTRAINED_POIS,
-    MIN_FINAL_POIS,
-    MIN_RATIO_LOWER_END,
-)
 
 EGR = ("egr_exact", "egr_sparse")
 # the learned models the credit rows judge (issue 19): EGR as the paper writes it (the reference
@@ -54,7 +54,7 @@ EGR = ("egr_exact", "egr_sparse")
 # egr_team_gamma once the search's late team rows were in (2026-12-16), egr_team_botorch once its
 # table was complete (2026-12-18), each added before its reporting run
 LEARNED = ("egr_sparse", "egr_local_eq4", "egr_team", "egr_team_gamma", "egr_team_botorch")
-# the learned-credit goal (issue 19), the search's own criteria (egr_gp.report.credit_search),
+# the learned-credit goal (issue 19), the search's own criteria (paper.credit_search),
 # each on the conservative end of its 95 % interval
 MIN_SPEARMAN, MIN_COSINE, MIN_SCORE_RATIO = 0.6, 0.5, 0.7
 # the couplings the calibrated sweep claims to test (conf/experiment/coupling_sweep.yaml)
@@ -137,7 +137,7 @@ def _uniform_claims(sweep: str, where: str) -> list[Claim]:
 
 
 def _calibration_claims(sweep: str) -> list[Claim]:
-    """Does the world pose the paper's problem (egr_gp.training.calibration)?"""
+    """Does the world pose the paper's problem (paper.calibration)?"""
     return [
         Claim(
             sweep,
@@ -286,7 +286,7 @@ PAPER_CLAIMS: list[Claim] = [
         PeakShare(EGR, "dpp", 5),
         ExploresAndReturns(),
     ),
-    # the coupling calibration's criteria (egr_gp.training.calibration) on the reported seeds;
+    # the coupling calibration's criteria (paper.calibration) on the reported seeds;
     # written on 2026-12-15 while the reporting runs of the calibrated sweep were running, before
     # any of their numbers was read
     Claim(

@@ -1,4 +1,4 @@
-"""``python -m egr_gp.report.credit_search``: the search for a learned reward model that carries
+"""``python -m paper.credit_search``: the search for a learned reward model that carries
 D++'s credit (issue 19, item 2), under a protocol written before any search run (2026-12-15;
 REPRODUCTION.md, "Learned credit: the search protocol"), as the constants below:
 
@@ -16,7 +16,7 @@ REPRODUCTION.md, "Learned credit: the search protocol"), as the constants below:
 * :func:`judge`: the goal on the conservative end of each interval; :func:`select`: the rule.
 
 Every candidate's row (failures included: ``status`` ``failed: ...``, blank scores) is appended
-to ``results/search/<world>.csv`` (:data:`COLUMNS`; a (candidate, seeds) row already there only
+to ``paper/results/search/<world>.csv`` (:data:`COLUMNS`; a (candidate, seeds) row already there only
 with ``--replace``) and printed as one JSON line; ``--select`` prints the table's selection.
 """
 
@@ -34,7 +34,10 @@ from pathlib import Path
 
 import numpy as np
 
-from egr_gp.report.calibrate import (
+from egr_gp.report.runs import Run, per_seed
+from egr_gp.report.stats import mean_ci, ratio_ci
+from egr_gp.training import metrics as M
+from paper.calibrate import (
     _cell,
     _compose,
     _json,
@@ -43,13 +46,10 @@ from egr_gp.report.calibrate import (
     seed_spec,
     write_table,
 )
-from egr_gp.report.claims import MIN_COSINE, MIN_SCORE_RATIO, MIN_SPEARMAN
-from egr_gp.report.runs import Run, per_seed
-from egr_gp.report.stats import mean_ci, ratio_ci
-from egr_gp.training import metrics as M
-from egr_gp.training.calibration import FIRST_TUNING_SEED, one_line, parse_seeds
+from paper.calibration import FIRST_TUNING_SEED, one_line, parse_seeds
+from paper.claims import MIN_COSINE, MIN_SCORE_RATIO, MIN_SPEARMAN
 
-PROG = "python -m egr_gp.report.credit_search"
+PROG = "python -m paper.credit_search"
 WORLD = "uniform_tight"
 EXPERIMENT = "uniform_tight_r3"  # round 3's world: every row of the search ran on it
 TUNING_SEEDS = range(FIRST_TUNING_SEED, FIRST_TUNING_SEED + 10)  # 1000-1009
@@ -79,7 +79,7 @@ ALWAYS_REPORTED = ("egr_paper", "nn")  # reported whatever they score
 MAX_GMINUS_EXCESS = 0.0  # UPPER end of (RMSE of G_hat(z_-i)) - (trivial RMSE) must be < this
 # MIN_SPEARMAN: LOWER end of the reward Spearman to D++ must be >= this; MIN_COSINE: LOWER end of
 # the gradient cosine to D++; MIN_SCORE_RATIO: LOWER end of the final score / D++'s (bootstrap).
-# One source with the report's credit claims (egr_gp.report.claims; 0.6, 0.5, 0.7).
+# One source with the report's credit claims (paper.claims; 0.6, 0.5, 0.7).
 STRETCH_COSINE = 0.8  # the stretch: LOWER end of the cosine >= this
 STRETCH_SCORE_RATIO = 0.9  # and LOWER end of the ratio >= this
 GOAL = ("gminus_better", "spearman_ok", "cosine_ok", "score_ok")
@@ -321,7 +321,7 @@ def search(
     default = _compose([f"experiment={EXPERIMENT}", *extra])[1].trainer.iterations
     iterations = iterations or default
     root = Path(root or Path("multirun", "search", WORLD))
-    table = Path(table or Path("results", "search", f"{WORLD}.csv"))
+    table = Path(table or Path("paper", "results", "search", f"{WORLD}.csv"))
     for name in names:
         check_new(table, (WORLD, name, seed_spec(seeds)), replace)
     protocol = (
@@ -400,7 +400,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", help="comma-separated candidates (default: all)")
     parser.add_argument("--iterations", type=int, help="training iterations (the world's)")
     parser.add_argument("--root", help=f"runs go to <root>/<name> (multirun/search/{WORLD})")
-    parser.add_argument("--table", help=f"the table (results/search/{WORLD}.csv)")
+    parser.add_argument("--table", help=f"the table (paper/results/search/{WORLD}.csv)")
     parser.add_argument("--replace", action="store_true", help="replace a candidate's row")
     parser.add_argument("--select", action="store_true", help="print the selection and exit")
     parser.add_argument("overrides", nargs="*", help="added to every run (e.g. trainer.device)")
@@ -409,7 +409,7 @@ def main(argv: list[str] | None = None) -> int:
     emit = lambda row: print(json.dumps(_json(row)), flush=True)  # noqa: E731
     try:
         if args.select:
-            rows = read_table(Path(args.table or Path("results", "search", f"{WORLD}.csv")))
+            rows = read_table(Path(args.table or Path("paper", "results", "search", f"{WORLD}.csv")))
             print(json.dumps({"selected": select(rows), "always_reported": ALWAYS_REPORTED}))
             return 0
         search(

@@ -1,20 +1,20 @@
-"""``egr-reproduce``: run a reproduction profile (Hydra multiruns) and report it.
+"""``python -m paper.reproduce``: run a reproduction profile (Hydra multiruns) and report it.
 
-    egr-reproduce --profile quick            # CI: every sweep at toy size, a few minutes
-    egr-reproduce --profile paper            # the paper's experiments, 10 seeds (REPRODUCTION.md)
-    egr-reproduce --profile paper --only uniform,concentric --launcher slurm
+    python -m paper.reproduce --profile quick    # CI: every sweep at toy size, a few minutes
+    python -m paper.reproduce --profile paper    # the paper's experiments, 10 seeds
+    python -m paper.reproduce --profile paper --only uniform,concentric --launcher slurm
 
-A profile (``egr_gp/profiles/<name>.yaml``) lists sweeps; each sweep is a list of ``egr-train``
+A profile (``paper/profiles/<name>.yaml``) lists sweeps; each sweep is a list of ``egr-train``
 overrides and becomes one ``egr-train -m`` into ``<root>/<sweep>`` with
 ``trainer.seed=range(0, seeds)`` (``--first-seed`` shifts it: tune on 1000 and up, report 0 ..),
-``resume=auto`` and the profile's common overrides. A profile
-may start from another (``base``) and override its seeds, common overrides and per-sweep
-overrides; overrides of the same key replace each other (the later wins), so the quick profile
-shrinks the paper's sweeps without restating them. Rerunning after an interruption continues
-each unfinished run from its checkpoint and leaves finished ones untouched. A root belongs to one
-``egr-reproduce`` at a time (a second one into it is refused, exit 2), as each sweep directory
-and run directory belongs to one ``egr-train``.
-After the sweeps, ``egr-report <root> --out <results>`` writes the figures and tables.
+``resume=auto``, the profile's common overrides and the paper's configs on Hydra's search path
+(:mod:`paper.configs`). A profile may start from another (``base``) and override its seeds,
+common overrides and per-sweep overrides; overrides of the same key replace each other (the later
+wins), so the quick profile shrinks the paper's sweeps without restating them. Rerunning after an
+interruption continues each unfinished run from its checkpoint and leaves finished ones
+untouched. A root belongs to one reproduction at a time (a second one into it is refused, exit
+2), as each sweep directory and run directory belongs to one ``egr-train``. After the sweeps,
+:mod:`paper.report` writes the figures, tables and claims.
 """
 
 from __future__ import annotations
@@ -25,7 +25,6 @@ import re
 import subprocess
 import sys
 import time
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -33,18 +32,21 @@ import yaml
 from tqdm import tqdm
 
 from egr_gp.training.rundir import DirectoryLock, LockedError
+from paper.configs import SEARCHPATH
+
+PROFILES = Path(__file__).resolve().parent / "profiles"
 
 LAUNCHERS = ("local", "slurm")
 # a sweep's name is a directory below --root: one plain component, no '..' (nor a Hydra sweep)
 PLAIN_NAME = re.compile(r"(?!.*\.\.)[A-Za-z0-9_][A-Za-z0-9_.-]*")
 EXAMPLES = """examples:
-  egr-reproduce                                  # the quick profile: every sweep at toy size
-  egr-reproduce --profile paper                  # 10 seeds of everything (about 5-6 hours here)
-  egr-reproduce --profile paper --only uniform,concentric
-  egr-reproduce --profile paper --launcher slurm # each run a SLURM job (submitit)
-  egr-reproduce --profile paper --dry-run        # print the egr-train -m commands only
-  egr-reproduce --profile paper --only uniform_tight --first-seed 1000  # tuning seeds, apart
-  egr-reproduce --profile my_profile.yaml --root multirun/mine --results results/mine
+  python -m paper.reproduce                        # the quick profile: every sweep at toy size
+  python -m paper.reproduce --profile paper        # 10 seeds of everything
+  python -m paper.reproduce --profile paper --only uniform,concentric
+  python -m paper.reproduce --profile paper --launcher slurm   # each run a SLURM job (submitit)
+  python -m paper.reproduce --profile paper --dry-run          # print the egr-train -m commands
+  python -m paper.reproduce --profile paper --only uniform_tight --first-seed 1000  # tuning seeds
+  python -m paper.reproduce --profile my_profile.yaml --root multirun/mine --results results/mine
 
 Rerunning continues unfinished runs from their checkpoints. Progress (runs done / total and an
 ETA, per sweep and overall) is shown on stderr; each sweep's output goes to <root>/<sweep>.log.
@@ -192,6 +194,7 @@ def sweep_command(
         f"hydra/launcher={launcher}",
         *([f"hydra.launcher.n_jobs={n_jobs}"] if launcher == "local" else []),
         f"hydra.sweep.dir={sweep_dir(root, name, sweep)}",
+        SEARCHPATH,
         *sweep["overrides"],
         *seed_args,
         "resume=auto",
@@ -200,14 +203,18 @@ def sweep_command(
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="egr-reproduce",
+        prog="python -m paper.reproduce",
         description=__doc__.split("\n")[0],
         epilog=EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--profile", default="quick", help="quick, paper, or a profile YAML path")
     parser.add_argument("--root", help="where the sweeps go (default multirun/reproduce/<profile>)")
-    parser.add_argument("--results", help="where egr-report writes (default results/<profile>)")
+    parser.add_argument(
+        "--results",
+        help="where the report goes (default paper/results for the paper profile, else "
+        "results/<profile>)",
+    )
     parser.add_argument("--only", help="comma-separated sweep names to run (default: all)")
     parser.add_argument("--launcher", default="local", choices=LAUNCHERS)
     parser.add_argument("--n-jobs", type=int, help="joblib workers (default: the profile's)")
@@ -228,13 +235,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--dry-run", action="store_true", help="print the commands only")
     args = parser.parse_args(argv)
     if args.n_jobs is not None and args.n_jobs < 1:
-        print(f"egr-reproduce: error: --n-jobs must be >= 1, got {args.n_jobs}", file=sys.stderr)
+        print(f"reproduce: error: --n-jobs must be >= 1, got {args.n_jobs}", file=sys.stderr)
         return 2
     try:
         profile = load_profile(args.profile)
     except (ValueError, FileNotFoundError, yaml.YAMLError) as e:
         first = (str(e).strip().splitlines() or [""])[0]
-        print(f"egr-reproduce: error: profile {args.profile}: {first}", file=sys.stderr)
+        print(f"reproduce: error: profile {args.profile}: {first}", file=sys.stderr)
         return 2
     label = Path(args.profile).stem
     if args.first_seed:  # tuning seeds never share a directory or a report with reported ones
@@ -247,20 +254,20 @@ def main(argv: list[str] | None = None) -> int:
         if unknown or not names:
             what = f"unknown sweeps {unknown}" if unknown else "no sweep"
             print(
-                f"egr-reproduce: error: --only names {what}; sweeps of profile "
+                f"reproduce: error: --only names {what}; sweeps of profile "
                 f"{args.profile}: {', '.join(profile['sweeps'])}",
                 file=sys.stderr,
             )
             return 2
     if args.first_seed < 0:
         print(
-            f"egr-reproduce: error: --first-seed must be >= 0, got {args.first_seed}",
+            f"reproduce: error: --first-seed must be >= 0, got {args.first_seed}",
             file=sys.stderr,
         )
         return 2
     if args.seed_batch is not None and args.seed_batch < 1:
         print(
-            f"egr-reproduce: error: --seed-batch must be >= 1, got {args.seed_batch}",
+            f"reproduce: error: --seed-batch must be >= 1, got {args.seed_batch}",
             file=sys.stderr,
         )
         return 2
@@ -269,7 +276,7 @@ def main(argv: list[str] | None = None) -> int:
         sweep["seed_batch"] = args.seed_batch
         if args.seed_batch and sweep["seeds"] % min(args.seed_batch, sweep["seeds"]):
             print(
-                f"egr-reproduce: error: --seed-batch {args.seed_batch} must divide the "
+                f"reproduce: error: --seed-batch {args.seed_batch} must divide the "
                 f"{sweep['seeds']} seeds of sweep {name}",
                 file=sys.stderr,
             )
@@ -277,10 +284,10 @@ def main(argv: list[str] | None = None) -> int:
     n_jobs = args.n_jobs if args.n_jobs is not None else profile["n_jobs"]
     if args.dry_run:
         return _run_sweeps(args, profile, root, names, label, n_jobs)
-    try:  # one egr-reproduce per root: its logs, timings and sweeps are this process's
+    try:  # one reproduction per root: its logs, timings and sweeps are this process's
         lock = DirectoryLock(root, "reproduction root").acquire()
     except LockedError as e:
-        print(f"egr-reproduce: error: {e}", file=sys.stderr)
+        print(f"reproduce: error: {e}", file=sys.stderr)
         return 2
     try:
         return _run_sweeps(args, profile, root, names, label, n_jobs)
@@ -297,7 +304,7 @@ def _run_sweeps(args, profile, root: Path, names: list[str], label: str, n_jobs:
     overall = _bar(sum(totals.values()), "all sweeps", 0, already, disable=args.dry_run)
     for name in names:
         cmd = sweep_command(root, name, profile["sweeps"][name], n_jobs, args.launcher)
-        print(f"[egr-reproduce] {name}: {' '.join(cmd[3:])}", flush=True)
+        print(f"[reproduce] {name}: {' '.join(cmd[3:])}", flush=True)
         if args.dry_run:
             continue
         start = time.perf_counter()
@@ -310,17 +317,23 @@ def _run_sweeps(args, profile, root: Path, names: list[str], label: str, n_jobs:
         wall = time.perf_counter() - start
         timings[name] = {"wall_s": round(wall, 1), "returncode": rc}
         timing_path.write_text(json.dumps(timings, indent=2))
-        print(f"[egr-reproduce] {name}: {wall:.0f} s, exit {rc} (log {log})", flush=True)
+        print(f"[reproduce] {name}: {wall:.0f} s, exit {rc} (log {log})", flush=True)
         if rc != 0:
             overall.close()
-            print(f"egr-reproduce: error: sweep {name} failed; see {log}", file=sys.stderr)
+            print(f"reproduce: error: sweep {name} failed; see {log}", file=sys.stderr)
             return 1
     overall.close()
     if args.dry_run or args.no_report:
         return 0
-    from egr_gp.report import cli
+    from paper import report
 
-    return cli.main([str(root), "--out", args.results or f"results/{label}"])
+    return report.main([str(root), "--out", args.results or default_results(label)])
+
+
+def default_results(label: str) -> str:
+    """Where a profile's report goes by default: ``paper/results`` for the paper profile (the
+    committed results), ``results/<label>`` (not committed) for any other."""
+    return str(PROFILES.parent / "results") if label == "paper" else f"results/{label}"
 
 
 def sweep_size(sweep: dict[str, Any]) -> int:
@@ -391,16 +404,10 @@ def _read_profile(name_or_path: str) -> dict[str, Any]:
             return yaml.safe_load(path.read_text())
         except yaml.YAMLError as e:
             raise ValueError(f"not valid YAML ({type(e).__name__})") from None
-    available = sorted(
-        p.name[:-5]
-        for p in resources.files("egr_gp.profiles").iterdir()
-        if p.name.endswith(".yaml")
-    )
+    available = sorted(p.stem for p in PROFILES.glob("*.yaml"))
     if name_or_path not in available:
         raise ValueError(f"profile must be one of {available} or a YAML path, got {name_or_path!r}")
-    return yaml.safe_load(
-        resources.files("egr_gp.profiles").joinpath(f"{name_or_path}.yaml").read_text()
-    )
+    return yaml.safe_load((PROFILES / f"{name_or_path}.yaml").read_text())
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""``python -m egr_gp.report.rings``: what each method's rovers do on the concentric rings
+"""``python -m paper.rings``: what each method's rovers do on the concentric rings
 (issue 18, item 3): :func:`ring_stats` of rollouts of a checkpoint's policies
 (:func:`rollout_stats`, :func:`analyse_run`) at stages of training (:func:`rings`: the seed axis
 trained stage by stage, in-process, ``resume=auto``, as :mod:`.calibrate` does), written as
@@ -33,16 +33,16 @@ from egr_gp.domain import rewards
 from egr_gp.domain.env import RoverEnvConfig
 from egr_gp.domain.layouts import Layout, concatenate, layout_config
 from egr_gp.models import GP_MODELS
-from egr_gp.report import calibrate as C
 from egr_gp.report.runs import METHOD_LABELS, final_rows, read_metrics
 from egr_gp.report.stats import mean_ci
 from egr_gp.training import metrics as M
-from egr_gp.training.calibration import CALIBRATION_BATCH, one_line, parse_seeds
 from egr_gp.training.checkpoint import CheckpointError
 from egr_gp.training.config import Config, validate_config
 from egr_gp.training.launch import plan, run
+from paper import calibrate as C
+from paper.calibration import CALIBRATION_BATCH, one_line, parse_seeds
 
-PROG = "python -m egr_gp.report.rings"
+PROG = "python -m paper.rings"
 METHODS = tuple(METHOD_LABELS)  # conf/method's options
 EPISODES = CALIBRATION_BATCH  # episodes per analysis (rounded up to whole training batches)
 MAX_RINGS = 4  # more distinct POI values than this are no rings: no per-ring columns
@@ -323,7 +323,7 @@ def rings(
     seed_set = C.check_seeds(seeds, reporting)
     check_input(experiment, methods, stages, overrides, episodes)
     root = Path(root or Path("multirun", "rings", experiment))
-    out = Path(out or Path("results", "rings", experiment))
+    out = Path(out or Path("paper", "results", "rings", experiment))
     ats = {}
     for method in methods:
         _, config = C._compose(C._train_overrides(experiment, overrides, method, seeds, stages[-1]))
@@ -374,7 +374,7 @@ def main(argv: list[str] | None = None) -> int:
         ("--stages", "50,100,300,600", "increasing iteration counts (50,100,300,600)"),
         ("--experiment", "concentric", "a conf/experiment option (concentric)"),
         ("--root", None, "the runs (multirun/rings/<experiment>)"),
-        ("--out", None, "CSVs and figure (results/rings/<experiment>)"),
+        ("--out", None, "CSVs and figure (paper/results/rings/<experiment>)"),
     ):
         parser.add_argument(flag, default=default, help=about)
     parser.add_argument("--episodes", type=int, default=EPISODES, help=f"({EPISODES})")

@@ -63,18 +63,7 @@ __all__ = [
     "SparseGPRewardModel",
     "NeuralConfig",
     "NeuralRewardModel",
-    "OracleRewardModel",
     "TeamGPConfig",
     "TeamGPRewardModel",
     "validate_team_config",
 ]
-
-
-def __getattr__(name: str):
-    # Compatibility: the oracle became the true counterfactual source of the shaping layer.
-    # Imported lazily so that this (lower) layer does not import the shaping layer.
-    if name == "OracleRewardModel":
-        from egr_gp.shaping.counterfactuals import OracleRewardModel  # compat re-export
-
-        return OracleRewardModel
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

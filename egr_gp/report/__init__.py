@@ -1,15 +1,15 @@
-"""The report layer: reading sweeps of runs and judging the paper's claims on them.
+"""The analysis layer: reading sweeps of runs, statistics over seeds, tables and figures.
 
 * :mod:`~egr_gp.report.runs`: finding runs on disk, their metrics, grouping by method and facet;
 * :mod:`~egr_gp.report.stats`: statistics over seeds (CIs, tests, bootstrap ratios);
 * :mod:`~egr_gp.report.tables`: final-score tables (CSV, Markdown);
 * :mod:`~egr_gp.report.figures`: curves, trajectories, posterior-std maps;
-* :mod:`~egr_gp.report.claims`: the paper's claims as data (statistic + criterion);
-* :mod:`~egr_gp.report.cli`: ``egr-report``; :mod:`~egr_gp.report.reproduce`: ``egr-reproduce``.
+* :mod:`~egr_gp.report.windows`: a sweep's metrics in windows of training;
+* :mod:`~egr_gp.report.cli`: ``egr-report`` (and :class:`~egr_gp.report.cli.Claims`, the hook
+  through which a caller judges claims of its own on the same runs).
 """
 
-from egr_gp.report.claims import PAPER_CLAIMS, Claim, judge_claims
-from egr_gp.report.cli import main, report
+from egr_gp.report.cli import Claims, main, report
 from egr_gp.report.runs import (
     METHOD_LABELS,
     Run,
@@ -26,8 +26,7 @@ from egr_gp.report.tables import final_table, markdown_table
 
 __all__ = [
     "METHOD_LABELS",
-    "PAPER_CLAIMS",
-    "Claim",
+    "Claims",
     "Run",
     "compare",
     "curve_band",
@@ -35,7 +34,6 @@ __all__ = [
     "final_table",
     "find_runs",
     "group_runs",
-    "judge_claims",
     "label",
     "main",
     "markdown_table",

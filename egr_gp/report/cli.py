@@ -1,5 +1,5 @@
-"""``egr-report``: learning curves, final-score tables, trajectories, posterior-std maps and the
-paper's claims, from sweep directories.
+"""``egr-report``: learning curves, final-score tables, trajectories and posterior-std maps from
+sweep directories.
 
 Reads every run directory (one with ``metrics.csv``) under the given roots, groups them
 (:mod:`egr_gp.report.runs`), and writes per sweep ``<out>/<sweep>/``: ``final_scores.csv``,
@@ -7,8 +7,9 @@ Reads every run directory (one with ``metrics.csv``) under the given roots, grou
 ``diagnostics.csv`` and ``diagnostics*.png`` (counterfactual fidelity per method) and, for a
 coupling sweep, ``final_vs_coupling.png`` and ``final_pois.csv`` (POIs observed per episode at
 the end, per coupling and method, with its 95 % interval); and at the top ``summary.md`` (all
-tables) and ``claims.csv`` / ``claims.md`` (:data:`egr_gp.report.claims.PAPER_CLAIMS`, each with its
-statistic, our number, its criterion and the verdict).
+tables). A caller with claims to judge (:class:`Claims`; the paper's reproduction has one) adds
+``claims.csv`` / ``claims.md``: each claim with its statistic, our number, its criterion and the
+verdict.
 
 Statistics are per seed (:mod:`egr_gp.report.stats`): the final score is the mean
 training-batch objective over the last 10 % of iterations; 95 % Student t intervals; Welch's t
@@ -22,29 +23,52 @@ import argparse
 import csv
 import sys
 from collections import defaultdict
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from egr_gp.report import figures, tables
-from egr_gp.report.claims import CLAIM_FIELDS, HISTORY, PAPER_CLAIMS, judge_claims
 from egr_gp.report.runs import Run, facet_label, group_runs, label, scan_runs, sweep_defaults
 from egr_gp.training import metrics as M
 
 EXAMPLES = """examples:
-  egr-report multirun/reproduce/paper --out results/paper     # the paper profile's sweeps
   egr-report multirun/2026-12-14/10-00-00 --out results/mine  # any egr-train -m sweep
   egr-report multirun/a multirun/b --out results/both         # several roots, one report
-  egr-report multirun/reproduce/paper --allow-partial         # include unfinished runs too
-  egr-report multirun/reproduce/paper --out results/paper --update  # rerun sweeps only; the
-                                       # other sweeps' tables and claims in results/paper stay
+  egr-report multirun/mine --allow-partial                    # include unfinished runs too
+  egr-report multirun/mine --out results/mine --update        # rerun sweeps only; the other
+                                       # sweeps' tables in results/mine stay
 
 Bad or unfinished runs are named on stderr and in summary.md and left out of the statistics
 (exit 2, nothing written, when no usable run is left).
 """
 
 
+class Claims(Protocol):
+    """What a report judges beyond its tables (a paper's claims; :mod:`paper.report` has one):
+    rows of :attr:`fields` per sweep, in the order :meth:`order` gives, and the text of
+    ``claims.md`` around the table of verdicts."""
+
+    fields: Sequence[str]
+
+    def judge(self, by_sweep: dict[str, Any]) -> list[dict[str, str]]:
+        """The claims' rows for the grouped runs of each sweep (``{sweep: group_runs(...)}``)."""
+        ...
+
+    def order(self, rows: list[dict[str, str]]) -> list[dict[str, str]]:
+        """``rows`` (judged now and kept from an earlier report) in the claims' own order."""
+        ...
+
+    def document(self, table: list[str]) -> str:
+        """``claims.md``: the criteria and ``table`` (Markdown lines; empty: no claim judged)."""
+        ...
+
+
 def report(
-    roots: list[str | Path], out: str | Path, allow_partial: bool = False, update: bool = False
+    roots: list[str | Path],
+    out: str | Path,
+    allow_partial: bool = False,
+    update: bool = False,
+    claims: Claims | None = None,
 ) -> dict[str, Any]:
     """Write everything for the runs under ``roots`` into ``out``; returns what was written.
 
@@ -55,10 +79,12 @@ def report(
 
     With ``update``, the sweeps found replace their own outputs in ``out`` and every other sweep
     of the report already there keeps its claims rows, its ``summary.md`` section and its folder
-    (for rerunning some sweeps of a profile whose other run directories are gone): claims.csv is
-    then the one a report of all the runs would write (rows in :data:`PAPER_CLAIMS` order, grouped
-    by sweep; tested), with the kept sweeps' rows as judged when they were reported (a claim
-    written since has no row for them).
+    (for rerunning some sweeps of a profile whose other run directories are gone).
+
+    With ``claims`` (:class:`Claims`), ``claims.csv`` and ``claims.md`` hold its verdicts and
+    ``summary.md`` a section of them; under ``update``, claims.csv is then the one a report of all
+    the runs would write (rows in the claims' order, grouped by sweep), with the kept sweeps'
+    rows as judged when they were reported (a claim written since has no row for them).
     """
     out = Path(out)
     if out.exists() and not out.is_dir():
@@ -90,10 +116,11 @@ def report(
         diagnostics = tables.diagnostic_table(sweep, grouped)
         summaries.append((sweep, rows, diagnostics))
         written += _sweep_outputs(out / sweep, sweep, grouped, rows, diagnostics)
-    claim_rows = judge_claims(by_sweep)
+    claim_rows: list[dict[str, str]] = []
     kept_claims, kept_sections = _kept(out, set(sweeps)) if update else ([], {})
-    claim_rows = _in_claim_order(claim_rows + kept_claims)
-    tables.write_csv(out / "claims.csv", claim_rows, CLAIM_FIELDS)
+    if claims is not None:
+        claim_rows = claims.order(claims.judge(by_sweep) + kept_claims)
+        tables.write_csv(out / "claims.csv", claim_rows, claims.fields)
     claim_table = ["| claim | statistic | ours | verdict |", "|---|---|---|---|"] + [
         f"| {c['claim']} | {c['statistic']} | {c['value']} | {c['verdict']} |" for c in claim_rows
     ]
@@ -140,14 +167,8 @@ def report(
     for sweep in sorted(sections):
         lines += sections[sweep]
     (out / "summary.md").write_text("\n".join(lines))
-    criteria = [f"- {c.generic_text()}: {c.criterion.description}" for c in PAPER_CLAIMS]
-    body = claim_table if claim_rows else ["(no sweep named uniform, concentric, ...)"]
-    (out / "claims.md").write_text(
-        "\n".join(
-            ["# The paper's claims", "", HISTORY, "", "Criteria:", "", *dict.fromkeys(criteria)]
-            + ["", *body, ""]
-        )
-    )
+    if claims is not None:
+        (out / "claims.md").write_text(claims.document(claim_table if claim_rows else []))
     return {
         "runs": len(runs),
         "skipped": [str(s.path) for s in skipped],
@@ -177,15 +198,6 @@ def _kept(out: Path, reported: set[str]) -> tuple[list[dict[str, str]], dict[str
             if name is not None:
                 sections[name].append(line)
     return claims, sections
-
-
-def _in_claim_order(rows: list[dict[str, str]]) -> list[dict[str, str]]:
-    """``rows`` grouped by sweep in the order the sweeps first appear in PAPER_CLAIMS (a stable
-    sort: within a sweep, the order judge_claims gave them)."""
-    first: dict[str, int] = {}
-    for i, c in enumerate(PAPER_CLAIMS):
-        first.setdefault(c.sweep, i)
-    return sorted(rows, key=lambda r: first.get(r["sweep"], len(first)))
 
 
 # the names of what _sweep_outputs writes into a sweep's folder (and only these are removed)
@@ -263,15 +275,27 @@ def _remove_stale(d: Path, keep: set[Path]) -> None:
         )
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(
+    argv: list[str] | None = None,
+    *,
+    claims: Claims | None = None,
+    prog: str = "egr-report",
+    description: str | None = None,
+    epilog: str = EXAMPLES,
+    default_out: str = "results",
+) -> int:
+    """``egr-report``'s command line; a caller with :class:`Claims` (the paper's
+    ``python -m paper.report``) passes them with its own name, help and default ``--out``."""
     parser = argparse.ArgumentParser(
-        prog="egr-report",
-        description=__doc__.split("\n")[0],
-        epilog=EXAMPLES,
+        prog=prog,
+        description=description or __doc__.split("\n")[0],
+        epilog=epilog,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("roots", nargs="+", help="sweep directories (egr-train -m outputs)")
-    parser.add_argument("--out", default="results", help="output directory (default results/)")
+    parser.add_argument(
+        "--out", default=default_out, help=f"output directory (default {default_out}/)"
+    )
     parser.add_argument(
         "--allow-partial",
         action="store_true",
@@ -280,20 +304,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--update",
         action="store_true",
-        help="keep the other sweeps' claims and summary sections of the report already in --out "
-        "(report only the sweeps that were rerun)",
+        help="keep the other sweeps' tables, summary sections (and claims) of the report already "
+        "in --out (report only the sweeps that were rerun)",
     )
     args = parser.parse_args(argv)
     try:
-        done = report(args.roots, args.out, args.allow_partial, args.update)
+        done = report(args.roots, args.out, args.allow_partial, args.update, claims)
     except ValueError as e:
-        print(f"egr-report: error: {e}", file=sys.stderr)
+        print(f"{prog}: error: {e}", file=sys.stderr)
         return 2
     except OSError as e:  # a full disk or a file made read-only while writing
-        print(f"egr-report: error: cannot write {e.filename}: {e.strerror}", file=sys.stderr)
+        print(f"{prog}: error: cannot write {e.filename}: {e.strerror}", file=sys.stderr)
         return 2
     print(
-        f"egr-report: {done['runs']} runs ({len(done['skipped'])} skipped), sweeps "
+        f"{prog}: {done['runs']} runs ({len(done['skipped'])} skipped), sweeps "
         f"{done['sweeps']}, {len(done['figures'])} figures -> {args.out}"
     )
     return 0

@@ -378,7 +378,8 @@ REFERENCE_METHODS = ("egr_exact", "egr_sparse")
 
 def sweep_defaults(runs: list[Run]) -> dict[str, Any]:
     """The value each varying override would have without it: the sweep's other overrides
-    composed with the shipped configuration (the ablation's reference setting)."""
+    composed with the shipped configuration and the config directories the run had on Hydra's
+    search path (``.hydra/hydra.yaml``: a paper world, say) — the ablation's reference setting."""
     keys = [k for k in varying_keys(runs) if k != "method"]
     if not keys or not runs:
         return {}
@@ -388,6 +389,9 @@ def sweep_defaults(runs: list[Run]) -> dict[str, Any]:
     import egr_gp.training.config  # noqa: F401 - registers the schemas
 
     base = [f"{k}={v}" for k, v in runs[0].overrides.items() if k not in keys and k not in IGNORED]
+    searchpath = _searchpath(runs[0].path)
+    if searchpath:
+        base.append(f"hydra.searchpath=[{','.join(searchpath)}]")
     try:
         with initialize_config_module("egr_gp.conf", version_base="1.3"):
             cfg = compose("config", overrides=base, return_hydra_config=True)
@@ -402,6 +406,17 @@ def sweep_defaults(runs: list[Run]) -> dict[str, Any]:
         if value is not None:
             out[k] = value
     return out
+
+
+def _searchpath(run_dir: Path) -> list[str]:
+    """The extra config directories of a run (``hydra.searchpath`` in its ``.hydra/hydra.yaml``;
+    none when the file is missing or unreadable)."""
+    try:
+        hydra_cfg = yaml.safe_load((Path(run_dir) / ".hydra" / "hydra.yaml").read_text())
+        paths = hydra_cfg["hydra"]["searchpath"]
+    except (OSError, yaml.YAMLError, KeyError, TypeError):
+        return []
+    return [str(p) for p in paths] if isinstance(paths, list) else []
 
 
 def _same(a: str | None, b: Any) -> bool:

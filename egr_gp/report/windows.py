@@ -1,6 +1,6 @@
 """``python -m egr_gp.report.windows``: a sweep's metrics in windows of training iterations.
 
-How the diagnostics move over training (REPRODUCTION.md, "Why not yet"): for each method (and
+How the diagnostics move over training: for each method (and
 facet) of the sweeps found under the roots, each column's mean over the iterations of each
 window per seed (blanks left out), then the mean over seeds with its 95 % t interval (seeds whose
 window is all blank are left out, and the count says so). Prints one markdown table, or writes a
@@ -23,6 +23,11 @@ from egr_gp.report.stats import mean_ci
 from egr_gp.training import metrics as M
 
 PROG = "python -m egr_gp.report.windows"
+EXAMPLES = f"""examples:
+  {PROG} multirun/reproduce/paper                 # the default windows of a 300-iteration run
+  {PROG} multirun/mine --windows 0-9,90-99        # first and last ten of 100 iterations
+  {PROG} multirun/mine --columns diag_grad_cosine --csv windows.csv
+"""
 COLUMNS = (
     M.DIAG_GRAD_COSINE,
     M.DIAG_REWARD_SPEARMAN,
@@ -115,7 +120,12 @@ def markdown(rows: list[dict], windows: list[tuple[int, int]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description=__doc__.split("\n\n")[0],
+        epilog=EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("roots", nargs="+", help="sweep directories (egr-train -m outputs)")
     parser.add_argument("--windows", default="0-29,135-164,270-299", help="first-last,...")
     parser.add_argument(

@@ -257,25 +257,3 @@ def _increments(per_poi: Tensor, start: int) -> Tensor:
     )
     inc = best - prev
     return inc if start == 1 else inc.narrow(1, 1, inc.shape[1] - 1)
-
-
-class OracleRewardModel:
-    """Compatibility: the former ``egr_gp.models.OracleRewardModel``; use
-    :class:`TrueCounterfactuals` (which also covers trajectories and increments)."""
-
-    has_uncertainty = False
-
-    def __init__(self, *, min_dist: float = 1.0, score: str = "mean_closest") -> None:
-        self.min_dist, self.score = min_dist, score
-
-    def counterfactuals(self, positions, pois, values, radius, coupling, max_partners: int):
-        """``(g [B], g_minus [B, N], g_plus [B, N, K])`` of one joint state ``[B, N, 2]``."""
-        source = TrueCounterfactuals(
-            max_partners=max_partners, min_dist=self.min_dist, score=self.score
-        )
-        # one step: a rollout whose start is the joint state itself (not counted)
-        pos = torch.stack([positions, positions], dim=1)
-        layout = Layout(pois, values, radius, coupling, positions)
-        empty = positions.new_zeros(0)
-        cf = source(Rollout(pos, empty, empty, layout))
-        return cf.g[:, 0], cf.g_minus[:, 0], cf.g_plus[:, 0]

@@ -1,4 +1,4 @@
-# egr-reproduce --profile ablations: EGR's settings one at a time (5 seeds, 100 iterations, the
+# python -m paper.reproduce --profile ablations: EGR's settings one at a time (5 seeds, 100 iterations, the
 # uniform world), the exact GP on the rings, and whether optimism moves EGR to the outer ring
 # (10 seeds). Not part of the paper profile since issue 12 (its 2-hour budget); the results of
 # its last run (round 1) are in results/round1/ablation_* and REPRODUCTION.md.

@@ -1,4 +1,4 @@
-# egr-reproduce --profile paper: every experiment of the paper with 10 seeds, on the calibrated
+# python -m paper.reproduce --profile paper: every experiment of the paper with 10 seeds, on the calibrated
 # worlds (issue 18), with the learned-credit search's selections beside EGR as the paper writes
 # it (issue 19), on this 2-core machine (two joblib workers, one torch thread each; each job is
 # one method's 10 seeds through the seed axis). Each sweep is one `egr-train -m` (Hydra multirun)

@@ -1,4 +1,4 @@
-# egr-reproduce --profile quick (CI, a few minutes): the paper profile's sweeps, every method and
+# python -m paper.reproduce --profile quick (CI, a few minutes): the paper profile's sweeps, every method and
 # ablation value, at toy size: 2 seeds, 4 iterations of 4 episodes, couplings 2 and 9 only. It
 # checks that everything composes, runs, resumes and is reported; its numbers mean nothing.
 base: paper

@@ -1,4 +1,4 @@
-"""``python -m egr_gp.report.calibrate``: criterion 2 judged on the lower end of the bootstrap
+"""``python -m paper.calibrate``: criterion 2 judged on the lower end of the bootstrap
 interval (hand-made final scores just below and above the bar), the table's rows and its refusal
 to duplicate one, the tuning-seed guard, bad input in one line, and one tiny end-to-end run of the
 command in-process (D++, D and G trained on 2 seeds for 3 iterations) that a rerun reuses (marked
@@ -15,10 +15,10 @@ import math
 import numpy as np
 import pytest
 
-from egr_gp.report import calibrate as C
-from egr_gp.training import calibration
+from paper import calibrate as C
+from paper import calibration
 
-PROG = "python -m egr_gp.report.calibrate: error: "
+PROG = "python -m paper.calibrate: error: "
 # a world where untrained rovers score (coupling 1, large radii), trained in seconds
 TINY = [
     "experiment=uniform_tight",
@@ -206,7 +206,7 @@ def test_the_command_trains_each_method_and_prints_its_row_as_one_json_line(tiny
     assert line["dpp_over_d"] == pytest.approx(line["dpp_final"] / line["d_final"])
     assert line["dpp_over_g_lo"] <= line["dpp_over_g"] <= line["dpp_over_g_hi"]
     assert line["criterion_2"] == (line["dpp_over_d_lo"] >= 1.5 and line["dpp_over_g_lo"] >= 1.5)
-    # criterion 1 as egr_gp.training.calibration computes it
+    # criterion 1 as paper.calibration computes it
     direct = calibration.untrained_observations(
         calibration.compose_config([*TINY, "trainer.seed=1001"])
     )
@@ -259,5 +259,5 @@ def test_help_shows_the_uniform_tight_candidates(capsys):
     with pytest.raises(SystemExit) as stop:
         C.main(["--help"])
     text = capsys.readouterr().out
-    assert stop.value.code == 0 and text.count("python -m egr_gp.report.calibrate --") >= 3
+    assert stop.value.code == 0 and text.count("python -m paper.calibrate --") >= 3
     assert "'env.layout.radius_range=[1.5,3.5]'" in text and "--reporting --seeds 0-9" in text

@@ -1,4 +1,4 @@
-"""``python -m egr_gp.report.calibrate_coupling``: the coupling sweep's per-coupling worlds, its
+"""``python -m paper.calibrate_coupling``: the coupling sweep's per-coupling worlds, its
 criteria on hand-made per-seed numbers (the POI bar on the interval's lower end, the margin only
 from coupling 3), bad input in one line, and one tiny end-to-end run (slow)."""
 
@@ -13,10 +13,10 @@ import math
 import numpy as np
 import pytest
 
-from egr_gp.report import calibrate_coupling as CC
-from egr_gp.training.calibration import compose_config
+from paper import calibrate_coupling as CC
+from paper.calibration import compose_config
 
-PROG = "python -m egr_gp.report.calibrate_coupling: error: "
+PROG = "python -m paper.calibrate_coupling: error: "
 Z = np.array([-1.0, 1.0] * 5)  # 10 seeds, mean 0
 
 
@@ -35,7 +35,9 @@ def test_each_coupling_gets_its_world_from_the_experiments_tables():
 
     from egr_gp.training.config import _by_coupling
 
-    text = open("conf/experiment/coupling_sweep.yaml").read()
+    from paper.configs import PAPER_CONF
+
+    text = (PAPER_CONF / "experiment" / "coupling_sweep.yaml").read_text()
     spec = yaml.safe_load(text)
     for c in CC.COUPLINGS:
         cfg = compose_config(["experiment=coupling_sweep", f"env.layout.coupling={c}"])

@@ -1,4 +1,4 @@
-"""``python -m egr_gp.training.calibration``: bad seeds, unknown experiments and out-of-range
+"""``python -m paper.calibration``: bad seeds, unknown experiments and out-of-range
 values stop it with one line naming the argument or field and exit status 2, never a traceback
 (called in-process through ``main(argv)``: every case fails before any rollout)."""
 
@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import pytest
 
-from egr_gp.training import calibration
+from paper import calibration
 
-PROG = "python -m egr_gp.training.calibration: error: "
+PROG = "python -m paper.calibration: error: "
 
 
 @pytest.mark.parametrize(

@@ -1,4 +1,4 @@
-"""``python -m egr_gp.report.credit_search``: the protocol's constants, the goal judged on the
+"""``python -m paper.credit_search``: the protocol's constants, the goal judged on the
 conservative end of each interval (hand-made rows whose mean clears a bar and whose interval does
 not), the selection rule, the scores from hand-made runs, the table and its refusal to duplicate a
 row, the tuning-seed guard and bad input in one line, a failed candidate kept as a row (training
@@ -16,12 +16,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from egr_gp.report import credit_search as S
 from egr_gp.report.runs import Run
 from egr_gp.report.stats import mean_ci, ratio_ci
 from egr_gp.training import metrics as M
+from paper import credit_search as S
 
-PROG = "python -m egr_gp.report.credit_search: error: "
+PROG = "python -m paper.credit_search: error: "
 # a world where untrained rovers score (coupling 1, large radii), trained in seconds
 TINY = [
     "env.n_rovers=3",
@@ -418,7 +418,7 @@ def test_help_lists_the_candidates_the_criteria_and_examples(capsys):
     with pytest.raises(SystemExit) as stop:
         S.main(["--help"])
     text = capsys.readouterr().out
-    assert stop.value.code == 0 and text.count("python -m egr_gp.report.credit_search -") >= 2
+    assert stop.value.code == 0 and text.count("python -m paper.credit_search -") >= 2
     for name, (family, own) in S.CANDIDATES.items():
         assert f"{name} " in text and family in text and " ".join(own) in text, name
     assert S.CRITERIA in text

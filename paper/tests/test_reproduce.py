@@ -9,7 +9,7 @@ import sys
 import pytest
 import yaml
 
-from egr_gp.report import reproduce
+from paper import reproduce
 
 
 def test_sweep_size_counts_the_multirun_grid():
@@ -71,7 +71,7 @@ def test_progress_is_shown_while_the_sweep_logs_to_a_file(tmp_path):
         [
             sys.executable,
             "-m",
-            "egr_gp.report.reproduce",
+            "paper.reproduce",
             "--profile",
             str(profile),
             "--root",
@@ -134,9 +134,9 @@ def test_only_naming_no_sweep_is_refused(tmp_path, capsys, only):
     assert reproduce.main(argv) == 2
     captured = capsys.readouterr()
     assert captured.err.strip() == (
-        f"egr-reproduce: error: --only names no sweep; sweeps of profile {profile}: a, b"
+        f"reproduce: error: --only names no sweep; sweeps of profile {profile}: a, b"
     )
-    assert "[egr-reproduce]" not in captured.out  # no sweep command printed
+    assert "[reproduce]" not in captured.out  # no sweep command printed
 
 
 @pytest.mark.parametrize("name", ["../../escape", "a/b", "..", "", "a\\b", "a,b", 7])
@@ -149,7 +149,7 @@ def test_a_sweep_name_that_is_not_plain_is_refused_when_loaded(tmp_path, capsys,
     root = tmp_path / "deep" / "root"
     assert reproduce.main(["--profile", str(profile), "--root", str(root), "--dry-run"]) == 2
     (line,) = capsys.readouterr().err.strip().splitlines()
-    assert line.startswith("egr-reproduce: error:") and "names must be letters" in line
+    assert line.startswith("reproduce: error:") and "names must be letters" in line
     assert sorted(tmp_path.iterdir()) == [profile]
 
 
@@ -173,9 +173,29 @@ def test_a_second_reproduction_into_a_root_in_use_is_refused(tmp_path, capsys):
         rc = reproduce.main(["--profile", "quick", "--root", str(root), "--no-report"])
         err = capsys.readouterr().err.strip().splitlines()
         assert rc == 2 and len(err) == 1
-        assert err[0].startswith(f"egr-reproduce: error: {root} is in use by another process")
+        assert err[0].startswith(f"reproduce: error: {root} is in use by another process")
         assert f"pid {holder.pid}" in err[0]
         assert sorted(p.name for p in root.iterdir()) == before  # no sweep, log or timings
     finally:
         holder.kill()
         holder.wait()
+
+
+def test_reproduce_refuses_zero_jobs_and_malformed_profiles(tmp_path, capsys):
+    assert reproduce.main(["--profile", "quick", "--n-jobs", "0", "--dry-run"]) == 2
+    assert "--n-jobs must be >= 1" in capsys.readouterr().err
+    root = tmp_path / "dry"
+    assert reproduce.main(["--profile", "quick", "--dry-run", "--root", str(root)]) == 0
+    assert not root.exists()  # a dry run creates nothing
+    for text in (
+        "seeds: many\nsweeps: {a: {}}\n",
+        "- a\n- b\n",
+        "sweeps: {a: [1, 2]}\nseeds: 2\n",
+        "seeds: 2\nsweeps: {a: {overrides: x=1}}\n",
+        "{unclosed: [\n",
+    ):
+        bad = tmp_path / "bad.yaml"
+        bad.write_text(text)
+        assert reproduce.main(["--profile", str(bad), "--dry-run"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("reproduce: error: profile"), err

@@ -1,4 +1,4 @@
-"""``python -m egr_gp.report.rings``: the episode statistics against hand-built positions and
+"""``python -m paper.rings``: the episode statistics against hand-built positions and
 layouts (a team of three at one POI, rovers too few or too far, the team at the best step, the
 end and the paths) and against the environment's own scores, the summary over seeds, the logged
 curves, bad input in one line, and one tiny end-to-end run of the driver in-process (nn and dpp,
@@ -20,10 +20,10 @@ import torch
 
 from egr_gp.domain.env import RoverEnv, RoverEnvConfig
 from egr_gp.domain.layouts import ConcentricLayoutConfig, Layout
-from egr_gp.report import rings as R
 from egr_gp.report.stats import mean_ci
+from paper import rings as R
 
-PROG = "python -m egr_gp.report.rings: error: "
+PROG = "python -m paper.rings: error: "
 
 
 def _layout(pois, values, radius=1.0, coupling=3, n=3) -> Layout:

@@ -1,4 +1,4 @@
-"""Every command's --help ends in runnable examples (issue 11, item 9)."""
+"""Every command's --help ends in runnable examples."""
 
 from __future__ import annotations
 
@@ -8,13 +8,14 @@ import sys
 import pytest
 
 from egr_gp.report import cli as report_cli
-from egr_gp.report import reproduce
+from egr_gp.report import windows
 
 
 @pytest.mark.parametrize(
-    "main, command", [(report_cli.main, "egr-report"), (reproduce.main, "egr-reproduce")]
+    "main, command",
+    [(report_cli.main, "egr-report"), (windows.main, "python -m egr_gp.report.windows")],
 )
-def test_report_and_reproduce_help_show_examples(main, command, capsys):
+def test_report_help_shows_examples(main, command, capsys):
     with pytest.raises(SystemExit) as stop:
         main(["--help"])
     assert stop.value.code == 0
@@ -32,7 +33,7 @@ def test_train_help_lists_groups_and_examples():
         timeout=120,
     )
     assert out.returncode == 0, out.stderr
-    for group in ("experiment", "method", "model", "reward", "variant"):
+    for group in ("experiment", "method"):
         assert group in out.stdout, group
     examples = out.stdout[out.stdout.lower().index("examples") :]
     assert examples.count("egr-train") >= 3, examples

@@ -15,7 +15,6 @@ import torch
 from hydra import compose, initialize_config_module
 from hydra.errors import ConfigCompositionException
 
-from egr_gp.report import reproduce
 from egr_gp.training import checkpoint, cli
 from egr_gp.training.cli import RunError
 from egr_gp.training.trainer import CheckpointError
@@ -245,26 +244,6 @@ def test_a_sweep_goes_on_past_an_invalid_job_and_exits_1(tmp_path):
     done = sorted(p.parent.name for p in tmp_path.glob("*/metrics.csv"))
     assert done == ["1_dpp_seed0"]  # the valid job ran
     assert (tmp_path / "0_dpp_seed0" / "error.txt").is_file()
-
-
-def test_reproduce_refuses_zero_jobs_and_malformed_profiles(tmp_path, capsys):
-    assert reproduce.main(["--profile", "quick", "--n-jobs", "0", "--dry-run"]) == 2
-    assert "--n-jobs must be >= 1" in capsys.readouterr().err
-    root = tmp_path / "dry"
-    assert reproduce.main(["--profile", "quick", "--dry-run", "--root", str(root)]) == 0
-    assert not root.exists()  # a dry run creates nothing
-    for text in (
-        "seeds: many\nsweeps: {a: {}}\n",
-        "- a\n- b\n",
-        "sweeps: {a: [1, 2]}\nseeds: 2\n",
-        "seeds: 2\nsweeps: {a: {overrides: x=1}}\n",
-        "{unclosed: [\n",
-    ):
-        bad = tmp_path / "bad.yaml"
-        bad.write_text(text)
-        assert reproduce.main(["--profile", str(bad), "--dry-run"]) == 2
-        err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and err[0].startswith("egr-reproduce: error: profile"), err
 
 
 def test_a_sweep_goes_on_past_a_job_that_crashes_and_exits_1(tmp_path, monkeypatch, capsys):

@@ -10,7 +10,7 @@
 # rovers, 150 iterations. There D++ with the functional form, the upper bound, scored 0.1-0.3
 # from coupling 6: the sweep could not test the paper's claim there (issue 18).
 # Since issue 18 each coupling's world is calibrated on tuning seeds 1000-1009 before any EGR run
-# on it (python -m egr_gp.report.calibrate_coupling; criteria in egr_gp/training/calibration.py:
+# on it (python -m paper.calibrate_coupling; criteria in egr_gp/training/calibration.py:
 # the lower end of the 95 % interval of D++'s final POIs per episode >= 1, and from coupling 3
 # D++ / D's lower end >= 1.5); every candidate's row: results/calibration/coupling_sweep.csv.
 # The tables below are the calibrated world (2026-12-15, tuning seeds 1000-1009, every coupling

@@ -9,7 +9,7 @@
 #   2. after training, D++ with the functional form ends at least 1.5x D and 1.5x G (10 seeds).
 #      Since issue 18, with a margin: the LOWER end of the bootstrap 95 % interval of
 #      D++ / D and of D++ / G must be >= 1.5 (a mean above 1.5 is not enough), judged by
-#      `python -m egr_gp.report.calibrate` on tuning seeds 1000-1009 and later on the reporting
+#      `python -m paper.calibrate` on tuning seeds 1000-1009 and later on the reporting
 #      seeds 0-9 (`--reporting`); every candidate's row: results/calibration/uniform_tight.csv.
 # Candidates tried (tuning seeds 1000-1009; untrained POIs per episode at B = 256, mean / max
 # over seeds; D++ / D and D++ / G after 300 iterations on seeds 1000-1004): random starts (experiment=uniform) 0.58 /
