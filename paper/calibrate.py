@@ -21,19 +21,15 @@ seeds (below 1000) only with ``--reporting``.
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import datetime
-import json
 import math
-import os
-import re
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from egr_gp.report.runs import per_seed, scan_runs
+from egr_gp.report.runs import per_seed
 from egr_gp.report.stats import BOOTSTRAP, ratio_ci
 from paper import configs
 from paper.calibration import (
@@ -42,8 +38,18 @@ from paper.calibration import (
     MAX_UNTRAINED_POIS,
     MIN_RATIO_LOWER_END,
     criterion_1,
-    one_line,
     parse_seeds,
+)
+from paper.candidates import (
+    PLAIN_NAME,
+    OneLineParser,
+    candidate_arguments,
+    cell,
+    print_row,
+    read_rows,
+    seed_runs,
+    seed_spec,
+    write_table,
 )
 
 PROG = "python -m paper.calibrate"
@@ -62,7 +68,6 @@ TRAIN_SETTINGS = (
 # keys the tool sets itself, refused among the candidate's overrides
 MANAGED = ("method", "reward", "resume", "trainer.seed", "trainer.seed_batch", "trainer.iterations")
 MANAGED += tuple(s.split("=")[0] for s in TRAIN_SETTINGS)
-PLAIN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 CRITERIA = (
     f"1: worst seed <= {MAX_UNTRAINED_POIS:g} POIs observed per untrained episode (B = "
     f"{CALIBRATION_BATCH}); 2: lower end of the bootstrap 95 % interval ({BOOTSTRAP} resamples, "
@@ -98,10 +103,6 @@ def criterion_2(finals: dict[str, np.ndarray]) -> dict:
         holds = holds and margin_holds(lo)
     out["holds"] = holds
     return out
-
-
-def seed_spec(seeds: range) -> str:
-    return f"{seeds[0]}-{seeds[-1]}"
 
 
 def check_seeds(seeds: range, reporting: bool) -> str:
@@ -146,22 +147,7 @@ def split_overrides(overrides: list[str]) -> tuple[str, list[str]]:
 def read_table(path: Path) -> list[dict]:
     """The rows of a calibration table (none if it does not exist); a CalibrationError when its
     header is not :data:`COLUMNS`."""
-    return read_rows(path, COLUMNS)
-
-
-def read_rows(path: Path, columns: tuple[str, ...]) -> list[dict]:
-    """The rows of the table at ``path`` (none if it does not exist); a CalibrationError when
-    its header is not ``columns``."""
-    if not path.exists():
-        return []
-    with open(path, newline="") as f:
-        reader = csv.DictReader(f)
-        rows = list(reader)
-        if tuple(reader.fieldnames or ()) != columns:
-            raise CalibrationError(
-                f"--table {path} has other columns than a calibration table's; give another --table"
-            )
-    return rows
+    return read_rows(path, COLUMNS, CalibrationError)
 
 
 def _same(row: dict, key: tuple[str, str, str]) -> bool:
@@ -183,7 +169,7 @@ def write_row(path: Path, row: dict, replace: bool) -> None:
     a row of the same experiment, candidate and seeds is replaced where it stands."""
     key = (row["experiment"], row["candidate"], row["seeds"])
     check_new(path, key, replace)
-    cells = {k: _cell(row[k]) for k in COLUMNS}
+    cells = {k: cell(row[k]) for k in COLUMNS}
     rows = read_table(path)
     if any(_same(r, key) for r in rows):
         rows = [cells if _same(r, key) else r for r in rows]
@@ -192,31 +178,7 @@ def write_row(path: Path, row: dict, replace: bool) -> None:
     write_table(path, COLUMNS, rows)
 
 
-def write_table(path: Path, columns, rows) -> None:
-    """Write a whole table (header ``columns``) through a temporary file and a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w", newline="") as f:
-        writer = csv.DictWriter(f, columns)
-        writer.writeheader()
-        writer.writerows(rows)
-    os.replace(tmp, path)
-
-
-def _cell(value) -> str:
-    if isinstance(value, bool):
-        return "pass" if value else "fail"
-    if isinstance(value, float):
-        return f"{value:.6g}"
-    return str(value)
-
-
-def _compose(overrides: list[str]):
-    """The DictConfig and the validated Config that ``egr-train overrides`` would run."""
-    return configs.compose(overrides)
-
-
-def _train_overrides(experiment, rest, method, seeds, iterations) -> list[str]:
+def train_overrides(experiment, rest, method, seeds, iterations) -> list[str]:
     return [
         f"experiment={experiment}",
         *rest,
@@ -231,20 +193,6 @@ def _train_overrides(experiment, rest, method, seeds, iterations) -> list[str]:
 def _finals(method_dir: Path, seeds: range) -> np.ndarray:
     """Final scores ``[S]`` of the finished runs of ``seeds`` under ``method_dir``."""
     return per_seed(seed_runs(method_dir, seeds, CalibrationError))
-
-
-def seed_runs(out_dir: Path, seeds: range, error: type[Exception]) -> list:
-    """The finished runs of ``seeds`` under ``out_dir`` (the seed axis's ``seed<k>``), in seed
-    order; ``error`` names the first seed without a usable run."""
-    runs, skipped = scan_runs(out_dir)
-    by_seed = {r.seed: r for r in runs if r.path.name == f"seed{r.seed}"}
-    missing = [s for s in seeds if s not in by_seed]
-    if missing:
-        why = "; ".join(f"{s.path}: {s.reason}" for s in skipped[:1])
-        raise error(
-            f"no usable run of seed {missing[0]} under {out_dir}" + (f" ({why})" if why else "")
-        )
-    return [by_seed[s] for s in seeds]
 
 
 def calibrate(
@@ -276,7 +224,7 @@ def calibrate(
     if iterations is not None and (isinstance(iterations, bool) or iterations < 1):
         raise CalibrationError(f"--iterations must be an integer >= 1, got {iterations!r}")
     world = [f"experiment={experiment}", *rest]
-    _, base = _compose(world)
+    _, base = configs.compose(world)
     iterations = iterations or base.trainer.iterations
     root = Path(root or Path("multirun", "calibration", experiment, name))
     table = Path(table or Path("paper", "results", "calibration", f"{experiment}.csv"))
@@ -284,8 +232,8 @@ def calibrate(
     check_new(table, key, replace)
     jobs = []
     for method in METHODS:
-        train = _train_overrides(experiment, rest, method, seeds, iterations)
-        cfg, config = _compose(train)
+        train = train_overrides(experiment, rest, method, seeds, iterations)
+        cfg, config = configs.compose(train)
         plans = []
         for k in seeds:  # what launch.run will do for each seed; refused runs stop us here
             one = dataclasses.replace(config.trainer, seed=k, seed_batch=1)
@@ -328,30 +276,11 @@ def calibrate(
     return row | extra
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, exit 2 (argparse prints its usage block too)
-        print(f"{self.prog}: error: {message}", file=sys.stderr)
-        raise SystemExit(2)
-
-
-def _json(value):
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {str(k): _json(v) for k, v in value.items()}
-    return value
-
-
 def main(argv: list[str] | None = None) -> int:
     """The command line (``--help``); prints the row as one JSON line. Bad input: one line
     naming the argument, exit 2."""
-    from hydra.errors import HydraException
-    from omegaconf.errors import OmegaConfBaseException
-
-    from egr_gp.training.checkpoint import CheckpointError
-
     radius = "experiment=uniform_tight 'env.layout.radius_range=[1.5,3.5]'"
-    parser = _Parser(
+    parser = OneLineParser(
         prog=PROG,
         description="judge a world candidate by both calibration criteria (train D++, D, G)",
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -359,17 +288,17 @@ def main(argv: list[str] | None = None) -> int:
         f"\n  {PROG} --seeds 1000-1009 --name radius_1.5_3.5 {radius}"
         f"\n  {PROG} --reporting --seeds 0-9 --name radius_1.5_3.5 {radius}",
     )
-    parser.add_argument("--seeds", default="1000-1009", help="first-last (default 1000-1009)")
-    parser.add_argument("--name", required=True, help="the candidate's name (plain)")
-    parser.add_argument("--root", help="runs' directory (multirun/calibration/<exp>/<name>)")
-    parser.add_argument("--table", help="the table (paper/results/calibration/<experiment>.csv)")
-    parser.add_argument("--iterations", type=int, help="training iterations (the experiment's)")
-    parser.add_argument("--reporting", action="store_true", help="allow seeds below 1000")
-    parser.add_argument("--replace", action="store_true", help="replace the candidate's row")
-    parser.add_argument("overrides", nargs="*", help="experiment=<name> and the candidate's")
+    candidate_arguments(
+        parser,
+        root="runs' directory (multirun/calibration/<exp>/<name>)",
+        table="the table (paper/results/calibration/<experiment>.csv)",
+        iterations="training iterations (the experiment's)",
+        overrides="experiment=<name> and the candidate's",
+    )
     args = parser.parse_args(argv)
-    try:
-        row = calibrate(
+    return print_row(
+        PROG,
+        lambda: calibrate(
             args.overrides,
             args.name,
             parse_seeds(args.seeds),
@@ -379,12 +308,8 @@ def main(argv: list[str] | None = None) -> int:
             reporting=args.reporting,
             replace=args.replace,
             say=lambda line: print(f"{PROG}: {line}", file=sys.stderr, flush=True),
-        )
-    except (ValueError, HydraException, OmegaConfBaseException, CheckpointError, OSError) as e:
-        print(f"{PROG}: error: {one_line(e)}", file=sys.stderr)
-        raise SystemExit(2) from None
-    print(json.dumps(_json(row)))
-    return 0
+        ),
+    )
 
 
 if __name__ == "__main__":

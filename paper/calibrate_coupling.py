@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import datetime
-import json
 import math
 import sys
 from pathlib import Path
@@ -33,25 +32,24 @@ from pathlib import Path
 from egr_gp.report.runs import per_seed
 from egr_gp.report.stats import BOOTSTRAP, mean_ci, ratio_ci
 from egr_gp.training import metrics as M
-from paper.calibrate import (
-    PLAIN_NAME,
-    CalibrationError,
-    _cell,
-    _compose,
-    _json,
-    _Parser,
-    check_seeds,
-    read_rows,
-    seed_runs,
-    seed_spec,
-    write_table,
-)
+from paper import configs
+from paper.calibrate import CalibrationError, check_seeds
 from paper.calibration import (
     MARGIN_FROM_COUPLING,
     MIN_FINAL_POIS,
     MIN_RATIO_LOWER_END,
-    one_line,
     parse_seeds,
+)
+from paper.candidates import (
+    PLAIN_NAME,
+    OneLineParser,
+    candidate_arguments,
+    cell,
+    print_row,
+    read_rows,
+    seed_runs,
+    seed_spec,
+    write_table,
 )
 
 PROG = "python -m paper.calibrate_coupling"
@@ -157,12 +155,12 @@ def calibrate_coupling(
     if iterations is not None and (isinstance(iterations, bool) or iterations < 1):
         raise CalibrationError(f"--iterations must be an integer >= 1, got {iterations!r}")
     world = [f"experiment={EXPERIMENT}", f"env.layout.coupling={coupling}", *rest]
-    _, base = _compose(world)
+    _, base = configs.compose(world)
     iterations = iterations or base.trainer.iterations
     root = Path(root or Path("multirun", "calibration", EXPERIMENT, f"c{coupling}", name))
     table = Path(table or Path("paper", "results", "calibration", f"{EXPERIMENT}.csv"))
     key = (str(coupling), name, seed_spec(seeds))
-    rows = read_rows(table, COLUMNS)
+    rows = read_rows(table, COLUMNS, CalibrationError)
     if not replace and any(_key(r) == key for r in rows):
         raise CalibrationError(
             f"--table {table} already holds candidate {name!r} at coupling {coupling} on seeds "
@@ -173,7 +171,7 @@ def calibrate_coupling(
     for method in methods:
         train = [*world, f"method={method}", f"trainer.iterations={iterations}"]
         train += [f"trainer.seed={seeds[0]}", f"trainer.seed_batch={len(seeds)}", *TRAIN_SETTINGS]
-        cfg, config = _compose(train)
+        cfg, config = configs.compose(train)
         for k in seeds:  # what launch.run will do for each seed; refused runs stop us here
             one = dataclasses.replace(config.trainer, seed=k, seed_batch=1)
             plan(dataclasses.replace(config, trainer=one), root / method / f"seed{k}", "auto")
@@ -200,7 +198,7 @@ def calibrate_coupling(
         "criteria": CRITERIA,
         "date": datetime.date.today().isoformat(),
     }
-    cells = {k: _cell(row[k]) for k in COLUMNS}
+    cells = {k: cell(row[k]) for k in COLUMNS}
     rows = [r for r in rows if _key(r) != key] if replace else rows
     write_table(table, COLUMNS, [*rows, cells])
     out = {"pois": dict(zip(seeds, map(float, pois), strict=True))}
@@ -209,13 +207,9 @@ def calibrate_coupling(
 
 
 def main(argv: list[str] | None = None) -> int:
-    """The command line; prints the row as one JSON line. Bad input: one line, exit 2."""
-    from hydra.errors import HydraException
-    from omegaconf.errors import OmegaConfBaseException
-
-    from egr_gp.training.checkpoint import CheckpointError
-
-    parser = _Parser(
+    """The command line (``--help``); prints the row as one JSON line. Bad input: one line
+    naming the argument, exit 2."""
+    parser = OneLineParser(
         prog=PROG,
         description="judge one coupling's world of the coupling sweep (train D++, and D from "
         f"coupling {MARGIN_FROM_COUPLING})",
@@ -225,17 +219,17 @@ def main(argv: list[str] | None = None) -> int:
         f"\n  {PROG} --reporting --seeds 0-9 --coupling 6 --name table",
     )
     parser.add_argument("--coupling", type=int, required=True, help="2 .. 9")
-    parser.add_argument("--seeds", default="1000-1009", help="first-last (default 1000-1009)")
-    parser.add_argument("--name", required=True, help="the candidate's name (plain)")
-    parser.add_argument("--root", help="runs (multirun/calibration/coupling_sweep/c<c>/<name>)")
-    parser.add_argument("--table", help="the table (paper/results/calibration/coupling_sweep.csv)")
-    parser.add_argument("--iterations", type=int, help="training iterations (the table's)")
-    parser.add_argument("--reporting", action="store_true", help="allow seeds below 1000")
-    parser.add_argument("--replace", action="store_true", help="replace the candidate's row")
-    parser.add_argument("overrides", nargs="*", help="the candidate's overrides of the world")
+    candidate_arguments(
+        parser,
+        root="runs (multirun/calibration/coupling_sweep/c<c>/<name>)",
+        table="the table (paper/results/calibration/coupling_sweep.csv)",
+        iterations="training iterations (the table's)",
+        overrides="the candidate's overrides of the world",
+    )
     args = parser.parse_args(argv)
-    try:
-        row = calibrate_coupling(
+    return print_row(
+        PROG,
+        lambda: calibrate_coupling(
             args.coupling,
             args.overrides,
             args.name,
@@ -246,12 +240,8 @@ def main(argv: list[str] | None = None) -> int:
             reporting=args.reporting,
             replace=args.replace,
             say=lambda line: print(f"{PROG}: {line}", file=sys.stderr, flush=True),
-        )
-    except (ValueError, HydraException, OmegaConfBaseException, CheckpointError, OSError) as e:
-        print(f"{PROG}: error: {one_line(e)}", file=sys.stderr)
-        raise SystemExit(2) from None
-    print(json.dumps(_json(row)))
-    return 0
+        ),
+    )
 
 
 if __name__ == "__main__":

@@ -16,8 +16,9 @@ REPRODUCTION.md, "Learned credit: the search protocol"), as the constants below:
 * :func:`judge`: the goal on the conservative end of each interval; :func:`select`: the rule.
 
 Every candidate's row (failures included: ``status`` ``failed: ...``, blank scores) is appended
-to ``paper/results/search/<world>.csv`` (:data:`COLUMNS`; a (candidate, seeds) row already there only
-with ``--replace``) and printed as one JSON line; ``--select`` prints the table's selection.
+to ``paper/results/search/<world>.csv`` (:data:`COLUMNS`; a (candidate, seeds) row already
+there only with ``--replace``) and printed as one JSON line; ``--select`` prints the table's
+selection.
 """
 
 from __future__ import annotations
@@ -37,16 +38,9 @@ import numpy as np
 from egr_gp.report.runs import Run, per_seed
 from egr_gp.report.stats import mean_ci, ratio_ci
 from egr_gp.training import metrics as M
-from paper.calibrate import (
-    _cell,
-    _compose,
-    _json,
-    _Parser,
-    seed_runs,
-    seed_spec,
-    write_table,
-)
+from paper import configs
 from paper.calibration import FIRST_TUNING_SEED, one_line, parse_seeds
+from paper.candidates import OneLineParser, cell, seed_runs, seed_spec, to_json, write_table
 from paper.claims import MIN_COSINE, MIN_SCORE_RATIO, MIN_SPEARMAN
 
 PROG = "python -m paper.credit_search"
@@ -258,7 +252,7 @@ def write_row(path: Path, row: Mapping, replace: bool) -> None:
     """Append ``row`` to the table at ``path`` (made with its header if new); with ``replace``,
     the row of the same world, candidate and seeds is replaced where it stands."""
     check_new(path, _key(row), replace)
-    cells = {k: _cell(row[k]) for k in COLUMNS}
+    cells = {k: cell(row[k]) for k in COLUMNS}
     rows = read_table(path)
     if any(_key(r) == _key(row) for r in rows):
         rows = [cells if _key(r) == _key(row) else r for r in rows]
@@ -267,7 +261,7 @@ def write_row(path: Path, row: Mapping, replace: bool) -> None:
     write_table(path, COLUMNS, rows)
 
 
-def _train_overrides(own, extra, seeds, iterations, diagnostics: bool) -> list[str]:
+def train_overrides(own, extra, seeds, iterations, diagnostics: bool) -> list[str]:
     return [
         f"experiment={EXPERIMENT}",
         *extra,
@@ -318,7 +312,7 @@ def search(
     extra = check_extra(extra)
     if iterations is not None and (isinstance(iterations, bool) or iterations < 1):
         raise SearchError(f"--iterations must be an integer >= 1, got {iterations!r}")
-    default = _compose([f"experiment={EXPERIMENT}", *extra])[1].trainer.iterations
+    default = configs.compose([f"experiment={EXPERIMENT}", *extra])[1].trainer.iterations
     iterations = iterations or default
     root = Path(root or Path("multirun", "search", WORLD))
     table = Path(table or Path("paper", "results", "search", f"{WORLD}.csv"))
@@ -332,8 +326,8 @@ def search(
     jobs = {}
     for name in [REFERENCE, *names]:
         own = ("method=dpp",) if name == REFERENCE else CANDIDATES[name][1]
-        train = _train_overrides(own, extra, seeds, iterations, name != REFERENCE)
-        cfg, config = _compose(train)
+        train = train_overrides(own, extra, seeds, iterations, name != REFERENCE)
+        cfg, config = configs.compose(train)
         for k in seeds:  # what launch.run will do for each seed; refused runs stop us here
             one = dataclasses.replace(config.trainer, seed=k, seed_batch=1)
             plan(dataclasses.replace(config, trainer=one), root / name / f"seed{k}", "auto")
@@ -388,7 +382,7 @@ def main(argv: list[str] | None = None) -> int:
     from egr_gp.training.checkpoint import CheckpointError
 
     listing = "\n".join(f"  {n:<20} {f:<12} {' '.join(o)}" for n, (f, o) in CANDIDATES.items())
-    parser = _Parser(
+    parser = OneLineParser(
         prog=PROG,
         description=f"the learned-credit search on {WORLD} (protocol written 2026-12-15)",
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -406,10 +400,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("overrides", nargs="*", help="added to every run (e.g. trainer.device)")
     args = parser.parse_args(argv)
     say = lambda line: print(f"{PROG}: {line}", file=sys.stderr, flush=True)  # noqa: E731
-    emit = lambda row: print(json.dumps(_json(row)), flush=True)  # noqa: E731
+    emit = lambda row: print(json.dumps(to_json(row)), flush=True)  # noqa: E731
     try:
         if args.select:
-            rows = read_table(Path(args.table or Path("paper", "results", "search", f"{WORLD}.csv")))
+            rows = read_table(
+                Path(args.table or Path("paper", "results", "search", f"{WORLD}.csv"))
+            )
             print(json.dumps({"selected": select(rows), "always_reported": ALWAYS_REPORTED}))
             return 0
         search(

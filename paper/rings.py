@@ -40,7 +40,9 @@ from egr_gp.training.checkpoint import CheckpointError
 from egr_gp.training.config import Config, validate_config
 from egr_gp.training.launch import plan, run
 from paper import calibrate as C
+from paper import configs
 from paper.calibration import CALIBRATION_BATCH, one_line, parse_seeds
+from paper.candidates import PLAIN_NAME, OneLineParser, seed_spec, to_json, write_table
 
 PROG = "python -m paper.rings"
 METHODS = tuple(METHOD_LABELS)  # conf/method's options
@@ -262,7 +264,7 @@ def check_input(experiment, methods, stages, overrides, episodes) -> None:
     """A RingsError naming the first bad argument: an experiment that is no plain name, an
     unknown or repeated method, stages not increasing integers >= 1, an override of a key the
     tool sets itself, episodes not an integer >= 1."""
-    if not isinstance(experiment, str) or not C.PLAIN_NAME.fullmatch(experiment):
+    if not isinstance(experiment, str) or not PLAIN_NAME.fullmatch(experiment):
         raise RingsError(f"--experiment must name a conf/experiment option, got {experiment!r}")
     if not methods or any(m not in METHODS for m in methods) or len(set(methods)) < len(methods):
         raise RingsError(f"--methods must be distinct methods of {METHODS}, got {methods!r}")
@@ -295,7 +297,7 @@ def check_runs(root: Path, method: str, config: Config, seeds: range, stages: li
 
 def _write(path: Path, rows: list[dict]) -> None:
     columns = list(dict.fromkeys(k for r in rows for k in r))
-    C.write_table(path, columns, [{k: _cell(r.get(k)) for k in columns} for r in rows])
+    write_table(path, columns, [{k: _cell(r.get(k)) for k in columns} for r in rows])
 
 
 def _cell(v) -> str:
@@ -326,16 +328,18 @@ def rings(
     out = Path(out or Path("paper", "results", "rings", experiment))
     ats = {}
     for method in methods:
-        _, config = C._compose(C._train_overrides(experiment, overrides, method, seeds, stages[-1]))
+        _, config = configs.compose(
+            C.train_overrides(experiment, overrides, method, seeds, stages[-1])
+        )
         ats[method] = check_runs(root, method, config, seeds, stages)
     files = {"rows": out / "rows.csv", "summary": out / "summary.csv", "figure": out / "rings.png"}
     rows: list[dict] = []
     for stage in stages:
         for method in methods:
-            train = C._train_overrides(experiment, overrides, method, seeds, stage)
-            cfg, config = C._compose(train)
+            train = C.train_overrides(experiment, overrides, method, seeds, stage)
+            cfg, config = configs.compose(train)
             if any(at < stage for at in ats[method].values()):
-                say(f"training {method}, seeds {C.seed_spec(seeds)}, to {stage} iterations")
+                say(f"training {method}, seeds {seed_spec(seeds)}, to {stage} iterations")
                 run(cfg, root / method, train)
             for k in seeds:
                 d = root / method / f"seed{k}"
@@ -354,7 +358,7 @@ def rings(
         _write(files["summary"], summary)
         plot(summary, files["figure"])
     last = {r["method"]: {k: v for k, v in r.items() if SHOWN.fullmatch(k)} for r in summary}
-    head = {"experiment": experiment, "methods": list(methods), "seeds": C.seed_spec(seeds)}
+    head = {"experiment": experiment, "methods": list(methods), "seeds": seed_spec(seeds)}
     head |= {"seed_set": seed_set, "stages": list(stages), "episodes": rows[0]["episodes"]}
     return head | {"root": str(root), **{k: str(v) for k, v in files.items()}, "last_stage": last}
 
@@ -362,7 +366,7 @@ def rings(
 def main(argv: list[str] | None = None) -> int:
     """The command line (``--help``); prints the summary as one JSON line. Bad input: one line
     naming the argument, exit 2."""
-    parser = C._Parser(
+    parser = OneLineParser(
         prog=PROG,
         description="train methods in stages and measure what their rovers do on the rings",
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -391,7 +395,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, HydraException, OmegaConfBaseException, CheckpointError, OSError) as e:
         print(f"{PROG}: error: {one_line(e)}", file=sys.stderr)
         raise SystemExit(2) from None
-    print(json.dumps(C._json(got)))
+    print(json.dumps(to_json(got)))
     return 0
 
 

@@ -34,7 +34,6 @@ def test_each_coupling_gets_its_world_from_the_experiments_tables():
     import yaml
 
     from egr_gp.training.config import _by_coupling
-
     from paper.configs import PAPER_CONF
 
     text = (PAPER_CONF / "experiment" / "coupling_sweep.yaml").read_text()

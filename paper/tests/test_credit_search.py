@@ -19,6 +19,7 @@ import pytest
 from egr_gp.report.runs import Run
 from egr_gp.report.stats import mean_ci, ratio_ci
 from egr_gp.training import metrics as M
+from paper import configs
 from paper import credit_search as S
 
 PROG = "python -m paper.credit_search: error: "
@@ -97,7 +98,7 @@ def test_the_protocol_is_the_issues():
 def test_every_candidate_composes_to_its_model_with_the_diagnostics_on():
     seen, priors = {}, {}
     for name, (_, own) in S.CANDIDATES.items():
-        _, config = S._compose(S._train_overrides(own, [], S.TUNING_SEEDS, 300, True))
+        _, config = configs.compose(S.train_overrides(own, [], S.TUNING_SEEDS, 300, True))
         assert config.trainer.diagnostics and config.trainer.seed_batch == 10
         assert config.env.layout.radius_range == [1.5, 3.5]  # round 3's world, the search's
         seen[name] = (config.reward.kind, config.model.kind, config.reward.features.kind)
