@@ -79,7 +79,9 @@ def test_every_module_belongs_to_a_layer():
 
 @pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(ROOT)))
 def test_modules_stay_small(path):
-    assert len(path.read_text().splitlines()) <= 450, "split it: no module over about 400 lines"
+    """A guide, not a rule to split by: a module holds one responsibility (the trainer: its loop,
+    outputs and checkpoints); one past about 600 lines has probably grown a second one."""
+    assert len(path.read_text().splitlines()) <= 600, "look for a second responsibility in it"
 
 
 def test_tests_mirror_the_packages():

@@ -209,3 +209,19 @@ def _default_config():
     from egr_gp.training.config import Config  # the schema's defaults (imported when needed)
 
     return Config()
+
+
+def stack_optimizer_states(states: list[dict[str, Any]]) -> dict[str, Any]:
+    """The Adam states of the seeds' policies (each rover-first) as the state of their stacked
+    policies (seed-major, as :class:`~egr_gp.training.policies.PolicyEnsemble` stacks them)."""
+    first = states[0]
+    return {
+        "state": {
+            i: {
+                m: v if m == "step" else torch.cat([st["state"][i][m] for st in states])
+                for m, v in first["state"][i].items()
+            }
+            for i in first["state"]
+        },
+        "param_groups": first["param_groups"],
+    }

@@ -37,6 +37,8 @@ import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -49,15 +51,17 @@ from egr_gp.shaping.counterfactuals import GroupedCounterfactuals
 from egr_gp.shaping.features import feature_dim
 from egr_gp.shaping.rules import Shaped, check_reward_model, shaped_stats
 from egr_gp.shaping.team_counterfactuals import TeamCounterfactuals
-from egr_gp.training import checkpoint
+from egr_gp.training import checkpoint, reinforce
 from egr_gp.training import metrics as M
 from egr_gp.training.config import Config, validate_device
 from egr_gp.training.diagnostics import counterfactual_diagnostics, per_rover_cosine
 from egr_gp.training.outputs import (
     MetricsLog,
+    append_posterior_maps,
+    rewrite_metrics,
+    save_evaluation,
 )
 from egr_gp.training.policies import PolicyEnsemble
-from egr_gp.training.trainer_io import TrainerIO
 
 CheckpointError = checkpoint.CheckpointError
 log = logging.getLogger(__name__)  # Hydra's job log (<run dir>/<job>.log) receives these
@@ -94,7 +98,7 @@ class Batch:
     entropy: Tensor
 
 
-class Trainer(TrainerIO):
+class Trainer:
     """Trains N rover policies under the configured reward (see the module docstring).
 
     Args:
@@ -361,32 +365,18 @@ class Trainer(TrainerIO):
         )
 
     def advantages(self, rewards: Tensor) -> Tensor:
-        """Discounted per-rover returns of ``rewards [B, T, N]`` minus the per-step, per-rover
-        mean over the seed's worlds, optionally normalised per seed."""
+        """Each seed's advantages of ``rewards [B, T, N]`` (:func:`reinforce.advantages`)."""
         t = self.cfg.trainer
-        returns = torch.zeros_like(rewards)
-        running = torch.zeros_like(rewards[:, 0])
-        for step in range(rewards.shape[1] - 1, -1, -1):  # a loop over time, not over rovers
-            running = rewards[:, step] + t.gamma * running
-            returns[:, step] = running
-        parts = []
-        for k in range(self.n_seeds):  # the baseline and the normalisation are each seed's own
-            seed_returns = returns[self._worlds(k)]
-            advantages = seed_returns - seed_returns.mean(0, keepdim=True)
-            if t.normalize_advantages:
-                advantages = advantages / (advantages.std() + 1e-8)
-            parts.append(advantages)
-        return parts[0] if self.n_seeds == 1 else torch.cat(parts)
+        worlds = [self._worlds(k) for k in range(self.n_seeds)]
+        return reinforce.advantages(rewards, t.gamma, worlds, t.normalize_advantages)
 
     def _losses(self, batch: Batch, advantages: Tensor, entropy_coef: float) -> list[Tensor]:
-        """Each seed's REINFORCE loss (the mean over its own worlds, steps and rovers)."""
-        weighted = batch.log_prob * advantages
-        if self.n_seeds == 1:
-            return [-weighted.mean() - entropy_coef * batch.entropy.mean()]
-        return [
-            -weighted[self._worlds(k)].mean() - entropy_coef * batch.entropy[self._agents(k)].mean()
-            for k in range(self.n_seeds)
-        ]
+        """Each seed's REINFORCE loss (:func:`reinforce.seed_losses`)."""
+        worlds = [self._worlds(k) for k in range(self.n_seeds)]
+        agents = [self._agents(k) for k in range(self.n_seeds)]
+        return reinforce.seed_losses(
+            batch.log_prob, batch.entropy, advantages, worlds, agents, entropy_coef
+        )
 
     def policy_gradient(
         self, batch: Batch, shaped: Tensor, reference: Tensor | None = None
@@ -430,6 +420,145 @@ class Trainer(TrainerIO):
             ]
         self.optimizer.step()
         return [x.detach() for x in losses], cosines
+
+    # -- outputs and checkpoints (each seed's, as a run of that seed alone writes them) --------
+
+    @torch.no_grad()
+    def evaluate(self) -> list[Path]:
+        """One episode per seed with its policies' mean actions; saves its trajectory and the
+        plots into the seed's directory."""
+        paths = []
+        for k, seed in enumerate(self.seeds):  # once per run: a loop over seeds
+            policy = self.policy if self.n_seeds == 1 else self.policy.group(k)
+            env = RoverEnv(self.cfg.env, batch_size=1, device=self.device)
+            obs = env.reset(seed=seed)
+            for _ in range(self.cfg.env.episode_length):
+                out = env.step(policy(obs))
+                obs = out.obs
+            path = save_evaluation(
+                self.outs[k],
+                env,
+                float(out.objective[0]),
+                self.seed_rows[k],
+                world=self.world,
+                label=self.cfg.reward.kind,
+            )
+            paths.append(path)
+        return paths
+
+    def save_posterior_maps(self) -> list[Path]:
+        """Append this iteration's posterior maps to each seed's ``posterior_maps.pt``."""
+        from egr_gp.training.analysis import posterior_maps
+
+        n_max = min(int(self.env.coupling.max()) - 1, self.k)
+        paths = []
+        for k, model in enumerate(self.models):
+            env = self.env if self.n_seeds == 1 else self._seed_env(k)
+            maps = posterior_maps(
+                model, env, self.cfg.reward.features, self.k, n_max, self.cfg.trainer.map_resolution
+            )
+            paths.append(append_posterior_maps(self.outs[k], self.iteration_index, maps, env))
+        return paths
+
+    def _seed_env(self, k: int) -> SimpleNamespace:
+        """What the posterior maps read of the environment, for seed ``k``'s worlds."""
+        worlds, env = self._worlds(k), self.env
+        return SimpleNamespace(
+            config=env.config,
+            pois=env.pois[worlds],
+            values=env.values[worlds],
+            radius=env.radius[worlds],
+            coupling=env.coupling[worlds],
+        )
+
+    def state(self, k: int = 0) -> dict[str, Any]:
+        """Seed ``k``'s checkpoint: what a run of that seed alone would save."""
+        policy, optimizer = self.policy.state_dict(), self.optimizer.state_dict()
+        if self.n_seeds > 1:  # every policy parameter and Adam moment is rover-first
+            agents = self._agents(k)
+            policy = {name: v[agents].clone() for name, v in policy.items()}
+            optimizer = {
+                "state": {
+                    i: {m: v if m == "step" else v[agents].clone() for m, v in st.items()}
+                    for i, st in optimizer["state"].items()
+                },
+                "param_groups": optimizer["param_groups"],
+            }
+        model = self.models[k]
+        return {
+            "iteration": self.iteration_index,
+            "elapsed": self.elapsed,
+            "config": checkpoint.frozen_config(self.seed_config(k)),
+            "policy": policy,
+            "optimizer": optimizer,
+            "model": None if model is None else model.state_dict(),
+            "rng": {
+                "sampler": self.samplers[k].get_state(),
+                "env": self.env.generators[k].get_state(),
+                "torch": torch.get_rng_state(),
+                **({"cuda": torch.cuda.get_rng_state(self.device)} if self._cuda else {}),
+            },
+            "rows": self.seed_rows[k],
+        }
+
+    def save_checkpoint(self) -> list[Path]:
+        """Write each seed's ``checkpoints/last.pt`` atomically."""
+        paths = []
+        for k, out in enumerate(self.outs):
+            path = checkpoint.save(out / "checkpoints" / "last.pt", self.state(k))
+            log.info("iteration %d: checkpoint %s", self.iteration_index, path)
+            paths.append(path)
+        return paths
+
+    def load_checkpoint(self, path: str | Path | list[str | Path]) -> None:
+        """Continue from a checkpoint (one per seed, all at one iteration); raises
+        :class:`CheckpointError` with a clear message."""
+        paths = [Path(p) for p in path] if isinstance(path, (list, tuple)) else [Path(path)]
+        if len(paths) != self.n_seeds:
+            raise CheckpointError(f"{self.n_seeds} checkpoints expected, got {len(paths)}")
+        states = []
+        for k, p in enumerate(paths):
+            # on the host: RNG states must stay there; modules and models copy to their device
+            state = checkpoint.load(p, self.seed_config(k), map_location="cpu")
+            iterations, metrics = self.cfg.trainer.iterations, self.outs[k] / "metrics.csv"
+            checkpoint.check_progress(state, p, iterations, metrics)
+            states.append(state)
+        at = {int(st["iteration"]) for st in states}
+        if len(at) > 1:
+            raise CheckpointError(
+                f"the seeds' checkpoints are at different iterations ({sorted(at)}): "
+                "resume them separately"
+            )
+        try:
+            if self.n_seeds == 1:
+                self.policy.load_state_dict(states[0]["policy"])
+                self.optimizer.load_state_dict(states[0]["optimizer"])
+            else:
+                self.policy.load_state_dict(
+                    {n: torch.cat([st["policy"][n] for st in states]) for n in states[0]["policy"]}
+                )
+                self.optimizer.load_state_dict(
+                    checkpoint.stack_optimizer_states([st["optimizer"] for st in states])
+                )
+            for k, st in enumerate(states):
+                if self.models[k] is not None:
+                    self.models[k].load_state_dict(st["model"])
+                self.samplers[k].set_state(st["rng"]["sampler"])
+                self.env.generators[k].set_state(st["rng"]["env"])
+            torch.set_rng_state(states[0]["rng"]["torch"])
+            if self._cuda:
+                torch.cuda.set_rng_state(states[0]["rng"]["cuda"], self.device)
+            self.iteration_index = int(states[0]["iteration"])
+            self.elapsed = float(states[0]["elapsed"])
+            self.seed_rows = [list(st["rows"]) for st in states]
+        except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as e:
+            first = (str(e).strip().splitlines() or [""])[0][:200]
+            raise CheckpointError(
+                f"{paths[0]} does not fit this run ({type(e).__name__}: {first})"
+            ) from None
+        for out, rows in zip(self.outs, self.seed_rows, strict=True):
+            rewrite_metrics(out, rows)  # drop rows a killed run wrote after its checkpoint
+        log.info("resumed %s at iteration %d", ", ".join(map(str, paths)), self.iteration_index)
 
 
 def _group_shaped(shaped: Shaped, worlds: slice) -> Shaped:
