@@ -1,5 +1,5 @@
-# Vendored unchanged from the project's shared/bench/rover_numpy_ref.py (the reference the B = 1
-# step is measured against, in the same run, by benchmarks/env_throughput.py).
+# A plain vectorised numpy rover step of one world, kept unchanged as the reference the B = 1 step
+# is measured against, in the same run, by benchmarks/env_throughput.py.
 #!/usr/bin/env python
 """'Classic' single-environment (B=1) rover-domain step, for a reference point.
 

@@ -9,9 +9,9 @@ one warm-up iteration, ``--iterations`` (20) iterations are timed: ``*_s_per_it`
 refits (every 10 iterations) amortised. ``egr_*_over_dpp`` compares medians,
 ``egr_*_mean_over_dpp`` means, all in this run. ``*_diagnostics_over_plain``: the mean iteration
 with ``trainer.diagnostics=true`` (the counterfactual-fidelity metrics) over the mean without, per
-reward (issue 12 asks at most 1.5).
+reward (the goal: at most 1.5).
 
-The seed axis (issue 17): ``seeds10_<reward>_batched_s`` is the wall time of ``egr-train
+The seed axis: ``seeds10_<reward>_batched_s`` is the wall time of ``egr-train
 trainer.seed=0 trainer.seed_batch=10 trainer.threads=2`` (10 seeds in one process on both cores),
 ``seeds10_<reward>_separate_s`` that of the same 10 seeds as separate runs, ``egr-train -m
 hydra/launcher=local hydra.launcher.n_jobs=2 trainer.seed=range(0,10) trainer.threads=1`` (two

@@ -1,5 +1,5 @@
 """``python -m paper.calibrate_coupling``: judge one coupling's world of the coupling
-sweep (issue 18, item 2) and add its row to ``paper/results/calibration/coupling_sweep.csv``.
+sweep and add its row to ``paper/results/calibration/coupling_sweep.csv``.
 
 The world is ``experiment=coupling_sweep env.layout.coupling=<c>`` (its per-coupling table of
 episode length, iterations, POIs and rovers) plus the candidate's overrides. D++ with the

@@ -2,10 +2,10 @@
 observe a POI, and how the functional form's methods end after training.
 
 ``experiment=uniform_tight`` must pose the paper's problem: its criteria (written into the
-experiment's config and REPRODUCTION.md before any EGR run on it) are that the untrained policy
+experiment's config and paper/README.md before any EGR run on it) are that the untrained policy
 observes at most 0.05 POIs per episode (mean over B = 256 episodes; :func:`untrained_observations`)
 and that after training D++ with the functional form ends at least 1.5x D and 1.5x G (10 seeds;
-the report's calibration claims). Criterion 2 is judged with a margin (issue 18) by
+the report's calibration claims). Criterion 2 is judged with a margin by
 :mod:`paper.calibrate`, which trains D++, D and G on the seeds: the LOWER end of the
 bootstrap 95 % interval of each ratio must reach :data:`MIN_RATIO_LOWER_END` (a mean above it is
 not enough: round 2's world passed at a mean of 1.57 on its tuning seeds and failed on the
@@ -28,7 +28,7 @@ MIN_DPP_OVER_D_AND_G = 1.5
 # criterion 2 with a margin, written before any run judged by it: the lower end of the bootstrap
 # 95 % interval of D++ / D and of D++ / G (final scores over the seeds) must be >= this
 MIN_RATIO_LOWER_END = 1.5
-# the coupling sweep (issue 18, item 2), written before any run it judges: at every coupling D++
+# the coupling sweep, written before any run it judges: at every coupling D++
 # with the functional form ends with at least this many POIs observed per episode (the LOWER end
 # of the 95 % t interval over seeds of each seed's mean over the last 10 % of iterations; the
 # issue asks it of the mean, we judge the interval), and from MARGIN_FROM_COUPLING on D++ / D

@@ -49,12 +49,12 @@ from paper.claim_statistics import (
 )
 
 EGR = ("egr_exact", "egr_sparse")
-# the learned models the credit rows judge (issue 19): EGR as the paper writes it (the reference
+# the learned models the credit rows judge: EGR as the paper writes it (the reference
 # row) and the search's selections for the rover-local and the team family: egr_team first,
 # egr_team_gamma once the search's late team rows were in (2026-12-16), egr_team_botorch once its
 # table was complete (2026-12-18), each added before its reporting run
 LEARNED = ("egr_sparse", "egr_local_eq4", "egr_team", "egr_team_gamma", "egr_team_botorch")
-# the learned-credit goal (issue 19), the search's own criteria (paper.credit_search),
+# the learned-credit goal, the search's own criteria (paper.credit_search),
 # each on the conservative end of its 95 % interval
 MIN_SPEARMAN, MIN_COSINE, MIN_SCORE_RATIO = 0.6, 0.5, 0.7
 # the couplings the calibrated sweep claims to test (conf/experiment/coupling_sweep.yaml)
@@ -70,7 +70,7 @@ HISTORY = (
     "tuning seeds (1000, 1001). After these rows were written, uniform_tight's "
     "reward.stones_near_pois (1.3) was chosen on tuning seeds 1000-1002, because EGR with "
     "stepping stones anywhere never observed a POI there; no criterion changed. A ratio whose "
-    "D++ mean is 0 is undefined (nan) and counts against the claim. On 2026-12-15 (issue 18), "
+    "D++ mean is 0 is undefined (nan) and counts against the claim. On 2026-12-15, "
     "after round 2's world met D++ >= 1.5x D on its tuning seeds' mean (1.57) and failed on the "
     "reporting seeds (1.23 [0.98, 1.48]), the calibration ratio rows judge the lower end of the "
     "interval, not the mean; written before the calibration runs of the next world."
@@ -201,14 +201,14 @@ def _mechanism_claims(sweep: str, where: str) -> list[Claim]:
 
 
 def _credit_claims(sweep: str, where: str) -> list[Claim]:
-    """Does a learned model give D++'s credit without the functional form (issue 19's goal)?
+    """Does a learned model give D++'s credit without the functional form (the learned-credit goal)?
     Written on 2026-12-15 before any reporting run of egr_local_eq4 or egr_team; egr_team_gamma
     added under the same bars on 2026-12-16 before its reporting run, egr_team_botorch on
     2026-12-18 before its. The uniform world's rows
     (the same bars) were added on 2026-12-18 before any team-GP run on that world, after the
-    uniform rows of egr_sparse and egr_local_eq4 had been reported (results/paper/uniform);
-    the concentric world's the same day, likewise; the reversed rings' on 2026-12-18 (the next
-    session) before any team-GP run there, after their egr_sparse and egr_local_eq4 rows had
+    uniform rows of egr_sparse and egr_local_eq4 had been reported (paper/results/uniform);
+    the concentric world's the same day, likewise; the reversed rings' on 2026-12-18 (later that
+    day) before any team-GP run there, after their egr_sparse and egr_local_eq4 rows had
     been reported."""
     out = []
     for m in LEARNED:
@@ -244,7 +244,7 @@ def _credit_claims(sweep: str, where: str) -> list[Claim]:
 
 
 def _coupling_credit_claims(sweep: str) -> list[Claim]:
-    """Issue 19's score bar at every coupling of a coupling sweep, one row per learned model."""
+    """The learned-credit score bar at every coupling of a coupling sweep, one row per learned model."""
     return [
         Claim(
             sweep,
@@ -327,11 +327,11 @@ PAPER_CLAIMS: list[Claim] = [
         Both(RatioPerFacet(EGR, "dpp", only=(2,)), RatioPerFacet("nn", "dpp", only=(2,))),
         BothAtLeast(0.9, 0.7),
     ),
-    # issue 19's score bar at every coupling, for the learned selections the sweep runs (the
+    # the learned-credit score bar at every coupling, for the learned selections the sweep runs (the
     # rover-local one since 2026-12-18): written on 2026-12-18 before any coupling-sweep run of
     # egr_local_eq4; egr_sparse's coupling rows had been reported (the first host's)
     *_coupling_credit_claims("coupling_sweep"),
-    # the team selection's coupling sweep (issue 19), its own sweep with its own D++ rows (the
+    # the team selection's coupling sweep, its own sweep with its own D++ rows (the
     # profile's coupling_sweep_team): the same calibration bar on those D++ rows and the same
     # score bar; written on 2026-12-20 before any coupling-sweep run of egr_team_botorch
     Claim(

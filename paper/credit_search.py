@@ -1,6 +1,6 @@
 """``python -m paper.credit_search``: the search for a learned reward model that carries
-D++'s credit (issue 19, item 2), under a protocol written before any search run (2026-12-15;
-REPRODUCTION.md, "Learned credit: the search protocol"), as the constants below:
+D++'s credit, under a protocol written before any search run (2026-12-15;
+paper/README.md, "Learned credit: the search protocol"), as the constants below:
 
 * :data:`WORLD` (the search's name: its table and run directories) trained as
   :data:`EXPERIMENT`, the calibrated tight world when the protocol was written (round 3, POI
@@ -51,7 +51,7 @@ REFERENCE = "dpp"  # D++ with the functional form: the score ratio's denominator
 # name -> (family, overrides); model.priors: none (default), botorch, gamma (models/priors.py).
 # The three rover-local prior and eq. 4 candidates were added on 2026-12-15 after the first rows
 # (egr_paper, egr_local, egr_team) had been seen, when SparseGPConfig gained model.priors; the
-# selection rule below did not change (REPRODUCTION.md, the search protocol).
+# selection rule below did not change (paper/README.md, the search protocol).
 CANDIDATES: dict[str, tuple[str, tuple[str, ...]]] = {
     "egr_paper": ("reference", ("method=egr_sparse",)),  # EGR as the paper writes it
     "egr_local": ("rover_local", ("method=egr_local",)),  # poi_relative features
@@ -69,7 +69,7 @@ FAMILIES = ("reference", "rover_local", "team", "baseline")
 SELECTED = ("rover_local", "team")  # the families select() picks one model of
 ALWAYS_REPORTED = ("egr_paper", "nn")  # reported whatever they score
 
-# the goal (issue 19), each judged on the conservative end of its 95 % interval
+# the goal, each judged on the conservative end of its 95 % interval
 MAX_GMINUS_EXCESS = 0.0  # UPPER end of (RMSE of G_hat(z_-i)) - (trivial RMSE) must be < this
 # MIN_SPEARMAN: LOWER end of the reward Spearman to D++ must be >= this; MIN_COSINE: LOWER end of
 # the gradient cosine to D++; MIN_SCORE_RATIO: LOWER end of the final score / D++'s (bootstrap).

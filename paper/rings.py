@@ -1,5 +1,5 @@
 """``python -m paper.rings``: what each method's rovers do on the concentric rings
-(issue 18, item 3): :func:`ring_stats` of rollouts of a checkpoint's policies
+:func:`ring_stats` of rollouts of a checkpoint's policies
 (:func:`rollout_stats`, :func:`analyse_run`) at stages of training (:func:`rings`: the seed axis
 trained stage by stage, in-process, ``resume=auto``, as :mod:`.calibrate` does), written as
 ``rows.csv``, ``summary.csv`` (means over seeds with 95 % t intervals) and ``rings.png``.

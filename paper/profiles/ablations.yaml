@@ -1,7 +1,7 @@
-# python -m paper.reproduce --profile ablations: EGR's settings one at a time (5 seeds, 100 iterations, the
-# uniform world), the exact GP on the rings, and whether optimism moves EGR to the outer ring
-# (10 seeds). Not part of the paper profile since issue 12 (its 2-hour budget); the results of
-# its last run (round 1) are in results/round1/ablation_* and REPRODUCTION.md.
+# python -m paper.reproduce --profile ablations: EGR's settings one at a time (5 seeds, 100
+# iterations, the uniform world), the exact GP on the rings, and whether optimism moves EGR to the
+# outer ring (10 seeds). Not part of the paper profile (its cost); the results of its last run
+# are in the repository's history (paper/NOTES.md says where).
 seeds: 5
 n_jobs: 2
 overrides: [trainer.threads=1, trainer.progress=false]
@@ -40,7 +40,7 @@ sweeps:
     seeds: 10
     overrides: [experiment=concentric, method=egr_sparse, "reward.alpha=0,1"]
   # The variants the paper admits, one change each to EGR (sparse GP) on uniform_tight, 5 seeds
-  # (part of the paper profile until issue 17's budget moved it here).
+  # (part of the paper profile until its cost moved it here).
   variants_tight:
     overrides: [experiment=uniform_tight, method=egr_sparse, trainer.diagnostics=true,
                 "variant=none,stones_anywhere,eq4,sensors,alpha0,count_cap"]

@@ -1,6 +1,6 @@
-# python -m paper.reproduce --profile paper: every experiment of the paper with 10 seeds, on the calibrated
-# worlds (issue 18), with the learned-credit search's selections beside EGR as the paper writes
-# it (issue 19), on this 2-core machine (two joblib workers, one torch thread each; each job is
+# python -m paper.reproduce --profile paper: every experiment of the paper with 10 seeds, on the
+# calibrated worlds, with the learned-credit search's selections beside EGR as the paper writes
+# it, on a 2-core machine (two joblib workers, one torch thread each; each job is
 # one method's 10 seeds through the seed axis). Each sweep is one `egr-train -m` (Hydra multirun)
 # into <root>/<sweep name> (<root>/<group>/<sweep name> for a part of another sweep's grid, reported
 # with it); `trainer.seed=0` with `trainer.seed_batch=10` and `resume=auto` are added to each, so
@@ -11,19 +11,11 @@
 #
 # Methods: egr_sparse is EGR as the paper writes it (a sparse GP per rover over its position and
 # neighbour count; the exact GP, 20x its cost, is `--profile ablations`); egr_local_eq4 the
-# search's rover-local selection and egr_team_botorch its team selection (the additive team GP
-# with BoTorch's priors, fitted centrally; results/search/uniform_tight.csv, tuning seeds
-# 1000-1009 on the round-3 tight world, the table complete on 2026-12-18; the earlier team
-# selections egr_team and egr_team_gamma are methods still, reported in REPRODUCTION.md); nn the
-# neural baseline; dpp (D++ with the functional form, the upper bound), d and g.
-# Budget (issue 17: 60 minutes): not met. On 2026-12-18 every part ran as a one-worker job, two
-# at a time: 21,897 s of one core in all, about 182 minutes as two workers
-# (results/paper/timings.json). The longest parts: coupling_sweep_learned 90 minutes of one core
-# (with plus_queries=needed; the first host's 40 minutes were two workers, 70 without needed),
-# coupling_sweep_local 65, uniform_tight 59 (its team GP job 31), uniform_team 36, the rings'
-# team parts 18 and 21. The team GP's coupling sweep (coupling_sweep_team, 2026-12-20) adds
-# 19,354 s of one core (its coupling-9 job 94 minutes). The paper's variants on uniform_tight (variants_tight) are
-# `--profile ablations`.
+# learned-credit search's rover-local selection and egr_team_botorch its team selection (the
+# additive team GP with BoTorch's priors, fitted centrally; paper/results/search/uniform_tight.csv,
+# tuning seeds 1000-1009 on the round-3 tight world); nn the neural baseline; dpp (D++ with the
+# functional form, the upper bound), d and g. What each part costs: paper/results/timings.json.
+# The paper's variants on uniform_tight (variants_tight) are `--profile ablations`.
 seeds: 10
 n_jobs: 2
 overrides: [trainer.threads=1, trainer.progress=false, trainer.diagnostics=true]
@@ -54,7 +46,7 @@ sweeps:
   # Figs. 5 and 7: outer ring worth 15, inner ring worth 5.
   concentric:
     overrides: [experiment=concentric, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g"]
-  # The team selection on the rings (added 2026-12-18, sixth session), a part of concentric's
+  # The team selection on the rings (added 2026-12-18), a part of concentric's
   # grid reported with it, for the same reason as uniform_team.
   concentric_team:
     group: concentric
@@ -76,7 +68,7 @@ sweeps:
       - method=egr_sparse,nn
       - trainer.diagnostics=false
       - reward.plus_queries=needed
-  # The search's rover-local selection at couplings 2 .. 9 (added 2026-12-18, sixth session),
+  # The search's rover-local selection at couplings 2 .. 9 (added 2026-12-18),
   # a part of the same grid with its own sweep directory, so that it can run beside the rest.
   # The team selection runs in coupling_sweep_team (below).
   coupling_sweep_local:
@@ -87,10 +79,10 @@ sweeps:
       - method=egr_local_eq4
       - trainer.diagnostics=false
       - reward.plus_queries=needed
-  # The team selection at couplings 2 .. 9 (added 2026-12-20, seventh session), reported as its
+  # The team selection at couplings 2 .. 9 (added 2026-12-20), reported as its
   # own sweep with its own D++ rows: the claims' ratio needs D++'s per-seed scores in the same
   # report, and coupling_sweep's run directories (2026-12-18) were not kept. The D++ rows are
-  # the same seeds and code as coupling_sweep's (equal to them: REPRODUCTION.md). G, which no
+  # the same seeds and code as coupling_sweep's (equal to them: paper/README.md). G, which no
   # other part runs on this sweep, is its other reference row. The team GP
   # estimates only the z_{+n} Algorithm 1 reads (reward.plus_queries=needed: the same rewards,
   # about 4.6x faster at coupling 9, where K = 8); its cost still grows with N^2 (22 rovers at

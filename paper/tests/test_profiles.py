@@ -23,7 +23,7 @@ def _config(overrides):
 @pytest.mark.parametrize("coupling", range(2, 10))
 def test_coupling_sweep_gives_each_coupling_its_world(coupling):
     """Each coupling's world (conf/experiment/coupling_sweep.yaml) is the world of a passing row
-    of its calibration table (results/calibration/coupling_sweep.csv): the row's rovers, POIs,
+    of its calibration table (paper/results/calibration/coupling_sweep.csv): the row's rovers, POIs,
     episode length and iterations, and its overrides of the layout (uniform's otherwise)."""
     import csv
 
@@ -63,7 +63,7 @@ def test_profiles_merge_overrides_and_have_enough_seeds():
     for name, sweep in quick["sweeps"].items():  # the sweep and its parts at couplings 2 and 9
         if "coupling_sweep" in (name, sweep.get("group")):
             assert "env.layout.coupling=2,9" in sweep["overrides"], name
-    # issue 19, item 3: EGR as the paper writes it, the search's two selections, the NN baseline,
+    # EGR as the paper writes it, the search's two selections, the NN baseline,
     # D++, D and G on the question's world, on uniform and on the rings (the team GP's cost keeps
     # it off the coupling sweep)
     table = RESULTS / "search" / f"{credit_search.WORLD}.csv"

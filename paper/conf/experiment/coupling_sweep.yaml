@@ -8,14 +8,14 @@
 #
 # Round 2's world (all couplings): T = 30, ceil(18 / c) POIs (9, 6, 5, 4, 3, 3, 3, 2), 10
 # rovers, 150 iterations. There D++ with the functional form, the upper bound, scored 0.1-0.3
-# from coupling 6: the sweep could not test the paper's claim there (issue 18).
-# Since issue 18 each coupling's world is calibrated on tuning seeds 1000-1009 before any EGR run
-# on it (python -m paper.calibrate_coupling; criteria in egr_gp/training/calibration.py:
+# from coupling 6: the sweep could not test the paper's claim there.
+# Since then each coupling's world is calibrated on tuning seeds 1000-1009 before any EGR run
+# on it (python -m paper.calibrate_coupling; criteria in paper/calibration.py:
 # the lower end of the 95 % interval of D++'s final POIs per episode >= 1, and from coupling 3
-# D++ / D's lower end >= 1.5); every candidate's row: results/calibration/coupling_sweep.csv.
+# D++ / D's lower end >= 1.5); every candidate's row: paper/results/calibration/coupling_sweep.csv.
 # The tables below are the calibrated world (2026-12-15, tuning seeds 1000-1009, every coupling
-# passing both criteria; all candidates tried are rows of results/calibration/coupling_sweep.csv
-# and REPRODUCTION.md, "Calibrating the coupling sweep"). Per coupling, the candidate that passed
+# passing both criteria; all candidates tried are rows of paper/results/calibration/coupling_sweep.csv
+# and paper/README.md, "Calibrating the coupling sweep"). Per coupling, the candidate that passed
 # with the fewest departures from the uniform world:
 #   c = 2: 10 rovers, 9 POIs (ceil(18 / c)), random starts ("two_teams"; no margin at c = 2);
 #   c = 3: 10 rovers, 6 POIs, perimeter starts, POIs >= 5 from the edge, radii U[1.25, 3.0]

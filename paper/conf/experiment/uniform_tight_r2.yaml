@@ -1,9 +1,9 @@
 # @package _global_
-# The round-2 uniform_tight world (issue 12): perimeter starts, POIs at least 5 from the edge,
+# The round-2 uniform_tight world: perimeter starts, POIs at least 5 from the edge,
 # the paper's radii U[2, 5]. It met "D++ >= 1.5x D" on its tuning seeds' mean (1.57) and failed on
-# the reporting seeds (1.23 [0.98, 1.48]); with issue 18's margin (the lower end of the interval
+# the reporting seeds (1.23 [0.98, 1.48]); with the margin adopted next (the lower end of the interval
 # >= 1.5) it fails on the tuning seeds too (D++/D 1.56 [1.17, 2.11],
-# results/calibration/uniform_tight.csv). Kept so that round 2's results can be rerun.
+# paper/results/calibration/uniform_tight.csv). Kept so that round 2's results can be rerun.
 defaults:
   - uniform_tight
 env:
