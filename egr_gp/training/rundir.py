@@ -1,11 +1,13 @@
 """Run directories: one process each (an exclusive lock), and "finished" recorded in the directory.
 
-A run directory, a sweep directory and an ``egr-reproduce`` root belong to one process at a
-time: :class:`DirectoryLock` holds ``fcntl.flock`` on ``<dir>/.lock`` for as long as the
-process works there, so a second process into it is refused at once (``flock`` locks vanish
-with their process, so a killed run never leaves a stale lock behind). The lock file is created
-empty and stays; only a process that passed every check writes its holder line into it, so a
-refused process changes no byte of an existing run.
+A run directory, a sweep directory and a reproduction's root belong to one process at a time:
+:class:`DirectoryLock` holds ``fcntl.flock`` on ``<dir>/.lock`` for as long as the process works
+there, so a second process into it is refused at once (``flock`` locks vanish with their
+process, so a killed run never leaves a stale lock behind). The lock file is created empty and
+stays; only a process that passed every check writes its holder line into it, so a refused
+process changes no byte of an existing run. The lock file is opened without following links
+(``O_NOFOLLOW``) and must be a regular file: a ``.lock`` that is a link, a directory or
+unwritable is refused naming it, and nothing is written through it.
 
 A finished run says so itself: ``finished.json`` holds the iterations it ran and the settings
 a checkpoint checks (:func:`egr_gp.training.checkpoint.frozen_config`), written after the
@@ -14,10 +16,12 @@ evaluation, the last thing a run does. ``resume=auto`` reads it to leave a finis
 
 from __future__ import annotations
 
+import errno
 import fcntl
 import json
 import os
 import socket
+import stat
 import time
 from pathlib import Path
 from typing import Any
@@ -33,7 +37,8 @@ _HELD: dict[Path, DirectoryLock] = {}
 
 
 class LockedError(RuntimeError):
-    """The directory is in use by another process."""
+    """The directory cannot be this process's: another holds it, or its lock file cannot be
+    taken (not a regular file, no permission); the message names it."""
 
 
 def holds_run(directory: Path) -> bool:
@@ -64,8 +69,13 @@ class DirectoryLock:
         if key in _HELD:  # this process holds it already (egr-train's main and its run)
             return _HELD[key]
         self.created = not self.directory.exists()
-        self.directory.mkdir(parents=True, exist_ok=True)
-        fd = os.open(self.directory / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise LockedError(
+                f"cannot create the {self.what} {self.directory} ({e.strerror})"
+            ) from None
+        fd = self._open_lock_file()
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -77,6 +87,38 @@ class DirectoryLock:
         self._fd = fd
         _HELD[key] = self
         return self
+
+    def _open_lock_file(self) -> int:
+        """The lock file's descriptor: created if missing, never through a link, a regular file
+        (else a LockedError naming it; a directory this lock created is removed again)."""
+        path = self.directory / LOCK_NAME
+        flags = os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC
+        try:
+            fd = os.open(path, flags, 0o644)
+        except OSError as e:
+            self._remove_created()
+            why = {
+                errno.ELOOP: "is a symbolic link",
+                errno.EISDIR: "is a directory",
+            }.get(e.errno, f"cannot be opened ({e.strerror})")
+            raise LockedError(
+                f"cannot lock the {self.what} {self.directory}: {path} {why}; the lock file must "
+                "be a regular file this process can write (remove it, or choose another directory)"
+            ) from None
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            os.close(fd)
+            raise LockedError(
+                f"cannot lock the {self.what} {self.directory}: {path} is not a "
+                "regular file (remove it, or choose another directory)"
+            )
+        return fd
+
+    def _remove_created(self) -> None:
+        if self.created:
+            try:
+                self.directory.rmdir()
+            except OSError:
+                pass
 
     def stamp(self, note: str = "") -> None:
         """Write this process as the holder (once every check has passed)."""

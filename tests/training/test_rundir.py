@@ -285,3 +285,38 @@ def test_a_checkpoint_from_before_a_new_field_resumes_with_its_default(tmp_path)
     torch.save(state, ckpt)
     with pytest.raises(CheckpointError, match=r"fields reward.features.count_radius\)"):
         cli.run(_compose([*TINY, "trainer.iterations=4", "resume=true"]), tmp_path)
+
+
+@pytest.mark.parametrize("kind", ["symlink", "dangling symlink", "directory"])
+def test_a_lock_file_that_is_not_a_regular_file_is_refused_and_nothing_is_written(tmp_path, kind):
+    """The lock never follows a link (O_NOFOLLOW): a .lock pointing at another file leaves that
+    file's bytes alone; a .lock that is a directory is refused; each is one line naming it."""
+    run, precious = tmp_path / "runs" / "l", tmp_path / "precious.txt"
+    run.mkdir(parents=True)
+    precious.write_text("precious\n")
+    if kind == "symlink":
+        (run / ".lock").symlink_to(precious)
+    elif kind == "dangling symlink":
+        (run / ".lock").symlink_to(tmp_path / "nowhere")
+    else:
+        (run / ".lock").mkdir()
+    with pytest.raises(rundir.LockedError, match=r"\.lock is a (symbolic link|directory)") as e:
+        DirectoryLock(run).acquire()
+    assert "\n" not in str(e.value) and str(run) in str(e.value)
+    assert precious.read_text() == "precious\n"
+    assert not (tmp_path / "nowhere").exists()  # nothing created through the dangling link
+
+
+def test_a_directory_the_lock_could_not_take_is_not_left_behind(tmp_path, monkeypatch):
+    real_open = os.open
+
+    def refuse(path, flags, mode=0o777):
+        if str(path).endswith(".lock"):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real_open(path, flags, mode)
+
+    monkeypatch.setattr(os, "open", refuse)
+    new = tmp_path / "new" / "run"
+    with pytest.raises(rundir.LockedError, match="cannot be opened"):
+        DirectoryLock(new).acquire()
+    assert not new.exists()

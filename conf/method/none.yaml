@@ -1,2 +1,0 @@
-# @package _global_
-# No method preset: the reward and model groups as chosen.

@@ -1,2 +1,0 @@
-# Every rover learns from the system reward G.
-kind: g
