@@ -28,7 +28,15 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from egr_gp.report import figures, tables
-from egr_gp.report.runs import Run, facet_label, group_runs, label, scan_runs, sweep_defaults
+from egr_gp.report.runs import (
+    Run,
+    check_one_run_per_seed,
+    facet_label,
+    group_runs,
+    label,
+    scan_roots,
+    sweep_defaults,
+)
 from egr_gp.training import metrics as M
 
 EXAMPLES = """examples:
@@ -89,11 +97,7 @@ def report(
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is an existing file; it must name a directory")
-    runs, skipped = [], []
-    for root in roots:
-        found, left_out = scan_runs(root, allow_partial)
-        runs += found
-        skipped += left_out
+    runs, skipped = scan_roots(roots, allow_partial)
     for s in skipped:
         print(f"egr-report: skipped {s.path}: {s.reason}", file=sys.stderr)
     if not runs:
@@ -101,17 +105,19 @@ def report(
             f"no usable runs (directories with a complete metrics.csv) under "
             f"{[str(r) for r in roots]}" + (f"; {len(skipped)} skipped" if skipped else "")
         )
+    sweeps: dict[str, list[Run]] = defaultdict(list)
+    for r in runs:
+        sweeps[r.sweep].append(r)
+    by_sweep = {sweep: group_runs(sruns) for sweep, sruns in sorted(sweeps.items())}
+    for sweep, grouped in by_sweep.items():  # before anything is written
+        check_one_run_per_seed(grouped, sweep)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise ValueError(f"--out {out}: cannot create the directory ({e.strerror})") from None
-    sweeps: dict[str, list[Run]] = defaultdict(list)
-    for r in runs:
-        sweeps[r.sweep].append(r)
-    by_sweep, summaries, written = {}, [], []
+    summaries, written = [], []
     for sweep, sruns in sorted(sweeps.items()):
-        grouped = group_runs(sruns)
-        by_sweep[sweep] = grouped
+        grouped = by_sweep[sweep]
         rows = tables.final_table(sweep, grouped, sweep_defaults(sruns))
         diagnostics = tables.diagnostic_table(sweep, grouped)
         summaries.append((sweep, rows, diagnostics))

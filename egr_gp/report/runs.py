@@ -59,7 +59,7 @@ def method_of(config: dict[str, Any]) -> str:
     reward = config.get("reward", {}).get("kind", "?")
     rule = REWARD_RULES.get(reward)
     if rule is not None and rule.uses_gp:
-        return f"{reward}_{config.get('model', {}).get('kind', '?')}"
+        return f"{reward}_{(config.get('model') or {}).get('kind', '?')}"
     return reward
 
 
@@ -153,9 +153,62 @@ def scan_runs(root: str | Path, allow_partial: bool = False) -> tuple[list[Run],
             skipped.append(Skipped(run_dir, f"unfinished: {partial}"))
             continue
         rel = run_dir.relative_to(root).parts
+        if _seed_axis_child(run_dir, config):  # <job>/seed<k>: filed where its job is
+            rel = rel[:-1]
         sweep = rel[0] if len(rel) > 1 else root.name
         runs.append(Run(run_dir, sweep, overrides, metrics, config, partial))
     return runs, skipped
+
+
+def scan_roots(
+    roots: list[str | Path], allow_partial: bool = False
+) -> tuple[list[Run], list[Skipped]]:
+    """:func:`scan_runs` of every root, each run directory once: a directory reached again
+    (the same root twice, a root inside another, a link to a run) is not counted again; every
+    repeat is named in the skipped list."""
+    runs, skipped, seen = [], [], {}
+    for root in roots:
+        found, left_out = scan_runs(root, allow_partial)
+        skipped += left_out
+        for r in found:
+            key = r.path.resolve()
+            if key in seen:
+                skipped.append(Skipped(r.path, f"already counted (reached as {seen[key]})"))
+                continue
+            seen[key] = r.path
+            runs.append(r)
+    return runs, skipped
+
+
+def check_one_run_per_seed(grouped: dict[tuple, dict[tuple, list[Run]]], sweep: str) -> None:
+    """A ValueError naming both directories when a group of ``sweep`` holds two runs of one seed
+    (a copied run directory, a seed batch inside a run's directory): pooled, they would count
+    one seed twice and shrink the interval."""
+    for facet, groups in grouped.items():
+        for group, runs in groups.items():
+            by_seed: dict[int, Run] = {}
+            for r in runs:
+                if r.seed in by_seed:
+                    where = f"{sweep} {facet_label(facet)} {label(group)}".replace("  ", " ")
+                    raise ValueError(
+                        f"{by_seed[r.seed].path} and {r.path} are both seed {r.seed} of "
+                        f"{where.strip()}: one seed is one run (remove the copy, or report the "
+                        "directories apart)"
+                    )
+                by_seed[r.seed] = r
+
+
+SEED_DIR = re.compile(r"seed(\d+)")
+
+
+def _seed_axis_child(run_dir: Path, config: dict[str, Any]) -> bool:
+    """Whether ``run_dir`` is one seed of a seed batch (``<job>/seed<k>``, k its own seed, its
+    job directory no run itself)."""
+    m = SEED_DIR.fullmatch(run_dir.name)
+    if m is None or (run_dir.parent / "metrics.csv").exists():
+        return False
+    seed = (config.get("trainer") or {}).get("seed") if config else None
+    return seed is None or int(m.group(1)) == seed
 
 
 def _unfinished(run_dir: Path, metrics: dict[str, np.ndarray], config: dict[str, Any]) -> str:
@@ -181,7 +234,7 @@ def _check_config(config: Any) -> dict[str, Any]:
     if not isinstance(config, dict):
         raise ValueError(f"config.yaml must be a mapping, got a {type(config).__name__}")
     for section in ("trainer", "env", "reward", "model"):
-        value = config.get(section, {})
+        value = config.get(section) or {}  # model: null for the methods without one
         if not isinstance(value, dict):
             raise ValueError(f"config.yaml: {section} must be a mapping, got {value!r:.60}")
     trainer = config.get("trainer", {})
@@ -190,7 +243,7 @@ def _check_config(config: Any) -> dict[str, Any]:
             need = "an integer >= 1" if key == "iterations" else "an integer"
             raise ValueError(f"config.yaml: trainer.{key} must be {need}, got {v!r:.60}")
     for section in ("reward", "model"):
-        kind = config.get(section, {}).get("kind", "")
+        kind = (config.get(section) or {}).get("kind", "")
         if not isinstance(kind, str):
             raise ValueError(f"config.yaml: {section}.kind must be a string, got {kind!r:.60}")
     return config

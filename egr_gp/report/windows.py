@@ -18,7 +18,15 @@ import sys
 
 import numpy as np
 
-from egr_gp.report.runs import METHOD_LABELS, Run, facet_label, group_runs, label, scan_runs
+from egr_gp.report.runs import (
+    METHOD_LABELS,
+    Run,
+    check_one_run_per_seed,
+    facet_label,
+    group_runs,
+    label,
+    scan_roots,
+)
 from egr_gp.report.stats import mean_ci
 from egr_gp.training import metrics as M
 
@@ -70,13 +78,16 @@ def seed_window_mean(run: Run, column: str, window: tuple[int, int]) -> float:
 def window_rows(
     runs: list[Run], columns: tuple[str, ...], windows: list[tuple[int, int]]
 ) -> list[dict]:
-    """Rows of :data:`FIELDS`: per sweep, facet, method, column and window."""
+    """Rows of :data:`FIELDS`: per sweep, facet, method, column and window (a ValueError
+    naming both directories when a group holds two runs of one seed)."""
     by_sweep: dict[str, list[Run]] = {}
     for r in runs:
         by_sweep.setdefault(r.sweep, []).append(r)
     rows = []
     for sweep, sruns in sorted(by_sweep.items()):
-        for facet, groups in group_runs(sruns).items():
+        grouped = group_runs(sruns)
+        check_one_run_per_seed(grouped, sweep)
+        for facet, groups in grouped.items():
             for group, gruns in groups.items():
                 # a sweep of one method names no group: name its method
                 method = gruns[0].method
@@ -138,12 +149,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return 2
-    runs = []
-    for root in args.roots:
-        found, skipped = scan_runs(root)
-        runs += found
-        for s in skipped:
-            print(f"{PROG}: skipped {s.path}: {s.reason}", file=sys.stderr)
+    runs, skipped = scan_roots(args.roots)
+    for s in skipped:
+        print(f"{PROG}: skipped {s.path}: {s.reason}", file=sys.stderr)
     if not runs:
         print(f"{PROG}: error: no finished runs under {args.roots}", file=sys.stderr)
         return 2
@@ -166,7 +174,11 @@ def main(argv: list[str] | None = None) -> int:
             f"{PROG}: warning: a window starts after iteration {last}, the last of some runs",
             file=sys.stderr,
         )
-    rows = window_rows(runs, columns, windows)
+    try:
+        rows = window_rows(runs, columns, windows)
+    except ValueError as err:  # two runs of one seed in a group
+        print(f"{PROG}: error: {err}", file=sys.stderr)
+        return 2
     if not args.csv:
         print(markdown(rows, windows))
         return 0

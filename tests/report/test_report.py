@@ -295,3 +295,65 @@ def test_every_method_and_every_unnamed_group_gets_its_own_colour():
     variants = [(("method", "egr_sparse"), ("variant", v)) for v in ("none", "eq4", "alpha0")]
     others = [figures._color(g, i) for i, g in enumerate(variants)]
     assert len(set(others)) == 3 and not set(others) & set(colours)
+
+
+def _seed_batch(root: Path, job: str, method: str, seeds, level: float) -> None:
+    """A job of the seed axis: ``<root>/<job>/seed<k>`` runs, the job directory no run itself."""
+    for s in seeds:
+        over = {"method": method, "trainer.seed": s}
+        _fake_run(root / job, "", f"seed{s}", over, [level] * 4)
+
+
+def test_a_multirun_on_the_seed_axis_is_one_sweep_whose_methods_share_a_table(tmp_path):
+    """`egr-train -m method=dpp,g trainer.seed_batch=2` makes <sweep>/<job>/seed<k>: reported
+    as the sweep itself, D++ and G in one table, exactly as without the seed axis."""
+    sweep = tmp_path / "sw"
+    _seed_batch(sweep, "0_dpp_seed0", "dpp", (0, 1), 2.0)
+    _seed_batch(sweep, "1_g_seed0", "g", (0, 1), 1.0)
+    runs = report.find_runs(sweep)
+    assert {r.sweep for r in runs} == {"sw"} and len(runs) == 4
+    out = tmp_path / "out"
+    assert report.main([str(sweep), "--out", str(out)]) == 0
+    rows = list(csv.DictReader(open(out / "sw" / "final_scores.csv")))
+    assert [r["group"] for r in rows] == ["D++ (functional form)", "G"]
+    assert [int(r["seeds"]) for r in rows] == [2, 2]
+    from egr_gp.report import windows
+
+    assert {r["sweep"] for r in windows.window_rows(runs, ("objective_mean",), [(0, 3)])} == {"sw"}
+
+
+def test_a_run_reached_twice_is_counted_once(tmp_path, capsys):
+    for m, level in (("dpp", 2.0), ("g", 1.0)):
+        for s in (0, 1):
+            _fake_run(tmp_path, "plain", f"{m}{s}", {"method": m, "trainer.seed": s}, [level] * 4)
+    once, twice = tmp_path / "once", tmp_path / "twice"
+    assert report.main([str(tmp_path / "plain"), "--out", str(once)]) == 0
+    root = str(tmp_path / "plain")
+    assert report.main([root, root, str(tmp_path), "--out", str(twice)]) == 0
+    assert "already counted" in capsys.readouterr().err
+    assert (twice / "plain" / "final_scores.csv").read_text() == (
+        once / "plain" / "final_scores.csv"
+    ).read_text()
+    assert [
+        int(r["seeds"]) for r in csv.DictReader(open(twice / "plain" / "final_scores.csv"))
+    ] == [
+        2,
+        2,
+    ]
+
+
+def test_two_runs_of_one_seed_in_a_group_are_refused_naming_both(tmp_path, capsys):
+    """A copied run directory (or a seed batch inside a run's directory) would count a seed
+    twice: refused before anything is written, both directories named."""
+    for s in (0, 1):
+        _fake_run(tmp_path, "sw", f"dpp{s}", {"method": "dpp", "trainer.seed": s}, [1.0] * 4)
+    _fake_run(tmp_path, "sw", "dpp0_copy", {"method": "dpp", "trainer.seed": 0}, [1.0] * 4)
+    out = tmp_path / "out"
+    assert report.main([str(tmp_path / "sw"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "dpp0 and" in err and "dpp0_copy are both seed 0" in err and len(err.splitlines()) == 1
+    assert not out.exists()
+    from egr_gp.report import windows
+
+    assert windows.main([str(tmp_path / "sw"), "--columns", "objective_mean"]) == 2
+    assert "both seed 0" in capsys.readouterr().err
