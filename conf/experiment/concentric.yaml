@@ -13,7 +13,7 @@ env:
   episode_length: 12
 reward:
   std_units: reward_scale  # as in experiment/uniform
-model:
+model:  # the GP methods' (a method without a model clears it)
   # refit after 5, 15, 35, 75, 155 iterations: hyperparameters follow the early data, and
   # refits (~1.5 s each on one core) stay a small part of the run
   fit_every: 5

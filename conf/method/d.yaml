@@ -1,4 +1,7 @@
 # @package _global_
-# Method "d" for sweeps: `egr-train -m experiment=uniform method=g,d,dpp,nn,egr_sparse,egr_exact`.
-defaults:
-  - override /reward: d
+# D: the difference reward D_i = G(z) - G(z_{-i}) (paper eq. 1), with the functional form.
+# No learned model.
+reward:
+  kind: d
+# the method comes after the experiment: this clears the GP settings an experiment sets
+model: null

@@ -1,4 +1,7 @@
 # @package _global_
-# Method "dpp" for sweeps: `egr-train -m experiment=uniform method=g,d,dpp,nn,egr_sparse,egr_exact`.
-defaults:
-  - override /reward: dpp
+# D++ with the functional form (the paper's upper bound): Algorithm 1 on the true
+# counterfactuals. No learned model.
+reward:
+  kind: dpp
+# the method comes after the experiment: this clears the GP settings an experiment sets
+model: null

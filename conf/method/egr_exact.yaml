@@ -1,8 +1,9 @@
 # @package _global_
-# Method "EGR, exact GP" (the paper's model) over a bounded reservoir of points per agent.
+# EGR, exact GP (the paper's model) over a bounded reservoir of points per agent.
 defaults:
-  - override /reward: egr
   - override /model: exact
+reward:
+  kind: egr
 # A training run streams ~10^4 points per agent per iteration; an exact GP must keep a subset.
 # A reservoir (a uniform sample of the whole history) keeps the std low wherever data ever
 # arrived, which is what optimism needs; 200 points keep an iteration near 0.3 s on one core.

@@ -1,5 +1,7 @@
 # @package _global_
-# Method "EGR, sparse GP" (inducing points, streaming statistics): the affordable GP row.
+# EGR, sparse GP (inducing points, streaming statistics): Algorithm 1 on a GP per rover, optimism
+# alpha * clip(std, 0.4, 1.2) (RewardConfig's defaults). The affordable GP row, and the default.
 defaults:
-  - override /reward: egr
   - override /model: sparse
+reward:
+  kind: egr

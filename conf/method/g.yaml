@@ -1,4 +1,6 @@
 # @package _global_
-# Method "g" for sweeps: `egr-train -m experiment=uniform method=g,d,dpp,nn,egr_sparse,egr_exact`.
-defaults:
-  - override /reward: g
+# G: every rover learns from the system reward G(z). No learned model.
+reward:
+  kind: g
+# the method comes after the experiment: this clears the GP settings an experiment sets
+model: null

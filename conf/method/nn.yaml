@@ -1,4 +1,7 @@
 # @package _global_
-# Method "nn" for sweeps: `egr-train -m experiment=uniform method=g,d,dpp,nn,egr_sparse,egr_exact`.
-defaults:
-  - override /reward: nn
+# The neural-network approximation baseline through Algorithm 1 (mean only: no optimism). Its
+# network is configured under reward.neural (hidden, layers, lr, ...), not by the model group.
+reward:
+  kind: nn
+# the method comes after the experiment: this clears the GP settings an experiment sets
+model: null

@@ -35,7 +35,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
-from egr_gp.training.config import RENAMED_KEYS  # importing it registers the schemas
+import egr_gp.training.config  # noqa: F401 - importing it registers the schemas
 from egr_gp.training.launch import (  # noqa: F401 - run, plan, RunError: egr-train's API
     PRELOCKED,
     RunError,
@@ -52,44 +52,32 @@ _FAILURES_ENV = "EGR_TRAIN_FAILURES"
 log = logging.getLogger(__name__)
 
 
-def renamed_keys_in(overrides: list[str]) -> list[str]:
-    """Messages for command-line overrides that use a key renamed in :data:`RENAMED_KEYS`."""
-    out = []
-    for item in overrides:
-        key = item.split("=", 1)[0].lstrip("+~")
-        if key in RENAMED_KEYS:
-            out.append(f"{key} was renamed {RENAMED_KEYS[key]}: use {RENAMED_KEYS[key]}=...")
-    return out
-
-
 def preflight(argv: list[str]) -> list[str]:
     """Problems found in the command line before Hydra creates or writes anything. An explicit
     run or sweep directory is locked here, before Hydra makes it (and kept for the process)."""
-    problems = renamed_keys_in(argv)
     values = {a.split("=", 1)[0].lstrip("+~"): a.split("=", 1)[1] for a in argv if "=" in a}
     if any(a in ("-m", "--multirun") for a in argv):
         sweep_dir = values.get("hydra.sweep.dir")
-        if problems or not sweep_dir or "${" in sweep_dir:
-            return problems
+        if not sweep_dir or "${" in sweep_dir:
+            return []
         if not _writable(Path(sweep_dir)):
             return [f"cannot write the sweep directory {sweep_dir} (permission denied)"]
         try:  # held until the process ends: the sweep's jobs lock their own directories
             _SWEEP_LOCKS.append(DirectoryLock(sweep_dir, "sweep directory").acquire())
         except LockedError as e:
-            problems.append(str(e))
-        return problems
+            return [str(e)]
+        return []
     resume = values.get("resume", "false")
     try:
         check_resume_target(resume)
     except RunError as e:
-        problems.append(str(e))
-        return problems
+        return [str(e)]
     run_dir = values.get("hydra.run.dir")
     mode, target = resume_mode(resume)
     if target is not None:
         run_dir = str(target)
-    if problems or not run_dir or "${" in run_dir:
-        return problems
+    if not run_dir or "${" in run_dir:
+        return []
     if not _writable(Path(run_dir)):
         return [f"cannot write the run directory {run_dir} (permission denied)"]
     if mode == "no" and holds_run(Path(run_dir)):
@@ -105,7 +93,7 @@ def preflight(argv: list[str]) -> list[str]:
         lock.discard()
         return [f"{run_dir} already holds a run; give the new run its own hydra.run.dir"]
     PRELOCKED.append(lock)
-    return problems
+    return []
 
 
 _SWEEP_LOCKS: list[DirectoryLock] = []

@@ -4,7 +4,7 @@
 base: paper
 seeds: 2
 overrides: [trainer.iterations=4, trainer.batch_size=4, trainer.map_resolution=8,
-            model.fit_every=2, model.fit_points=64, model.fit_steps=3]
+            budget=quick]  # the GP methods' refits (paper/conf/budget/quick.yaml)
 sweep_overrides:
   coupling_sweep: ["env.layout.coupling=2,9"]
   coupling_sweep_learned: ["env.layout.coupling=2,9"]

@@ -1,12 +1,9 @@
-"""The Hydra schema: one default per setting, typed group options, YAML that restates nothing,
-and renamed keys refused with the new name."""
+"""The Hydra schema: one default per setting, typed group options, YAML that restates nothing."""
 
 from __future__ import annotations
 
 import dataclasses
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -19,7 +16,6 @@ from egr_gp.domain.env import RoverEnv, RoverEnvConfig
 from egr_gp.domain.layouts import ConcentricLayoutConfig, FileLayoutConfig, UniformLayoutConfig
 from egr_gp.models import ExactGPConfig, SparseGPConfig
 from egr_gp.training import config as config_module
-from egr_gp.training.cli import renamed_keys_in
 from egr_gp.training.config import (
     Config,
     RewardConfig,
@@ -38,7 +34,7 @@ def _compose(overrides=()):
 
 @pytest.mark.parametrize("kind, schema", [("sparse", SparseGPConfig), ("exact", ExactGPConfig)])
 def test_model_group_composes_exactly_the_model_configs_defaults(kind, schema):
-    cfg = _compose([f"model={kind}"])
+    cfg = _compose(["experiment=none", f"model={kind}"])
     assert OmegaConf.to_container(cfg.model) == dataclasses.asdict(schema())
     assert type(OmegaConf.to_object(cfg).model) is schema
 
@@ -54,13 +50,13 @@ def test_env_groups_compose_the_layout_schema_defaults(env, schema):
     assert obs.shape == (2, cfg.env.n_rovers, 8)
 
 
-def test_the_bare_config_is_the_dataclass_defaults():
-    cfg = OmegaConf.to_object(_compose())
+def test_experiment_none_is_the_dataclass_defaults():
+    cfg = OmegaConf.to_object(_compose(["experiment=none"]))
     assert cfg.env == RoverEnvConfig()
     assert cfg.reward == RewardConfig()
     assert cfg.trainer == TrainerConfig()
-    assert cfg.model == SparseGPConfig()
-    assert cfg == Config()
+    assert cfg.model == SparseGPConfig()  # the default method's, egr_sparse
+    assert cfg == Config(model=SparseGPConfig())
 
 
 def test_file_layout_sets_only_its_path():
@@ -127,21 +123,6 @@ def test_group_option_yaml_sets_only_what_differs_from_its_schema(path):
         if k not in ("defaults", "kind") and k in defaults and defaults[k] == v
     }
     assert not restated, f"{path} restates schema defaults {restated}"
-
-
-def test_renamed_keys_name_the_new_key():
-    assert renamed_keys_in(["model.policy=reservoir"]) == [
-        "model.policy was renamed model.memory_policy: use model.memory_policy=..."
-    ]
-    assert renamed_keys_in(["model.memory_policy=reservoir", "reward=egr"]) == []
-    proc = subprocess.run(
-        [sys.executable, "-m", "egr_gp.training.cli", "model.policy=window"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert proc.returncode == 2
-    assert "model.memory_policy" in proc.stderr.strip().splitlines()[-1]
 
 
 def _validated(overrides=()):
@@ -243,22 +224,20 @@ def test_seeds_beyond_int64_are_refused(seed):
 
 
 @pytest.mark.parametrize("experiment", sorted(p.stem for p in (CONF / "experiment").glob("*.yaml")))
-@pytest.mark.parametrize("method", ["egr_team", "egr_local"])
+@pytest.mark.parametrize("method", ["egr_team_botorch", "egr_local"])
 def test_every_experiment_passes_the_checks_with_the_team_and_poi_relative_methods(
     experiment, method
 ):
     config = _validated([f"experiment={experiment}", f"method={method}"])
     assert config.reward.features.kind == "poi_relative"
-    team = method == "egr_team"
+    team = method == "egr_team_botorch"
     assert config.model.kind == ("team" if team else "sparse")
 
 
-def test_the_team_model_option_sets_only_what_differs_from_its_schema():
+def test_the_team_model_option_is_its_schema():
     from egr_gp.models import TeamGPConfig
 
-    data = yaml.safe_load((CONF / "model" / "team.yaml").read_text())
-    assert data == {"defaults": ["team_schema"]}
-    cfg = _compose(["reward=egr_team", "model=team"])
+    cfg = _compose(["experiment=none", "method=egr_team_botorch", "model.priors=none"])
     assert OmegaConf.to_container(cfg.model) == dataclasses.asdict(TeamGPConfig())
     assert type(OmegaConf.to_object(cfg).model) is TeamGPConfig
 

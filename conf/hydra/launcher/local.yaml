@@ -1,5 +1,5 @@
 # Local parallel sweeps: joblib (loky) workers, one torch thread each (loky sets the thread
-# limits of its workers). Use: egr-train -m hydra/launcher=local reward=g,egr trainer.seed=0,1
+# limits of its workers). Use: egr-train -m hydra/launcher=local method=g,egr_sparse trainer.seed=0,1
 defaults:
   - joblib
 

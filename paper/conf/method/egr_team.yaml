@@ -1,13 +1,11 @@
 # @package _global_
-# Method "EGR, team GP" (issue 19, 1b): one additive team GP of G over the rovers' POI-relative
-# local states (distance to the nearest POI in its radii, the rovers inside it over its coupling,
-# inside or not), fitted centrally and used by every rover. Report it as a team model (it sees
-# every rover's state), not as the paper's rover-local setting. No posterior maps are saved
-# during training (the trainer saves them for per-rover GPs); egr_gp.training.analysis
-# .posterior_maps draws the team model's f and its std from a checkpointed model.
+# Method "EGR, team GP" with flat hyperparameter priors: the base of the learned-credit search's
+# team candidates (paper/credit_search.py composes method=egr_team with model.priors=...) and of
+# egr_team_gamma. The toolkit ships the search's selection, egr_team_botorch (egr_team with
+# model.priors=botorch); this one stays with the paper's history.
 defaults:
-  - override /reward: egr_team
   - override /model: team
 reward:
+  kind: egr_team
   features:
     kind: poi_relative
