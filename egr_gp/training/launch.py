@@ -140,9 +140,8 @@ def run(
     dirs = [out_dir] if t.seed_batch == 1 else [out_dir / f"seed{k}" for k in seeds]
     locks = [_lock(out_dir)]
     try:
+        _check_one_kind(out_dir, t.seed_batch)
         if t.seed_batch > 1:
-            if mode == "no" and holds_run(out_dir):
-                raise RunError(f"{out_dir} already holds a run of one seed; give the batch its own")
             locks += [_lock(d) for d in dirs]
         plans = [plan(_seed_config(config, k), d, mode) for k, d in zip(seeds, dirs, strict=True)]
         trainers = []
@@ -187,6 +186,31 @@ def run(
             handler.close()
         for lock in locks:
             lock.release()
+
+
+def _check_one_kind(out_dir: Path, seed_batch: int) -> None:
+    """A RunError when ``out_dir`` holds the other kind of run, whatever ``resume`` says: a seed
+    batch's root holds only its ``seed<k>`` runs, and a single run no seed batch (nested, the
+    report would count a seed twice)."""
+    if seed_batch > 1 and holds_run(out_dir):
+        raise RunError(
+            f"{out_dir} holds a run of one seed; a seed batch (trainer.seed_batch={seed_batch}) "
+            "needs a directory of its own"
+        )
+    batch = sorted(p.name for p in _seed_dirs(out_dir))
+    if seed_batch == 1 and batch:
+        raise RunError(
+            f"{out_dir} is a seed batch's directory ({', '.join(batch[:3])}"
+            f"{', ...' if len(batch) > 3 else ''}); a single run needs a directory of its own "
+            "(or continue the batch with its trainer.seed and trainer.seed_batch)"
+        )
+
+
+def _seed_dirs(out_dir: Path) -> list[Path]:
+    """The ``seed<k>`` directories of ``out_dir`` that hold a run (a seed batch's)."""
+    if not out_dir.is_dir():
+        return []
+    return [p for p in out_dir.glob("seed*") if p.name[4:].isdigit() and holds_run(p)]
 
 
 def _seed_config(config: Config, seed: int) -> Config:
