@@ -101,6 +101,8 @@ def _check_shape(raw: Any, name: str) -> None:
             raise ValueError(f"profile {name!r}: {what}")
 
     need(isinstance(raw, dict), f"must be a mapping, got {type(raw).__name__}")
+    unknown = sorted(set(map(str, raw)) - set(PROFILE_KEYS))
+    need(not unknown, f"unknown keys {unknown}; a profile has {', '.join(PROFILE_KEYS)}")
     for key in ("seeds", "n_jobs"):
         if key in raw:
             v = raw[key]
@@ -119,6 +121,12 @@ def _check_shape(raw: Any, name: str) -> None:
                 "into <root>/<name>",
             )
             need(isinstance(sweep, dict), f"sweep {sweep_name!r} must be a mapping")
+            unknown = sorted(set(map(str, sweep)) - set(SWEEP_KEYS))
+            need(
+                not unknown,
+                f"sweep {sweep_name!r}: unknown keys {unknown}; a sweep has "
+                f"{', '.join(SWEEP_KEYS)}",
+            )
             need(
                 isinstance(sweep.get("overrides", []), list),
                 f"sweep {sweep_name!r}: overrides must be a list",
@@ -145,6 +153,47 @@ def _check_shape(raw: Any, name: str) -> None:
         need(isinstance(per, dict), "sweep_overrides must be a mapping")
         for k, v in per.items():
             need(isinstance(v, list), f"sweep_overrides[{k!r}] must be a list")
+    lists = [("overrides", raw.get("overrides"))]
+    lists += [
+        (f"sweep {n!r}", (w or {}).get("overrides")) for n, w in (raw.get("sweeps") or {}).items()
+    ]
+    lists += [(f"sweep_overrides[{n!r}]", v) for n, v in (raw.get("sweep_overrides") or {}).items()]
+    for where, overrides in lists:
+        for item in overrides if isinstance(overrides, list) else []:
+            key = str(item).split("=", 1)[0].lstrip("+~")
+            need(
+                key not in PLACED_BY_THE_REPRODUCTION,
+                f"{where}: {item!r} sets where runs go; every sweep's runs go to "
+                "<root>/<sweep> (choose the root with --root)",
+            )
+
+
+PROFILE_KEYS = ("base", "seeds", "n_jobs", "overrides", "sweeps", "sweep_overrides")
+SWEEP_KEYS = ("overrides", "seeds", "group")
+# Hydra settings that would move a sweep's runs away from <root>/<sweep>
+PLACED_BY_THE_REPRODUCTION = ("hydra.sweep.dir", "hydra.sweep.subdir", "hydra.run.dir")
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """YAML's safe loader, refusing a key given twice in one mapping (YAML keeps the last)."""
+
+
+def _unique_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False):
+    seen = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in seen:
+            line = key_node.start_mark.line + 1
+            raise ValueError(f"{key!r} is given twice (line {line}); each key once")
+        seen.add(key)
+    return loader.construct_mapping(node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _unique_mapping)
+
+
+def _load_yaml(text: str) -> Any:
+    return yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
 
 
 def merge_overrides(*lists: list[str]) -> list[str]:
@@ -401,13 +450,13 @@ def _read_profile(name_or_path: str) -> dict[str, Any]:
     path = Path(name_or_path)
     if path.suffix in (".yaml", ".yml") and path.exists():
         try:
-            return yaml.safe_load(path.read_text())
+            return _load_yaml(path.read_text())
         except yaml.YAMLError as e:
             raise ValueError(f"not valid YAML ({type(e).__name__})") from None
     available = sorted(p.stem for p in PROFILES.glob("*.yaml"))
     if name_or_path not in available:
         raise ValueError(f"profile must be one of {available} or a YAML path, got {name_or_path!r}")
-    return yaml.safe_load((PROFILES / f"{name_or_path}.yaml").read_text())
+    return _load_yaml((PROFILES / f"{name_or_path}.yaml").read_text())
 
 
 if __name__ == "__main__":

@@ -199,3 +199,33 @@ def test_reproduce_refuses_zero_jobs_and_malformed_profiles(tmp_path, capsys):
         assert reproduce.main(["--profile", str(bad), "--dry-run"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("reproduce: error: profile"), err
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        (
+            "seeds: 2\nsweeps: {a: {overrides: [x=1]}, a: {overrides: [x=2]}}\n",
+            "'a' is given twice",
+        ),
+        ("seeds: 2\nseeds: 3\nsweeps: {a: {}}\n", "'seeds' is given twice"),
+        ("seeds: 2\ncoupling: 1\nsweeps: {a: {}}\n", "unknown keys ['coupling']"),
+        ("seeds: 2\nsweeps: {a: {overides: [x=1]}}\n", "sweep 'a': unknown keys ['overides']"),
+        ("seeds: 2\nsweeps: {a: {overrides: [hydra.sweep.dir=/tmp/x]}}\n", "sets where runs go"),
+        ("seeds: 2\noverrides: [hydra.run.dir=/tmp/x]\nsweeps: {a: {}}\n", "sets where runs go"),
+    ],
+)
+def test_a_profile_with_a_key_twice_an_unknown_key_or_its_own_run_dir_is_refused(
+    tmp_path, capsys, text, message
+):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text)
+    assert reproduce.main(["--profile", str(bad), "--dry-run", "--root", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+    assert not (tmp_path / "r").exists()
+
+
+def test_the_shipped_profiles_pass_the_strict_reading():
+    for name in ("quick", "paper", "ablations"):
+        assert reproduce.load_profile(name)["sweeps"]
