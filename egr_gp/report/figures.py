@@ -13,8 +13,8 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
-import torch
 
+from egr_gp.report import run_files
 from egr_gp.report.runs import Run, _group_order, facet_label, label
 from egr_gp.report.stats import curve_band, mean_ci, smooth
 from egr_gp.training import metrics as M
@@ -98,16 +98,21 @@ def plot_trajectories(path: Path, groups: dict[tuple, list[Run]], title: str) ->
 
     shown = []
     for group, runs in groups.items():
-        run = min(runs, key=lambda r: r.seed)
-        if (run.path / "eval_trajectory.pt").exists():
-            shown.append((group, run))
+        for run in sorted(runs, key=lambda r: r.seed):  # the lowest seed with a good episode
+            try:
+                ev = run_files.read_evaluation(run.path)
+            except run_files.RunFileError as e:
+                run_files.skip(e)
+                continue
+            if ev is not None:
+                shown.append((group, run, ev))
+            break
     if not shown:
         return None
     cols = min(3, len(shown))
     rows = math.ceil(len(shown) / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 4 * rows), dpi=110, squeeze=False)
-    for ax, (group, run) in zip(axes.flat, shown, strict=False):
-        ev = torch.load(run.path / "eval_trajectory.pt", weights_only=True)
+    for ax, (group, run, ev) in zip(axes.flat, shown, strict=False):
         env = run.config.get("env", {})
         draw_world(
             ax,
@@ -128,10 +133,13 @@ def plot_trajectories(path: Path, groups: dict[tuple, list[Run]], title: str) ->
 def plot_posterior_std(path: Path, run: Run, title: str, agent: int = 0) -> Path | None:
     """Agent ``agent``'s posterior std over the world (rows: points of training; columns: 0 ..
     c-1 imagined partners), from the run's ``posterior_maps.pt``."""
-    maps_path = run.path / "posterior_maps.pt"
-    if not maps_path.exists():
+    try:
+        maps = run_files.read_posterior_maps(run.path)
+    except run_files.RunFileError as e:
+        run_files.skip(e)
         return None
-    maps = torch.load(maps_path, weights_only=True)
+    if maps is None:
+        return None
     snaps = maps["snapshots"]
     if not snaps:
         return None

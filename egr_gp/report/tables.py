@@ -9,8 +9,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
+from egr_gp.report import run_files
 from egr_gp.report.runs import Run, facet_label, label, per_seed, reference_group
 from egr_gp.report.stats import compare, mean_ci
 from egr_gp.training import metrics as M
@@ -118,10 +118,12 @@ def share_columns(rows: list[dict[str, Any]]) -> list[str]:
 
 
 def _eval_objective(run: Run) -> float | None:
-    path = run.path / "eval_trajectory.pt"
-    if not path.exists():
+    """The run's evaluation objective; None (and the file named) for a bad or non-finite one."""
+    try:
+        return run_files.evaluation_objective(run.path)
+    except run_files.RunFileError as e:
+        run_files.skip(e)
         return None
-    return float(torch.load(path, weights_only=True)["objective"])
 
 
 def write_csv(path: Path, rows: list[dict[str, Any]], fields: list[str]) -> None:
