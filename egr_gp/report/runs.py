@@ -22,6 +22,7 @@ import yaml
 
 from egr_gp.shaping import REWARD_RULES
 from egr_gp.training import metrics as M
+from egr_gp.training.rundir import read_finished
 
 # overrides that never distinguish groups
 # overrides that never split runs into facets or groups: bookkeeping, and reward.plus_queries,
@@ -216,6 +217,12 @@ def _unfinished(run_dir: Path, metrics: dict[str, np.ndarray], config: dict[str,
     when it has more rows than its config's iterations (rows of another run)."""
     expected = config.get("trainer", {}).get("iterations") if config else None
     rows = len(metrics[M.ITERATION])
+    finished = read_finished(run_dir)  # a ValueError naming a record that is none
+    if finished is not None and finished["iterations"] != rows:
+        raise ValueError(
+            f"finished.json says {finished['iterations']} iterations but metrics.csv holds "
+            f"{rows} rows: not of one run"
+        )
     if expected is not None and rows > expected:
         raise ValueError(
             f"metrics.csv has {rows} rows but config.yaml says trainer.iterations={expected}"

@@ -153,23 +153,35 @@ def check_progress(state: dict[str, Any], path: Path, iterations: int, metrics: 
     ``0..iterations`` (a run cannot be shortened), its rows exactly iterations ``0..k-1``, and
     ``metrics`` (the run's ``metrics.csv``, written before each checkpoint) holding at least
     those rows in that order. Raises :class:`CheckpointError` naming what is wrong."""
-    k, rows = state["iteration"], state["rows"]
+    k, rows, elapsed = state["iteration"], state["rows"], state.get("elapsed", 0.0)
     if not isinstance(k, int) or isinstance(k, bool) or k < 0:
         raise CheckpointError(f"{path} holds iteration {k!r}: not an iteration (an int >= 0)")
+    ok = isinstance(elapsed, (int, float)) and not isinstance(elapsed, bool)
+    if not ok or not math.isfinite(elapsed) or elapsed < 0:
+        raise CheckpointError(
+            f"{path} holds elapsed {elapsed!r:.40}: not a training time (a finite number >= 0)"
+        )
+    if not isinstance(rows, list):
+        raise CheckpointError(
+            f"{path} holds rows {rows!r:.40}: not the metric rows (a list of mappings)"
+        )
     if k > iterations:
         raise CheckpointError(
             f"{path} is at iteration {k}, beyond trainer.iterations={iterations}; a run cannot "
             f"be shortened: resume with trainer.iterations >= {k}"
         )
-    done = [r.get("iteration") if isinstance(r, dict) else None for r in rows or []]
-    if not isinstance(rows, list) or done != list(range(k)):
+    done = [r.get("iteration") if isinstance(r, dict) else None for r in rows]
+    if done != list(range(k)):
         raise CheckpointError(
             f"{path} is at iteration {k} but holds {len(done)} metric rows: they must be the "
             f"rows of iterations 0..{k - 1}, once each, in order"
         )
     if k and metrics.is_file():
-        with open(metrics, newline="") as f:
-            written = [r.get("iteration") for r in csv.DictReader(f)][:k]
+        try:
+            with open(metrics, newline="") as f:
+                written = [r.get("iteration") for r in csv.DictReader(f)][:k]
+        except (csv.Error, UnicodeDecodeError, OSError) as e:
+            raise CheckpointError(f"{metrics} is not a readable metrics table ({e})") from None
         if written != [str(i) for i in range(k)]:
             raise CheckpointError(
                 f"{path} is at iteration {k} but {metrics} does not hold its rows 0..{k - 1} "

@@ -84,6 +84,12 @@ def plan(config: Config, out_dir: Path, mode: str) -> str:
                 f"{', '.join(diff)}); it is left as it is: give the new run its own hydra.run.dir"
             )
         done, wanted = finished["iterations"], config.trainer.iterations
+        rows = _metric_row_count(out_dir)
+        if rows is not None and rows != done:
+            raise RunError(
+                f"{out_dir / 'finished.json'} says {done} iterations but {out_dir / 'metrics.csv'} "
+                f"holds {rows} rows: the two are not of one run; it is left as it is"
+            )
         if wanted == done:
             return "finished"
         if wanted < done:
@@ -186,6 +192,19 @@ def run(
             handler.close()
         for lock in locks:
             lock.release()
+
+
+def _metric_row_count(out_dir: Path) -> int | None:
+    """The rows of ``out_dir``'s metrics.csv (None without one); a RunError naming an unreadable
+    one."""
+    path = out_dir / "metrics.csv"
+    if not path.is_file():
+        return None
+    try:
+        with open(path, newline="") as f:
+            return sum(1 for _ in csv.DictReader(f))
+    except (csv.Error, UnicodeDecodeError, OSError) as e:
+        raise RunError(f"{path} is not a readable metrics table ({e})") from None
 
 
 def _check_one_kind(out_dir: Path, seed_batch: int) -> None:

@@ -44,3 +44,22 @@ def test_a_single_run_never_trains_at_a_seed_batchs_root(tmp_path, resume):
     assert not (tmp_path / "b" / "metrics.csv").exists()
     # the batch itself continues where it is
     assert len(_run(tmp_path / "b", "trainer.seed_batch=2", "resume=auto")) == 2
+
+
+def test_a_finished_record_that_disagrees_with_its_metrics_is_refused_and_not_reported(
+    tmp_path, capsys
+):
+    import json
+
+    from egr_gp.report import cli as report_cli
+
+    run = tmp_path / "sw" / "r"
+    _run(run)
+    record = json.loads((run / "finished.json").read_text())
+    (run / "finished.json").write_text(json.dumps({**record, "iterations": 999}))
+    with pytest.raises(RunError, match="says 999 iterations but .*metrics.csv holds 2 rows"):
+        _run(run, "trainer.iterations=999", "resume=auto")
+    assert report_cli.main([str(tmp_path / "sw"), "--out", str(tmp_path / "out")]) == 2
+    assert "finished.json says 999 iterations but metrics.csv holds 2 rows" in (
+        capsys.readouterr().err
+    )

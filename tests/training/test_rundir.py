@@ -199,6 +199,10 @@ def _state(tmp_path) -> tuple[Path, dict]:
         ({"iteration": -3}, "holds iteration -3: not an iteration"),
         ({"iteration": 10**6}, "beyond trainer.iterations=2; a run cannot be shortened"),
         ({"iteration": 2.0}, "not an iteration"),
+        ({"rows": 5}, "holds rows 5: not the metric rows"),
+        ({"elapsed": float("nan")}, "holds elapsed nan: not a training time"),
+        ({"elapsed": -1.0}, "holds elapsed -1.0: not a training time"),
+        ("undecodable_csv", "metrics.csv is not a readable metrics table"),
         ("short_rows", "holds 1 metric rows: they must be the rows of iterations 0..1"),
         ("short_csv", "does not hold its rows 0..1 in order"),
     ],
@@ -209,6 +213,8 @@ def test_crafted_checkpoints_are_refused_and_change_nothing(tmp_path, craft, mes
         state.update(craft)
     elif craft == "short_rows":
         state["rows"] = state["rows"][:1]
+    elif craft == "undecodable_csv":
+        (tmp_path / "metrics.csv").write_bytes(b"iteration,objective_mean\n\xff\xfe\x00,1\n")
     else:
         lines = (tmp_path / "metrics.csv").read_text().splitlines(keepends=True)
         (tmp_path / "metrics.csv").write_text("".join(lines[:2]))
