@@ -403,9 +403,12 @@ def main(argv: list[str] | None = None) -> int:
     emit = lambda row: print(json.dumps(to_json(row)), flush=True)  # noqa: E731
     try:
         if args.select:
-            rows = read_table(
-                Path(args.table or Path("paper", "results", "search", f"{WORLD}.csv"))
-            )
+            table = Path(args.table or Path("paper", "results", "search", f"{WORLD}.csv"))
+            if not table.is_file():
+                raise SearchError(f"--table {table}: no such table (nothing to select from)")
+            rows = read_table(table)
+            if not rows:
+                raise SearchError(f"--table {table} holds no candidate's row")
             print(json.dumps({"selected": select(rows), "always_reported": ALWAYS_REPORTED}))
             return 0
         search(

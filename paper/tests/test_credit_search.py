@@ -274,6 +274,12 @@ def test_select_reads_the_table(tmp_path, capsys):
     assert line["always_reported"] == ["egr_paper", "nn"]
     (tmp_path / "o.csv").write_text("a,b\n1,2\n")
     assert "other columns" in _bad(capsys, ["--select", "--table", str(tmp_path / "o.csv")])
+    missing = str(tmp_path / "missing.csv")
+    assert "no such table" in _bad(capsys, ["--select", "--table", missing])
+    (tmp_path / "empty.csv").write_text(",".join(S.COLUMNS) + "\n")
+    assert "holds no candidate" in _bad(
+        capsys, ["--select", "--table", str(tmp_path / "empty.csv")]
+    )
 
 
 # -- bad input and the tuning-seed guard -----------------------------------------------------------
