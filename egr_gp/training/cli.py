@@ -55,7 +55,7 @@ log = logging.getLogger(__name__)
 def preflight(argv: list[str]) -> list[str]:
     """Problems found in the command line before Hydra creates or writes anything. An explicit
     run or sweep directory is locked here, before Hydra makes it (and kept for the process)."""
-    values = {a.split("=", 1)[0].lstrip("+~"): a.split("=", 1)[1] for a in argv if "=" in a}
+    values = override_values(argv)
     if any(a in ("-m", "--multirun") for a in argv):
         sweep_dir = values.get("hydra.sweep.dir")
         if not sweep_dir or "${" in sweep_dir:
@@ -99,6 +99,36 @@ def preflight(argv: list[str]) -> list[str]:
 _SWEEP_LOCKS: list[DirectoryLock] = []
 
 
+def override_values(argv: list[str]) -> dict[str, str]:
+    """``{key: value}`` of the command line's ``key=value`` overrides as Hydra reads them (quotes
+    removed: ``hydra.run.dir='runs/x'`` is ``runs/x``); a value Hydra's grammar refuses is kept as
+    written (Hydra then names it)."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    parser, out = OverridesParser.create(), {}
+    for a in argv:
+        if "=" not in a or a.startswith("-"):
+            continue
+        key, raw = a.split("=", 1)
+        try:
+            (override,) = parser.parse_overrides([a])
+            value = override.value()
+            out[key.lstrip("+~")] = raw if not isinstance(value, str) else value
+        except Exception:  # noqa: BLE001 - Hydra reports a malformed override itself
+            out[key.lstrip("+~")] = raw
+    return out
+
+
+def with_run_dir_of_resume(argv: list[str]) -> list[str]:
+    """``resume=<run dir>`` without ``hydra.run.dir`` also makes that directory Hydra's run
+    directory, so Hydra creates no default ``outputs/<date>/<time>`` beside it."""
+    values = override_values(argv)
+    if any(a in ("-m", "--multirun") for a in argv) or "hydra.run.dir" in values:
+        return argv
+    _, target = resume_mode(values.get("resume", "false"))
+    return argv if target is None else [*argv, f"hydra.run.dir={target}"]
+
+
 def _writable(directory: Path) -> bool:
     """Whether ``directory`` exists and is writable, or could be created."""
     for d in (directory, *directory.parents):
@@ -117,6 +147,8 @@ def _main(cfg: DictConfig) -> None:
         run(cfg, out_dir, list(hc.overrides.task), HydraConfig.instance().cfg)
     except (ValueError, CheckpointError, OSError) as e:
         message = f"egr-train: error: {e}"
+        if isinstance(e, OSError) and not e.filename:  # name where it was writing
+            message = f"egr-train: error: {e.strerror or e} while writing the run in {out_dir}"
         if hc.mode != RunMode.MULTIRUN:
             _discard_default_dir(hc, out_dir)
             print(message, file=sys.stderr)
@@ -171,12 +203,20 @@ def _job_failed(hc, out_dir: str, message: str, detail: str = "") -> None:
 
 
 def main() -> None:
-    argv = sys.argv[1:]
+    argv = sys.argv[1:] = with_run_dir_of_resume(sys.argv[1:])
     for message in preflight(argv):
         print(f"egr-train: error: {message}", file=sys.stderr)
         sys.exit(2)
-    with tempfile.NamedTemporaryFile("r", prefix="egr-train-failures-", delete=False) as f:
-        os.environ[_FAILURES_ENV] = f.name
+    try:
+        with tempfile.NamedTemporaryFile("r", prefix="egr-train-failures-", delete=False) as f:
+            os.environ[_FAILURES_ENV] = f.name
+    except OSError as e:  # no temporary directory to write in (a full disk, ulimit -f)
+        while PRELOCKED:
+            PRELOCKED.pop().discard()
+        for lock in _SWEEP_LOCKS:
+            lock.discard()
+        print(f"egr-train: error: no usable temporary directory ({e})", file=sys.stderr)
+        sys.exit(2)
     try:
         _main()
         failed = Path(f.name).read_text()
