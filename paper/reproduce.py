@@ -364,7 +364,13 @@ def _run_sweeps(args, profile, root: Path, names: list[str], label: str, n_jobs:
                 proc, sweep_dir(root, name, profile["sweeps"][name]), totals[name], name, overall
             )
         wall = time.perf_counter() - start
-        timings[name] = {"wall_s": round(wall, 1), "returncode": rc}
+        timings[name] = {
+            "wall_s": round(wall, 1),
+            "returncode": rc,
+            "command": f"python -m paper.reproduce --profile {args.profile} --only {name}",
+            "date": time.strftime("%Y-%m-%d"),
+            "workers": n_jobs if args.launcher == "local" else None,
+        }
         timing_path.write_text(json.dumps(timings, indent=2))
         print(f"[reproduce] {name}: {wall:.0f} s, exit {rc} (log {log})", flush=True)
         if rc != 0:

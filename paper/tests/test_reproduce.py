@@ -89,6 +89,12 @@ def test_progress_is_shown_while_the_sweep_logs_to_a_file(tmp_path):
     assert "Launching jobs" not in proc.stderr
     # the seed axis: one process per method, each seed in its own directory
     assert len(list((tmp_path / "runs" / "s").glob("*/seed*/eval_trajectory.pt"))) == 4
+    # the sweep's time is data: seconds, exit status, the command that reruns it, date, workers
+    import json
+
+    timing = json.loads((tmp_path / "runs" / "timings.json").read_text())["s"]
+    assert set(timing) == {"wall_s", "returncode", "command", "date", "workers"}
+    assert timing["wall_s"] > 0 and timing["returncode"] == 0 and "--only s" in timing["command"]
 
 
 @pytest.mark.parametrize("group", ["a/b", "", 3])
