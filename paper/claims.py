@@ -244,7 +244,7 @@ def _credit_claims(sweep: str, where: str) -> list[Claim]:
 
 
 def _coupling_credit_claims(sweep: str) -> list[Claim]:
-    """The learned-credit score bar at every coupling of a coupling sweep, a row per learned model."""
+    """The learned-credit score bar at every coupling of a sweep, a row per learned model."""
     return [
         Claim(
             sweep,
