@@ -101,12 +101,13 @@ def test_every_candidate_composes_to_its_model_with_the_diagnostics_on():
         _, config = configs.compose(S.train_overrides(own, [], S.TUNING_SEEDS, 300, True))
         assert config.trainer.diagnostics and config.trainer.seed_batch == 10
         assert config.env.layout.radius_range == [1.5, 3.5]  # round 3's world, the search's
-        seen[name] = (config.reward.kind, config.model.kind, config.reward.features.kind)
+        model = config.model.kind if config.model is not None else None  # nn: no model
+        seen[name] = (config.reward.kind, model, config.reward.features.kind)
         priors[name] = (getattr(config.model, "priors", None), config.reward.estimated_g)
     assert seen["egr_paper"] == ("egr", "sparse", "position_count")
     assert seen["egr_local"] == ("egr", "sparse", "poi_relative")
     assert seen["egr_team_gamma"] == ("egr_team", "team", "poi_relative")
-    assert seen["nn"][0] == "nn"
+    assert seen["nn"][:2] == ("nn", None)
     assert priors["egr_local_gamma"] == ("gamma", False)
     assert priors["egr_local_botorch"] == ("botorch", False)
     assert priors["egr_local_eq4"] == ("none", True) and priors["egr_local"] == ("none", False)

@@ -17,6 +17,7 @@ from egr_gp.report.runs import scan_runs
 from egr_gp.training import cli
 
 TINY = [
+    "experiment=none",
     "env.n_rovers=3",
     "env.episode_length=4",
     "env.layout.n_pois=3",

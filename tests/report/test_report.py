@@ -106,6 +106,7 @@ def _sweep(root, sweep, means, seeds=10, extra=None, spread=0.1, facet=None):
 def test_egr_report_on_a_small_real_sweep(tmp_path):
     """Two methods x two seeds trained for real; the table is recomputed from metrics.csv."""
     tiny = [
+        "experiment=none",
         "env.n_rovers=3",
         "env.episode_length=5",
         "env.layout.n_pois=3",
@@ -113,16 +114,16 @@ def test_egr_report_on_a_small_real_sweep(tmp_path):
         "trainer.iterations=10",
         "trainer.batch_size=4",
         "trainer.progress=false",
-        "model.n_inducing=8",
-        "model.fit_every=0",
         "trainer.map_resolution=5",
     ]
+    gp = ["model.n_inducing=8", "model.fit_every=0"]
     for m in ("egr_sparse", "dpp"):
         for s in (0, 1):
             over = [f"method={m}", f"trainer.seed={s}"]
             d = tmp_path / "sweeps" / "uniform" / f"{m}_{s}"
+            small = gp if m == "egr_sparse" else []
             with initialize_config_module("egr_gp.conf", version_base="1.3"):
-                cli.run(compose("config", overrides=[*tiny, *over]), d)
+                cli.run(compose("config", overrides=[*tiny, *over, *small]), d)
             (d / ".hydra").mkdir()
             (d / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(over))
     out = tmp_path / "results"

@@ -19,6 +19,8 @@ from egr_gp.training.policies import PolicyEnsemble
 from egr_gp.training.trainer import Trainer
 
 TINY = [
+    "experiment=none",
+    "method=egr_sparse",
     "env.n_rovers=3",
     "env.episode_length=4",
     "env.layout.n_pois=3",

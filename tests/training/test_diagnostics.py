@@ -77,6 +77,7 @@ def test_counterfactual_diagnostics_on_a_hand_made_batch():
 
 
 TINY = [
+    "experiment=none",
     "env.n_rovers=6",
     "env.episode_length=30",
     "env.layout.n_pois=6",
@@ -90,8 +91,9 @@ TINY = [
 
 @pytest.mark.parametrize("reward", ["dpp", "egr", "nn", "d", "g"])
 def test_a_short_run_writes_every_diagnostic(tmp_path, reward):
+    method = {"egr": "egr_sparse"}.get(reward, reward)
     with initialize_config_module("egr_gp.conf", version_base="1.3"):
-        cfg = compose("config", overrides=[*TINY, f"reward={reward}"])
+        cfg = compose("config", overrides=[*TINY, f"method={method}"])
     cli.run(cfg, tmp_path)
     rows = list(csv.DictReader(open(tmp_path / "metrics.csv")))
     assert all(c in rows[0] for c in M.DIAG_COLUMNS)

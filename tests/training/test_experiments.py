@@ -120,6 +120,7 @@ def test_trainer_refits_on_the_schedule(tmp_path, monkeypatch):
 
     config = _config(
         [
+            "experiment=none",
             "env.n_rovers=3",
             "env.episode_length=4",
             "env.layout.n_pois=3",
@@ -146,10 +147,11 @@ def test_trainer_refits_on_the_schedule(tmp_path, monkeypatch):
 
 def test_resume_auto_starts_then_continues(tmp_path):
     base = [
+        "experiment=none",
         "env.n_rovers=3",
         "env.episode_length=5",
         "env.layout.n_pois=3",
-        "reward=dpp",
+        "method=dpp",
         "trainer.batch_size=4",
         "trainer.progress=false",
         "trainer.checkpoint_every=2",
@@ -197,6 +199,7 @@ def test_egr_run_saves_posterior_maps_at_the_requested_fractions(tmp_path):
         cfg = compose(
             "config",
             overrides=[
+                "experiment=none",
                 "env.n_rovers=3",
                 "env.episode_length=4",
                 "env.layout.n_pois=3",

@@ -20,6 +20,7 @@ from egr_gp.training.cli import RunError
 from egr_gp.training.trainer import CheckpointError
 
 TINY = [
+    "experiment=none",
     "env.n_rovers=3",
     "env.episode_length=4",
     "env.layout.n_pois=3",
@@ -27,7 +28,7 @@ TINY = [
     "trainer.batch_size=2",
     "trainer.progress=false",
     "trainer.posterior_maps=[]",
-    "reward=dpp",
+    "method=dpp",
 ]
 
 
@@ -148,8 +149,9 @@ def test_misspelt_group_options_are_refused_by_name(tmp_path, override, name):
     ],
 )
 def test_bad_settings_stop_before_training_with_the_field_named(tmp_path, override, message):
+    gp = ["method=egr_sparse"] if override.startswith("model.") else []  # dpp has no model
     with pytest.raises(ValueError) as err:
-        cli.run(_compose([*TINY, override]), tmp_path / "run")
+        cli.run(_compose([*TINY, *gp, override]), tmp_path / "run")
     assert message in str(err.value)
     assert not (tmp_path / "run").exists()
 

@@ -20,6 +20,7 @@ from egr_gp.training.rundir import DirectoryLock
 from egr_gp.training.trainer import CheckpointError
 
 TINY = [
+    "experiment=none",
     "env.n_rovers=3",
     "env.episode_length=4",
     "env.layout.n_pois=3",
@@ -27,7 +28,7 @@ TINY = [
     "trainer.batch_size=2",
     "trainer.progress=false",
     "trainer.posterior_maps=[]",
-    "reward=dpp",
+    "method=dpp",
 ]
 # long enough (several seconds) that two processes started together overlap
 SLOW = [*TINY, "trainer.iterations=400", "trainer.checkpoint_every=100", "trainer.threads=1"]

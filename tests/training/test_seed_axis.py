@@ -14,6 +14,7 @@ from egr_gp.report.runs import group_runs, scan_runs
 from egr_gp.training import cli
 
 TINY = [
+    "experiment=none",
     "env.n_rovers=3",
     "env.episode_length=6",
     "env.layout.n_pois=3",
@@ -64,11 +65,9 @@ def _assert_same_run(batched, separate):
     assert state_b["config"] == state_s["config"]
 
 
-@pytest.mark.parametrize(
-    "method", ["reward=dpp", "reward=d", "method=egr_sparse", "reward=nn", "method=egr_exact"]
-)
+@pytest.mark.parametrize("method", ["dpp", "d", "egr_sparse", "nn", "egr_exact"])
 def test_batched_seeds_train_as_their_separate_runs(tmp_path, method):
-    args = [*TINY, method, "model.fit_every=2"]
+    args = [*TINY, f"method={method}", *(["model.fit_every=2"] if "egr" in method else [])]
     cli.run(_compose([*args, "trainer.seed=5", "trainer.seed_batch=3"]), tmp_path / "batch")
     for seed in (5, 6, 7):
         cli.run(_compose([*args, f"trainer.seed={seed}"]), tmp_path / f"alone{seed}")
@@ -90,7 +89,7 @@ def test_a_batch_resumes_and_so_does_each_seed_on_its_own(tmp_path):
 
 
 def test_a_finished_batch_is_left_alone_and_a_new_length_continues_it(tmp_path):
-    batch = [*TINY, "reward=dpp", "trainer.seed=0", "trainer.seed_batch=2"]
+    batch = [*TINY, "method=dpp", "trainer.seed=0", "trainer.seed_batch=2"]
     cli.run(_compose(batch), tmp_path)
     before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
     cli.run(_compose([*batch, "resume=auto"]), tmp_path)
@@ -102,9 +101,9 @@ def test_a_finished_batch_is_left_alone_and_a_new_length_continues_it(tmp_path):
 
 def test_the_report_reads_batched_seeds_as_separate_runs(tmp_path):
     sweep = tmp_path / "sweep"
-    over = [*TINY, "reward=dpp", "trainer.seed=0", "trainer.seed_batch=2"]
-    cli.run(_compose(over), sweep / "0_dpp_seed0", over)
-    cli.run(_compose([*over, "reward=g"]), sweep / "1_g_seed0", [*over, "reward=g"])
+    for k, method in enumerate(("dpp", "g")):
+        over = [*TINY, f"method={method}", "trainer.seed=0", "trainer.seed_batch=2"]
+        cli.run(_compose(over), sweep / f"{k}_{method}_seed0", over)
     runs, skipped = scan_runs(tmp_path)
     assert skipped == [] and len(runs) == 4
     assert sorted(r.seed for r in runs) == [0, 0, 1, 1]

@@ -29,6 +29,7 @@ from egr_gp.training.trainer import Trainer
 
 # coupling 2 in a small world: the untrained rovers meet at POIs (G > 0), so the team GP fits
 TINY = [
+    "experiment=none",
     "env.n_rovers=3",
     "env.episode_length=6",
     "env.layout.n_pois=3",
@@ -44,7 +45,7 @@ TINY = [
     "trainer.diagnostics=true",
 ]
 SMALL_GP = ["model.n_inducing=16", "model.fit_every=1"]  # the sparse and team GPs' fields
-TEAM = [*TINY, "method=egr_team", *SMALL_GP]
+TEAM = [*TINY, "method=egr_team_botorch", "model.priors=none", *SMALL_GP]  # flat priors
 # as in tests/training/test_seed_axis.py: the diagnostics' second backward pass and means over
 # strided model outputs keep to 1e-6, not to the bit
 METRIC_TOLERANCE = {"diag_grad_cosine", "diag_gminus_rmse", "diag_gplus_rmse", "posterior_std_mean"}
@@ -92,15 +93,15 @@ def _assert_same_run(a, b, iterations=3):
 
 
 def test_the_team_options_compose_to_the_team_model_and_validate():
-    cfg = _compose(["method=egr_team"])
-    assert OmegaConf.to_container(cfg.model) == dataclasses.asdict(TeamGPConfig())
+    cfg = _compose(["experiment=none", "method=egr_team_botorch"])
+    assert OmegaConf.to_container(cfg.model) == dataclasses.asdict(TeamGPConfig(priors="botorch"))
     config = OmegaConf.to_object(cfg)
     assert type(config.model) is TeamGPConfig
     assert config.reward.kind == "egr_team" and config.reward.features.kind == "poi_relative"
     assert config.reward.anchored
     validate_config(config)
-    # the groups alone, with the default (position_count) features, too
-    plain = _config(["reward=egr_team", "model=team"])
+    # with the default (position_count) features, too
+    plain = _config(["method=egr_team_botorch", "reward.features.kind=position_count"])
     assert plain.reward.features.kind == "position_count"
     validate_config(plain)
     # the report names it by its reward kind, not egr_team_team
@@ -118,18 +119,30 @@ def test_the_rover_local_method_is_the_sparse_gp_over_poi_relative_features():
 @pytest.mark.parametrize(
     "overrides, message",
     [
-        (["reward=egr", "model=team"], r"reward.kind=egr needs a GP per rover.*model.kind='team'"),
-        (["reward=egr_team", "model=sparse"], r"reward.kind=egr_team needs model=team.*'sparse'"),
-        (["reward=egr_team", "model=exact"], r"reward.kind=egr_team needs model=team.*'exact'"),
         (
-            ["method=egr_team", "reward.features.kind=sensors"],
+            ["method=egr_sparse", "model=team"],
+            r"reward.kind=egr needs a GP per rover.*model.kind='team'",
+        ),
+        (
+            ["method=egr_sparse", "reward.kind=egr_team", "reward.features.kind=poi_relative"],
+            r"reward.kind=egr_team needs model=team.*'sparse'",
+        ),
+        (
+            ["method=egr_exact", "reward.kind=egr_team", "reward.features.kind=poi_relative"],
+            r"reward.kind=egr_team needs model=team.*'exact'",
+        ),
+        (
+            ["method=egr_team_botorch", "reward.features.kind=sensors"],
             r"^reward.features.kind must be one of \('position_count', 'poi_relative'\) for "
             r"reward.kind=egr_team",
         ),
-        (["method=egr_team", "reward.estimated_g=true"], r"^reward.estimated_g=true is eq. 4"),
+        (
+            ["method=egr_team_botorch", "reward.estimated_g=true"],
+            r"^reward.estimated_g=true is eq. 4",
+        ),
         (["method=egr_sparse", "reward.anchored=false"], r"^reward.anchored=false is read only"),
         (
-            ["method=egr_team", "reward.plus_queries=needed"],  # TINY has the diagnostics
+            ["method=egr_team_botorch", "reward.plus_queries=needed"],  # TINY has the diagnostics
             r"^reward.plus_queries=needed leaves the z_\{\+n\} that Algorithm 1 does not read",
         ),
         (
@@ -141,11 +154,17 @@ def test_the_rover_local_method_is_the_sparse_gp_over_poi_relative_features():
             ["method=egr_sparse", "reward.plus_queries=needed"],  # TINY has the diagnostics
             r"^reward.plus_queries=needed leaves the z_\{\+n\} that Algorithm 1 does not read",
         ),
-        (["method=egr_team", "reward.plus_queries=near"], r"^reward.plus_queries must be one of"),
-        (["method=egr_team", "model.n_inducing=0"], r"^model.n_inducing must be >= 1, got 0"),
-        (["method=egr_team", "model.priors=flat"], r"^model.priors must be one of"),
-        (["method=egr_team", "model.fit_capacity=0"], r"^model.fit_capacity must be >= 1"),
-        (["method=egr_team", "reward.timing=increment"], r"^reward.timing must be one of"),
+        (
+            ["method=egr_team_botorch", "reward.plus_queries=near"],
+            r"^reward.plus_queries must be one of",
+        ),
+        (
+            ["method=egr_team_botorch", "model.n_inducing=0"],
+            r"^model.n_inducing must be >= 1, got 0",
+        ),
+        (["method=egr_team_botorch", "model.priors=flat"], r"^model.priors must be one of"),
+        (["method=egr_team_botorch", "model.fit_capacity=0"], r"^model.fit_capacity must be >= 1"),
+        (["method=egr_team_botorch", "reward.timing=increment"], r"^reward.timing must be one of"),
         (
             ["method=egr_local", "reward.features.distance_cap=0"],
             r"^reward.features.distance_cap must be > 0, got 0",
@@ -163,8 +182,8 @@ def test_bad_combinations_are_refused_naming_the_field(tmp_path, overrides, mess
     "overrides",
     [
         ["method=egr_sparse", "reward.plus_queries=needed"],  # TINY has the diagnostics
-        ["method=egr_team", "reward.plus_queries=needed"],
-        ["reward=egr_team", "model=sparse"],
+        ["method=egr_team_botorch", "reward.plus_queries=needed"],
+        ["method=egr_sparse", "reward.kind=egr_team", "reward.features.kind=poi_relative"],
     ],
 )
 def test_a_trainer_built_directly_refuses_what_the_config_checks_refuse(tmp_path, overrides):
@@ -180,7 +199,7 @@ def test_a_trainer_built_directly_refuses_what_the_config_checks_refuse(tmp_path
 
 def test_the_command_line_refuses_the_team_model_for_per_rover_egr(tmp_path, monkeypatch, capsys):
     run_dir = tmp_path / "run"
-    argv = ["egr-train", *TINY, "reward=egr", "model=team", f"hydra.run.dir={run_dir}"]
+    argv = ["egr-train", *TINY, "method=egr_sparse", "model=team", f"hydra.run.dir={run_dir}"]
     monkeypatch.setattr(sys, "argv", argv)
     with pytest.raises(SystemExit) as e:
         cli.main()

@@ -21,15 +21,17 @@ from egr_gp.training import cli
 from egr_gp.training.config import Config, validate_config
 
 TINY = [
+    "experiment=none",
     "env.n_rovers=4",
     "env.episode_length=8",
     "env.layout.n_pois=4",
     "trainer.iterations=2",
     "trainer.batch_size=4",
     "trainer.progress=false",
-    "model.fit_every=1",
 ]
-MODEL = {"sparse": ["model=sparse", "model.n_inducing=16"], "exact": ["model=exact"]}
+GP = ["model.fit_every=1"]  # for the methods with a GP
+SMALL = {"egr_sparse": [*GP, "model.n_inducing=16"], "egr_exact": GP}
+METHODS = ["g", "d", "dpp", "nn", "egr_sparse", "egr_exact", "egr_local", "egr_team_botorch"]
 
 
 def _compose(overrides):
@@ -47,30 +49,22 @@ def _without_time(rows):
 
 
 @pytest.mark.parametrize("env", ["uniform", "concentric", "file"])
-@pytest.mark.parametrize("reward", ["g", "d", "dpp", "nn", "egr"])
-@pytest.mark.parametrize("model", ["exact", "sparse"])
-def test_every_group_option_composes_and_validates(env, reward, model):
-    cfg = _compose([f"env={env}", f"reward={reward}", f"model={model}"])
+@pytest.mark.parametrize("method", METHODS)
+def test_every_env_and_method_composes_and_validates(env, method):
+    cfg = _compose([f"env={env}", f"method={method}"])
     config = OmegaConf.to_object(cfg)
     assert isinstance(config, Config)
     validate_config(config)
-    assert config.reward.kind == reward and config.model.kind == model
+    kind = {"egr_team_botorch": "egr_team"}.get(method, "egr" if "egr" in method else method)
+    model = {"egr_exact": "exact", "egr_team_botorch": "team"}.get(method, "sparse")
+    assert config.reward.kind == kind
+    assert (config.model.kind if config.model else None) == ("egr" in method and model or None)
     assert config.env.layout.kind == env
 
 
-@pytest.mark.parametrize(
-    "reward, model",
-    [
-        ("g", "sparse"),
-        ("d", "sparse"),
-        ("dpp", "sparse"),
-        ("nn", "sparse"),
-        ("egr", "sparse"),
-        ("egr", "exact"),
-    ],
-)
-def test_each_reward_trains_end_to_end(tmp_path, reward, model):
-    rows = cli.run(_compose([*TINY, f"reward={reward}", *MODEL[model]]), tmp_path)
+@pytest.mark.parametrize("method", ["g", "d", "dpp", "nn", "egr_sparse", "egr_exact"])
+def test_each_method_trains_end_to_end(tmp_path, method):
+    rows = cli.run(_compose([*TINY, f"method={method}", *SMALL.get(method, [])]), tmp_path)
     assert len(rows) == 2
     for name in (
         "metrics.csv",
@@ -84,7 +78,7 @@ def test_each_reward_trains_end_to_end(tmp_path, reward, model):
     assert list((tmp_path / "tb").glob("events.out.tfevents.*"))
     csv_rows = _rows(tmp_path / "metrics.csv")
     assert [int(r["iteration"]) for r in csv_rows] == [0, 1]
-    if reward == "egr":
+    if method.startswith("egr"):
         assert float(csv_rows[-1]["model_n_seen"]) == 2 * 4 * 8
         assert float(csv_rows[-1]["posterior_std_mean"]) > 0
     evaluation = torch.load(tmp_path / "eval_trajectory.pt", weights_only=True)
@@ -92,10 +86,10 @@ def test_each_reward_trains_end_to_end(tmp_path, reward, model):
 
 
 def test_increment_timing_matches_the_episode_objective(tmp_path):
-    """With reward=g and increment timing, each episode's summed rewards equal its objective."""
+    """With method=g and increment timing, each episode's summed rewards equal its objective."""
     from egr_gp.training.trainer import Trainer
 
-    config = OmegaConf.to_object(_compose([*TINY, "reward=g", "reward.timing=increment"]))
+    config = OmegaConf.to_object(_compose([*TINY, "method=g", "reward.timing=increment"]))
     trainer = Trainer(config, tmp_path)
     batch = trainer.rollout()
     cf = trainer.source(batch.rollout, minus=False, plus=False)
@@ -106,12 +100,13 @@ def test_increment_timing_matches_the_episode_objective(tmp_path):
 @pytest.mark.slow
 def test_learning_beats_the_random_policy(tmp_path):
     overrides = [
+        "experiment=none",
         "env.n_rovers=3",
         "env.episode_length=20",
         "env.layout.n_pois=4",
         "env.layout.coupling=1",
         "env.layout.radius_range=[3.0,3.0]",
-        "reward=g",
+        "method=g",
         "trainer.iterations=60",
         "trainer.batch_size=32",
         "trainer.lr=0.01",
@@ -132,13 +127,13 @@ def test_learning_beats_the_random_policy(tmp_path):
 
 
 def test_same_seed_same_metrics(tmp_path):
-    cfg = _compose([*TINY, "reward=egr", "trainer.iterations=3"])
+    cfg = _compose([*TINY, "method=egr_sparse", *GP, "trainer.iterations=3"])
     cli.run(cfg, tmp_path / "a")
     cli.run(cfg, tmp_path / "b")
     assert _without_time(_rows(tmp_path / "a" / "metrics.csv")) == _without_time(
         _rows(tmp_path / "b" / "metrics.csv")
     )
-    other = _compose([*TINY, "reward=egr", "trainer.iterations=3", "trainer.seed=1"])
+    other = _compose([*TINY, "method=egr_sparse", *GP, "trainer.iterations=3", "trainer.seed=1"])
     cli.run(other, tmp_path / "c")
     assert _without_time(_rows(tmp_path / "a" / "metrics.csv")) != _without_time(
         _rows(tmp_path / "c" / "metrics.csv")
@@ -146,6 +141,7 @@ def test_same_seed_same_metrics(tmp_path):
 
 
 RESUMABLE = [
+    "experiment=none",
     "env.n_rovers=6",
     "env.episode_length=30",
     "env.layout.n_pois=6",
@@ -154,7 +150,7 @@ RESUMABLE = [
     "trainer.checkpoint_every=3",
     "trainer.progress=false",
     "trainer.threads=1",
-    "reward=egr",
+    "method=egr_sparse",
     "model.n_inducing=32",
     "model.fit_every=2",
 ]
@@ -198,14 +194,14 @@ def test_resume_after_sigkill_reaches_the_uninterrupted_metrics(tmp_path):
 
 
 def test_corrupt_foreign_and_mismatched_checkpoints_give_clear_errors(tmp_path):
-    cfg = _compose([*TINY, "reward=g"])
+    cfg = _compose([*TINY, "method=g"])
     cli.run(cfg, tmp_path)
     (tmp_path / "finished.json").unlink()  # as if killed after its last checkpoint
     ckpt = tmp_path / "checkpoints" / "last.pt"
-    resume = _compose([*TINY, "reward=g", "resume=true"])
+    resume = _compose([*TINY, "method=g", "resume=true"])
     from egr_gp.training.trainer import CheckpointError
 
-    other = _compose([*TINY, "reward=d", "resume=true"])
+    other = _compose([*TINY, "method=d", "resume=true"])
     with pytest.raises(CheckpointError, match=r"different config \(fields reward.kind\)"):
         cli.run(other, tmp_path)
     ckpt.write_bytes(b"not a checkpoint at all")
@@ -259,7 +255,7 @@ def test_bad_config_on_the_command_line_exits_non_zero(tmp_path):
 @pytest.mark.slow
 def test_joblib_multirun_writes_two_run_directories(tmp_path):
     proc = _egr_train(
-        "-m", "hydra/launcher=local", "reward=g,d", *TINY, f"hydra.sweep.dir={tmp_path}"
+        "-m", "hydra/launcher=local", "method=g,d", *TINY, f"hydra.sweep.dir={tmp_path}"
     )
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err
@@ -269,16 +265,16 @@ def test_joblib_multirun_writes_two_run_directories(tmp_path):
         assert len(_rows(run / "metrics.csv")) == 2
 
 
-def test_experiment_presets_do_not_override_the_reward_choice():
-    for reward in ("g", "dpp", "egr"):
-        config = OmegaConf.to_object(_compose([f"reward={reward}", "experiment=demo"]))
-        assert config.reward.kind == reward and config.env.n_rovers == 6
+def test_experiment_presets_do_not_override_the_method_choice():
+    for method, kind in (("g", "g"), ("dpp", "dpp"), ("egr_sparse", "egr")):
+        config = OmegaConf.to_object(_compose([f"method={method}", "experiment=demo"]))
+        assert config.reward.kind == kind and config.env.n_rovers == 6
 
 
 @pytest.mark.slow
 def test_the_run_logs_through_logging_and_writes_tensorboard_hparams(tmp_path):
     run = tmp_path / "run"
-    proc = _egr_train(*TINY, "trainer.checkpoint_every=1", f"hydra.run.dir={run}")
+    proc = _egr_train(*TINY, *GP, "trainer.checkpoint_every=1", f"hydra.run.dir={run}")
     _, err = proc.communicate(timeout=240)
     assert proc.returncode == 0, err
     text = (run / "cli.log").read_text()  # Hydra's job log receives the trainer's records
