@@ -17,6 +17,24 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
+# POIs beyond this many are drawn as three collections (radii, stars, no labels) instead of
+# three artists each: 10,000 POIs took over a minute one by one, and their labels are unreadable
+MAX_DRAWN_ONE_BY_ONE = 100
+
+
+def _draw_many_pois(
+    ax: Axes, pois: torch.Tensor, values: torch.Tensor, radius: torch.Tensor, vmax: float
+) -> None:
+    """POIs ``[P, 2]`` with their radii ``[P]``, shaded and sized by value ``[P]``, as
+    collections (one artist each for the radii and the stars)."""
+    from matplotlib.collections import PatchCollection
+
+    share = (values / max(vmax, 1e-9)).numpy()
+    circles = [Circle((x, y), r) for (x, y), r in zip(pois.tolist(), radius.tolist(), strict=True)]
+    colors = [(1.0, 0.5, 0.05, 0.06 + 0.14 * a) for a in share]
+    ax.add_collection(PatchCollection(circles, facecolors=colors, edgecolors="none"))
+    ax.scatter(pois[:, 0], pois[:, 1], marker="*", c="tab:red", s=(2 + 2 * share) ** 2, lw=0)
+
 
 def draw_world(
     ax: Axes,
@@ -33,7 +51,8 @@ def draw_world(
 
     Args:
         ax: the axes to draw into.
-        pois: ``[P, 2]``; values, radius, coupling: ``[P]``.
+        pois: ``[P, 2]``; values, radius, coupling: ``[P]``. Beyond
+            :data:`MAX_DRAWN_ONE_BY_ONE` POIs they are drawn as collections, without labels.
         trajectory: ``[T+1, N, 2]`` rover positions (index 0 the start), or None.
         world: ``(width, height)``.
         title: optional axes title.
@@ -43,6 +62,9 @@ def draw_world(
     """
     pois, values, radius = pois.detach().cpu(), values.detach().cpu(), radius.detach().cpu()
     vmax = float(values.max()) if values.numel() else 1.0
+    if pois.shape[0] > MAX_DRAWN_ONE_BY_ONE:
+        _draw_many_pois(ax, pois, values, radius, vmax)
+        pois, values, radius, coupling = pois[:0], values[:0], radius[:0], coupling[:0]
     for (x, y), v, r, c in zip(
         pois.tolist(), values.tolist(), radius.tolist(), coupling.tolist(), strict=True
     ):
