@@ -168,6 +168,7 @@ def _check_shape(raw: Any, name: str) -> None:
             )
 
 
+MAX_PROFILE_BYTES = 2**20  # the shipped profiles are a few kB
 PROFILE_KEYS = ("base", "seeds", "n_jobs", "overrides", "sweeps", "sweep_overrides")
 SWEEP_KEYS = ("overrides", "seeds", "group")
 # Hydra settings that would move a sweep's runs away from <root>/<sweep>
@@ -455,6 +456,10 @@ POLL_SECONDS = 2.0
 def _read_profile(name_or_path: str) -> dict[str, Any]:
     path = Path(name_or_path)
     if path.suffix in (".yaml", ".yml") and path.exists():
+        if path.stat().st_size > MAX_PROFILE_BYTES:  # checked before YAML parses it
+            raise ValueError(
+                f"{path.stat().st_size} bytes, more than a profile's {MAX_PROFILE_BYTES}"
+            )
         try:
             return _load_yaml(path.read_text())
         except yaml.YAMLError as e:

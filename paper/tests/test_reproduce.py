@@ -232,6 +232,13 @@ def test_a_profile_with_a_key_twice_an_unknown_key_or_its_own_run_dir_is_refused
     assert not (tmp_path / "r").exists()
 
 
+def test_a_profile_larger_than_any_profile_is_refused_before_parsing(tmp_path, capsys):
+    big = tmp_path / "big.yaml"
+    big.write_text("seeds: 2\nsweeps: {a: {}}\n" + "#" * (reproduce.MAX_PROFILE_BYTES + 1))
+    assert reproduce.main(["--profile", str(big), "--dry-run"]) == 2
+    assert "more than a profile's" in capsys.readouterr().err
+
+
 def test_the_shipped_profiles_pass_the_strict_reading():
     for name in ("quick", "paper", "ablations"):
         assert reproduce.load_profile(name)["sweeps"]
