@@ -27,10 +27,6 @@ sweeps:
   ablation_threshold:
     overrides: [experiment=uniform, method=egr_sparse, trainer.iterations=100,
                 "reward.threshold=0,0.05,0.2"]
-  # the sparse-GP fit objective: Titsias' bound (default) against the old exact MLL of a subset
-  ablation_fit_objective:
-    overrides: [experiment=uniform, method=egr_sparse, trainer.iterations=100,
-                "model.fit_objective=sgpr,exact"]
   # the exact GP on the rings (the paper profile uses the sparse GP there)
   concentric_exact:
     seeds: 10
