@@ -37,7 +37,7 @@ import time
 
 import torch
 
-from egr_gp.models import GP_MODELS
+from egr_gp.models import model_spec
 from egr_gp.training.config import Config, RewardConfig, TrainerConfig
 from egr_gp.training.trainer import Trainer
 
@@ -58,7 +58,7 @@ def iteration_times(
 ) -> list[float]:
     cfg = Config(
         reward=RewardConfig(kind=reward, plus_queries=plus_queries),
-        model=GP_MODELS[model].config(),
+        model=model_spec(model).config(),
         trainer=TrainerConfig(
             iterations=iterations + 1, batch_size=32, progress=False, diagnostics=diagnostics
         ),

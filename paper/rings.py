@@ -32,7 +32,7 @@ from torch import Tensor
 from egr_gp.domain import rewards
 from egr_gp.domain.env import RoverEnvConfig
 from egr_gp.domain.layouts import Layout, concatenate, layout_config
-from egr_gp.models import GP_MODELS
+from egr_gp.models import model_spec
 from egr_gp.report.runs import METHOD_LABELS, final_rows, read_metrics
 from egr_gp.report.stats import mean_ci
 from egr_gp.training import metrics as M
@@ -132,9 +132,9 @@ def run_config(run_dir: str | Path) -> Config:
         raw = yaml.safe_load(path.read_text())
         model, layout = raw.pop("model"), raw["env"].pop("layout")
         config = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(Config), raw))
-        config.model = GP_MODELS[model["kind"]].config(**model)
+        config.model = model_spec(model["kind"]).config(**model)
         config.env.layout = layout_config(layout)
-    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError) as e:
+    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError, ValueError) as e:
         raise RingsError(f"{path}: not a run's config ({type(e).__name__}: {e})") from None
     validate_config(config)
     return config

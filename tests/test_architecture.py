@@ -89,3 +89,18 @@ def test_tests_mirror_the_packages():
     assert dirs == set(LAYERS)
     for layer in LAYERS:
         assert list((ROOT / "tests" / layer).glob("test_*.py")), layer
+
+
+@pytest.mark.parametrize(
+    "path", sorted((PACKAGE / "domain").glob("*.py")), ids=lambda p: str(p.relative_to(ROOT))
+)
+def test_the_domain_is_free_of_hydra_and_omegaconf(path):
+    """The rover domain is plain Python and torch: configuration frameworks (Hydra, OmegaConf)
+    and the shipped configuration package (``egr_gp.conf``) belong to the training layer."""
+    banned = ("hydra", "omegaconf")
+    for line, name, _ in _imports_of_any(path):
+        assert name.split(".")[0] not in banned, f"{path.relative_to(ROOT)}:{line} imports {name}"
+        assert not name.startswith("egr_gp.conf"), f"{path.relative_to(ROOT)}:{line} imports {name}"
+    text = path.read_text()
+    for call in ("importlib.resources", 'files("egr_gp.conf")', "import_module("):
+        assert call not in text, f"{path.relative_to(ROOT)} reads {call}"

@@ -2,5 +2,5 @@
 # worked numbers, with its six rovers. A relative path is taken from the working directory first,
 # then from this configuration folder (so the shipped files work from anywhere).
 defaults:
-  - layout: file
+  - layout: four_corners
 n_rovers: 6

@@ -4,7 +4,9 @@ and the field.
 The file holds ``pois``: a list of ``{x, y, value, radius, coupling}`` (value, radius and coupling
 fall back to the config's defaults), and optionally ``rovers`` (one ``[x, y]`` start per rover)
 and ``world: [width, height]``, which must agree with the environment's world. A relative path is
-looked up in the working directory, then among the shipped layouts (``conf/layout_files``).
+looked up in the working directory, then in the directories of :func:`layout_dirs` (plain paths;
+the training layer adds the configuration folder it ships, so that ``layout_files/*.yaml`` are
+found from any directory; :func:`add_layout_dir` adds one of the user's own).
 A file that gives a key twice in one mapping is refused (YAML's ``safe_load`` and ``json.loads``
 would keep the last one silently), as are more than :data:`~egr_gp.domain.layouts.MAX_POIS`
 POIs and numbers beyond the float32 range the environment computes in.
@@ -16,15 +18,65 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
 import yaml
 
-from egr_gp.domain.layouts import MAX_POIS, FileLayoutConfig, Layout, require
+from egr_gp.domain.layout_registry import MAX_POIS, Layout, register_layout, require
 
 FLOAT32_MAX = float(torch.finfo(torch.float32).max)
+# where a relative layout path is looked up after the working directory (add_layout_dir)
+_LAYOUT_DIRS: list[Path] = []
+
+
+@dataclass
+class FileLayoutConfig:
+    """A layout read from a YAML or JSON file.
+
+    The file holds ``pois``: a list of ``{x, y, value, radius, coupling}`` (value, radius and
+    coupling fall back to the defaults below), and optionally ``rovers``: a list of ``[x, y]``
+    start positions (one per rover; random starts when absent) and ``world: [width, height]``,
+    which must then agree with the environment's world. At most :data:`MAX_POIS` POIs; no key
+    twice in one mapping; numbers within the float32 range the environment computes in.
+    """
+
+    kind: str = "file"
+    path: str = ""
+    default_value: float = 1.0
+    default_radius: float = 3.0
+    default_coupling: int = 3
+
+
+def add_layout_dir(directory: str | Path) -> None:
+    """Look up relative layout paths in ``directory`` too (after the working directory and the
+    directories added before it; adding one twice keeps its first place)."""
+    directory = Path(directory)
+    if directory not in _LAYOUT_DIRS:
+        _LAYOUT_DIRS.append(directory)
+
+
+def layout_dirs() -> tuple[Path, ...]:
+    """The directories a relative layout path is looked up in, after the working directory."""
+    return tuple(_LAYOUT_DIRS)
+
+
+def find_layout_file(path: str | Path) -> Path:
+    """``path`` itself if it is a file (or absolute), else the first of :func:`layout_dirs`
+    holding it; a ValueError naming ``layout.path`` and the places searched otherwise."""
+    path = Path(path)
+    if path.is_file() or path.is_absolute():
+        found = path
+    else:
+        found = next((d / path for d in _LAYOUT_DIRS if (d / path).is_file()), path)
+    if not found.is_file():
+        where = "".join(f", {d}" for d in _LAYOUT_DIRS)
+        raise ValueError(
+            f"layout.path: no such file: {path} (searched the working directory{where})"
+        )
+    return found
 
 
 class _DuplicateKey(ValueError):
@@ -70,15 +122,7 @@ def _unique_pairs(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
 
 def load_layout_file(path: str | Path) -> dict[str, Any]:
     """Read a layout file (``.yaml``/``.yml`` or ``.json``) into a dict, with clear errors."""
-    path = Path(path)
-    if not path.is_file() and not path.is_absolute():
-        # the shipped layouts (conf/layout_files, packaged as egr_gp.conf) work from any directory
-        import importlib.resources
-
-        shipped = Path(str(importlib.resources.files("egr_gp.conf").joinpath(str(path))))
-        path = shipped if shipped.is_file() else path
-    if not path.is_file():
-        raise ValueError(f"layout.path: no such file: {path}")
+    path = find_layout_file(path)
     text = path.read_text()
     try:
         if path.suffix == ".json":
@@ -101,6 +145,8 @@ def load_layout_file(path: str | Path) -> dict[str, Any]:
 
 
 def layout_from_file(cfg: FileLayoutConfig, draws: int, n_rovers: int, world, gen) -> Layout:
+    """The file's layout for ``draws`` worlds (random rover starts from ``gen`` where the file
+    gives none)."""
     data = load_layout_file(cfg.path)
     width, height = world
     if "world" in data:
@@ -195,3 +241,14 @@ def _number(x: Any, name: str) -> float:
             f"computes in, got {x!r}"
         )
     return float(x)
+
+
+def _validate_file(cfg: FileLayoutConfig, *, n_rovers: int, world: tuple[float, float]) -> None:
+    require(bool(cfg.path), "layout.path", "a path to a YAML or JSON layout file", cfg.path)
+    require(cfg.default_value >= 0, "layout.default_value", ">= 0", cfg.default_value)
+    require(cfg.default_radius > 0, "layout.default_radius", "> 0", cfg.default_radius)
+    require(cfg.default_coupling >= 1, "layout.default_coupling", ">= 1", cfg.default_coupling)
+
+
+# extent None: the file is read and checked, and its POIs and values counted
+register_layout("file", config=FileLayoutConfig, draw=layout_from_file, validate=_validate_file)

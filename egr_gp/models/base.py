@@ -2,7 +2,8 @@
 
 A :class:`RewardModel` is a batch of A independent models of the broadcast system reward, one per
 agent. Callers (the model counterfactual source, the trainer's checkpoints, the posterior maps,
-the BoTorch adapter) use only what is declared here.
+the BoTorch adapter) use only what is declared here; the class docstring states the contract a
+new model (registered with :func:`~egr_gp.models.registry.register_reward_model`) must keep.
 
 Shapes: A agents, S observations, Q queries, D feature dimensions.
 """
@@ -10,39 +11,89 @@ Shapes: A agents, S observations, Q queries, D feature dimensions.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import Any
+from typing import Any, ClassVar
 
 import torch
 from torch import Tensor
-
-# the keys of each model kind's state_dict, to tell a state of another kind by name
-STATE_KEYS = {
-    "exact": ("gp", "x", "y", "y_scale", "n_seen", "observe_calls", "generator"),
-    "sparse": ("memory", "S", "r", "inducing", "n_seen", "observe_calls"),
-    "neural": ("net", "optimizer", "generator", "n_seen"),
-}
 
 
 class RewardModel(ABC):
     """A batch of A independent models of the system reward, one per agent.
 
+    **Construction** (what the trainer calls, ``egr_gp.training.trainer``, once per seed and
+    again before a checkpoint is loaded into it)::
+
+        model = cls(n_agents, dim, config, seed=seed, device=device)
+
+    * ``n_agents``: A = N, the rovers of one seed (each seed of ``trainer.seed_batch`` gets its
+      own model);
+    * ``dim``: D, the feature map's ``dim`` (``reward.features.kind``); features lie in
+      ``[0, 1]^D`` for the shipped maps;
+    * ``config``: the run's ``model`` node, an instance of the config dataclass registered
+      with the model's kind (its range checks already passed);
+    * ``seed``: the run's seed (``trainer.seed``, or the seed's own with a seed axis). Every
+      random draw of the model should come from generators seeded by it (same seed, same
+      results; the trainer seeds torch's global generator too, but a model's own generators
+      keep it independent of what else draws from there);
+    * ``device``: the ``torch.device`` of ``trainer.device``; the model keeps its tensors
+      there (``_check_x`` moves inputs there).
+
+    The constructor calls ``super().__init__(n_agents, dim, device, seed=seed)`` (which sets
+    ``n_agents``, ``dim``, ``seed``, ``device``, ``n_seen`` and ``n_fits``) and should refuse a bad
+    config with a ValueError naming ``model.<field>`` (the config checks also run the
+    ``validate`` function registered with the kind before any training).
+
+    **Per iteration** the trainer (through
+    :class:`~egr_gp.shaping.model_counterfactuals.ModelCounterfactuals`) calls
+
+    * :meth:`observe` once with every step of the B worlds: ``x [A, B T, D]`` float64 (each
+      agent's features) and ``y [A, B T]`` float64 (the broadcast G, the same for every
+      agent). The model refits on its own schedule inside ``observe`` (e.g. every
+      ``fit_every`` calls) and counts its fits in ``n_fits``; the trainer never calls
+      :meth:`fit` and logs a refit when ``n_fits`` grows;
+    * :meth:`stats` after each ``observe``: floats logged as ``model_<key>`` columns of
+      ``metrics.csv`` (the same keys every call);
+    * :meth:`predict` under ``torch.no_grad()`` on float64 queries ``[A, Q, D]`` (Q: every
+      world-step's ``z_{-i}``, ``z_{+n}`` and with ``reward.estimated_g`` ``z``), returning
+      float64 ``(mean [A, Q], std [A, Q])`` in reward units; a model without uncertainty sets
+      ``has_uncertainty = False`` (its std is ignored: Algorithm 1 on the mean, like the
+      neural baseline). With uncertainty, :meth:`prior_std` (``[A]``) and
+      :attr:`reward_scale` enter the optimism's std transform and ``reward.std_units``.
+
+    :meth:`posterior_block` (BoTorch's acquisition, differentiable in ``x``) has a default from
+    ``predict``. **Checkpoints**: :meth:`state_dict` returns tensors, numbers and containers of
+    them (loaded with ``weights_only=True``), everything needed to continue exactly (data held,
+    hyperparameters, generator states); :meth:`load_state_dict` restores it into a freshly
+    constructed model and raises a ValueError for another model's state (the trainer turns it
+    into a checkpoint error). Declare :attr:`kind` and :attr:`state_keys` and call
+    :meth:`_check_state` first, so that another kind's state is named as such.
+
     Attributes:
+        kind: the model's name in messages (its registered kind).
+        state_keys: the keys of its ``state_dict`` (to tell a state of another kind by name).
         n_agents: A.
         dim: D, the feature dimension.
+        seed: the seed the model was built with.
         has_uncertainty: whether ``predict``'s std is meaningful (GPs) or identically 0.
         n_seen: observations ingested per agent so far.
         n_fits: hyperparameter fits so far (by ``fit()`` or the model's own schedule).
         device: where the model's tensors live (inputs are moved there).
     """
 
+    kind: ClassVar[str] = ""
+    state_keys: ClassVar[tuple[str, ...]] = ()
     has_uncertainty: bool = True
 
-    def __init__(self, n_agents: int, dim: int, device: torch.device | str = "cpu") -> None:
+    def __init__(
+        self, n_agents: int, dim: int, device: torch.device | str = "cpu", *, seed: int = 0
+    ) -> None:
         if isinstance(n_agents, bool) or not isinstance(n_agents, int) or n_agents < 1:
             raise ValueError(f"n_agents must be an integer >= 1, got {n_agents!r}")
         if isinstance(dim, bool) or not isinstance(dim, int) or dim < 1:
             raise ValueError(f"dim must be an integer >= 1, got {dim!r}")
-        self.n_agents, self.dim = n_agents, dim
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+        self.n_agents, self.dim, self.seed = n_agents, dim, seed
         self.device = torch.device(device)
         self.n_seen = 0
         self.n_fits = 0
@@ -152,18 +203,21 @@ class RewardModel(ABC):
             )
         return x, y
 
-    def _check_state(self, state: dict[str, Any], kind: str) -> None:
-        """Refuse a state_dict of another model kind (by its keys) with a ValueError."""
+    def _check_state(self, state: dict[str, Any]) -> None:
+        """Refuse a state_dict of another model kind (by its keys, :attr:`state_keys` of every
+        RewardModel class) with a ValueError."""
         if not isinstance(state, dict):
             raise ValueError(f"state_dict must be a dict, got {type(state).__name__}")
-        missing = [k for k in STATE_KEYS[kind] if k not in state]
+        kind = self.kind or type(self).__name__
+        missing = [k for k in self.state_keys if k not in state]
         if not missing:
             return
-        for other, keys in STATE_KEYS.items():
-            if other != kind and all(k in state for k in keys):
+        for other in _subclasses(RewardModel):
+            keys = other.state_keys
+            if other.kind != self.kind and keys and all(k in state for k in keys):
                 raise ValueError(
-                    f"state_dict is a {other} reward model's, not a {kind} one's "
-                    f"(model kind differs: {other} != {kind})"
+                    f"state_dict is a {other.kind} reward model's, not a {kind} one's "
+                    f"(model kind differs: {other.kind} != {kind})"
                 )
         raise ValueError(f"state_dict is no {kind} reward model's: it lacks {missing}")
 
@@ -190,6 +244,14 @@ class RewardModel(ABC):
                     f"state_dict {name} must be {layout}, got {tuple(t.shape)} "
                     f"(dimension {i}: {t.shape[i]} != {d})"
                 )
+
+
+def _subclasses(cls: type) -> list[type]:
+    """Every subclass of ``cls`` defined so far, depth first in definition order."""
+    out = []
+    for sub in cls.__subclasses__():
+        out += [sub, *_subclasses(sub)]
+    return out
 
 
 def check_module_state(name: str, given: Any, module: torch.nn.Module) -> None:

@@ -46,6 +46,7 @@ from egr_gp.models.gp import (
     robust_cholesky,
     validate_gp_config,
 )
+from egr_gp.models.registry import register_reward_model
 
 MEMORY_POLICIES = ("window", "reservoir")
 log = logging.getLogger(__name__)
@@ -87,8 +88,12 @@ class ExactGPRewardModel(RewardModel):
         n_agents: A.
         dim: D, the feature dimension (features in [0, 1]).
         config: :class:`ExactGPConfig`.
+        seed: seeds the reservoir and fit-subset draws.
         device: where the memory, the factor and the GP module live.
     """
+
+    kind = "exact"
+    state_keys = ("gp", "x", "y", "y_scale", "n_seen", "observe_calls", "generator")
 
     def __init__(
         self,
@@ -96,9 +101,10 @@ class ExactGPRewardModel(RewardModel):
         dim: int,
         config: ExactGPConfig | None = None,
         *,
+        seed: int = 0,
         device: torch.device | str = "cpu",
     ) -> None:
-        super().__init__(n_agents, dim, device)
+        super().__init__(n_agents, dim, device, seed=seed)
         self.config = cfg = config or ExactGPConfig()
         validate_exact_config(cfg)
         self.gp = make_gp(
@@ -114,7 +120,7 @@ class ExactGPRewardModel(RewardModel):
         self.x = torch.zeros(n_agents, 0, dim, dtype=torch.float64, device=self.device)
         self.y = torch.zeros(n_agents, 0, dtype=torch.float64, device=self.device)
         self.y_scale = float(cfg.reward_scale or 1.0)
-        self.generator = torch.Generator(device=self.device).manual_seed(cfg.seed)
+        self.generator = torch.Generator(device=self.device).manual_seed(seed)
         self._cache: tuple[Tensor, Tensor] | None = None
         self._observe_calls = 0
 
@@ -276,7 +282,7 @@ class ExactGPRewardModel(RewardModel):
     def check_state_dict(self, state: dict) -> None:
         """Raise a ValueError naming what differs when ``state`` is not an exact GP's of this
         agent count, feature dim and kernel (another kind's, a crafted one)."""
-        self._check_state(state, "exact")
+        self._check_state(state)
         self._check_state_tensor("x", state["x"], ("A", None, "D"))
         self._check_state_tensor("y", state["y"], ("A", state["x"].shape[1]))
         check_module_state("gp", state["gp"], self.gp)
@@ -312,3 +318,8 @@ class ExactGPRewardModel(RewardModel):
             * self.y_scale,
             "reward_scale": self.y_scale,
         }
+
+
+register_reward_model(
+    "exact", config=ExactGPConfig, model=ExactGPRewardModel, validate=validate_exact_config
+)

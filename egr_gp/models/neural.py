@@ -71,6 +71,8 @@ class StackedMLP(nn.Module):
 class NeuralRewardModel(RewardModel):
     """The neural approximation baseline (mean only; see the module docstring)."""
 
+    kind = "neural"
+    state_keys = ("net", "optimizer", "generator", "n_seen")
     has_uncertainty = False
 
     def __init__(
@@ -79,9 +81,10 @@ class NeuralRewardModel(RewardModel):
         dim: int,
         config: NeuralConfig | None = None,
         *,
+        seed: int = 0,
         device: torch.device | str = "cpu",
     ) -> None:
-        super().__init__(n_agents, dim, device)
+        super().__init__(n_agents, dim, device, seed=seed)
         self.config = cfg = config or NeuralConfig()
         if cfg.hidden < 1 or cfg.layers < 1 or cfg.batch_size < 1 or cfg.steps_per_observe < 0:
             raise ValueError(
@@ -91,13 +94,13 @@ class NeuralRewardModel(RewardModel):
             raise ValueError(f"model.lr must be > 0, got {cfg.lr!r}")
         # initial weights from a host generator (the same network on every device); the
         # minibatch draws continue its stream on the CPU, or use one of the model's device
-        init = torch.Generator(device="cpu").manual_seed(cfg.seed)
+        init = torch.Generator(device="cpu").manual_seed(seed)
         sizes = [dim] + [cfg.hidden] * cfg.layers + [1]
         self.net = StackedMLP(n_agents, sizes, init, self.device)
         self.generator = (
             init
             if self.device.type == "cpu"
-            else torch.Generator(device=self.device).manual_seed(cfg.seed + 1)
+            else torch.Generator(device=self.device).manual_seed(seed + 1)
         )
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=cfg.lr)
 
@@ -136,7 +139,7 @@ class NeuralRewardModel(RewardModel):
     def check_state_dict(self, state: dict) -> None:
         """Raise a ValueError naming what differs when ``state`` is not a neural baseline's of
         this agent count, feature dim and network size (another kind's, a crafted one)."""
-        self._check_state(state, "neural")
+        self._check_state(state)
         net = state["net"]
         if isinstance(net, dict) and "weights.0" in net:
             self._check_state_tensor("net weights.0", net["weights.0"], ("A", "D", None))

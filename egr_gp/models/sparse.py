@@ -48,6 +48,7 @@ from egr_gp.models.gp import (
     validate_gp_config,
 )
 from egr_gp.models.priors import PRIORS, register_priors
+from egr_gp.models.registry import register_reward_model
 from egr_gp.models.sgpr import BOUNDS, fit_sgpr
 
 log = logging.getLogger(__name__)
@@ -141,8 +142,12 @@ class SparseGPRewardModel(RewardModel):
     Args:
         n_agents: A; dim: D; config: :class:`SparseGPConfig`.
         inducing: optional ``[M, D]`` or ``[A, M, D]`` inducing inputs replacing the Sobol set.
+        seed: seeds the Sobol set, the reservoir and the fit-subset draws.
         device: where the statistics and the GP module live.
     """
+
+    kind = "sparse"
+    state_keys = ("memory", "S", "r", "inducing", "n_seen", "observe_calls")
 
     def __init__(
         self,
@@ -151,9 +156,10 @@ class SparseGPRewardModel(RewardModel):
         config: SparseGPConfig | None = None,
         *,
         inducing: Tensor | None = None,
+        seed: int = 0,
         device: torch.device | str = "cpu",
     ) -> None:
-        super().__init__(n_agents, dim, device)
+        super().__init__(n_agents, dim, device, seed=seed)
         self.config = cfg = config or SparseGPConfig()
         validate_sparse_config(cfg)
         # The reservoir and the hyperparameters live in an exact model over the reservoir.
@@ -169,6 +175,7 @@ class SparseGPRewardModel(RewardModel):
                 capacity=cfg.fit_capacity,
                 memory_policy="reservoir",
             ),
+            seed=seed,
             device=self.device,
         )
         self.gp = self.memory.gp
@@ -176,7 +183,7 @@ class SparseGPRewardModel(RewardModel):
             self.gp.covar_module, self.gp.likelihood, cfg.priors, dim, cfg.outputscale_init
         )
         if inducing is None:
-            sobol = torch.quasirandom.SobolEngine(dim, scramble=True, seed=cfg.seed)
+            sobol = torch.quasirandom.SobolEngine(dim, scramble=True, seed=seed)
             inducing = sobol.draw(cfg.n_inducing, dtype=torch.float64)
         inducing = torch.as_tensor(inducing, dtype=torch.float64).to(self.device)
         if inducing.ndim == 2:
@@ -342,7 +349,7 @@ class SparseGPRewardModel(RewardModel):
     def check_state_dict(self, state: dict) -> None:
         """Raise a ValueError naming what differs when ``state`` is not a sparse GP's of this
         agent count and feature dim (another kind's, a crafted one)."""
-        self._check_state(state, "sparse")
+        self._check_state(state)
         self.memory.check_state_dict(state["memory"])
         self._check_state_tensor("inducing", state["inducing"], ("A", None, "D"))
         m = state["inducing"].shape[1]
@@ -362,3 +369,8 @@ class SparseGPRewardModel(RewardModel):
         out = self.memory.stats()
         out.update(n_seen=float(self.n_seen), n_inducing=float(self.inducing.shape[1]))
         return out
+
+
+register_reward_model(
+    "sparse", config=SparseGPConfig, model=SparseGPRewardModel, validate=validate_sparse_config
+)

@@ -56,6 +56,7 @@ from egr_gp.models.gp import (
     validate_gp_config,
 )
 from egr_gp.models.priors import PRIORS
+from egr_gp.models.registry import register_team_model
 from egr_gp.models.team_bound import (
     TeamHypers,
     fit_team_bound,
@@ -113,9 +114,11 @@ class TeamGPRewardModel(TeamPosterior):
         n_groups: G.
         dim: D, the local-state dimension (states in [0, 1]^D).
         config: :class:`TeamGPConfig`.
-        seeds: one seed per group (reservoir, fit subsets); None: ``config.seed + g``.
+        seed: seeds the Sobol set of inducing inputs (the same for every group) and, without
+            ``seeds``, the groups (``seed + g``).
+        seeds: one seed per group (reservoir, fit subsets); None: ``seed + g``.
         inducing: ``[M, D]`` or ``[G, M, D]`` initial inducing inputs (default: a scrambled
-            Sobol set drawn from ``config.seed``, the same for every group).
+            Sobol set drawn from ``seed``, the same for every group).
         device: where everything lives.
     """
 
@@ -127,6 +130,7 @@ class TeamGPRewardModel(TeamPosterior):
         dim: int,
         config: TeamGPConfig | None = None,
         *,
+        seed: int = 0,
         seeds: Sequence[int] | None = None,
         inducing: Tensor | None = None,
         device: torch.device | str = "cpu",
@@ -137,11 +141,11 @@ class TeamGPRewardModel(TeamPosterior):
         self.config = cfg = config or TeamGPConfig()
         validate_team_config(cfg)
         self.n_groups, self.dim, self.device = n_groups, dim, torch.device(device)
-        seeds = [cfg.seed + g for g in range(n_groups)] if seeds is None else list(seeds)
+        seeds = [seed + g for g in range(n_groups)] if seeds is None else list(seeds)
         if len(seeds) != n_groups:
             raise ValueError(f"seeds must have one seed per group ({n_groups}), got {len(seeds)}")
         self.generators = [torch.Generator().manual_seed(int(s)) for s in seeds]
-        inducing = initial_inducing(inducing, n_groups, dim, cfg.n_inducing, cfg.seed)
+        inducing = initial_inducing(inducing, n_groups, dim, cfg.n_inducing, seed)
         self.hypers = TeamHypers(
             cfg.kernel,
             n_groups,
@@ -345,3 +349,8 @@ class TeamGPRewardModel(TeamPosterior):
             "noise": float(h.noise().mean()),
             "reward_scale": float(self.y_scale.mean()),
         }
+
+
+register_team_model(
+    "team", config=TeamGPConfig, model=TeamGPRewardModel, validate=validate_team_config
+)

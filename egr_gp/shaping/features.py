@@ -2,7 +2,8 @@
 
 The paper does not say which input a GP reward model takes, nor how removing the agent
 (``z_{-i}``) or adding ``n`` partners (``z_{+n}``) is expressed in it. Each map is a
-:class:`FeatureMap` class, registered by its ``kind`` in :data:`FEATURE_MAPS`; every feature is
+:class:`FeatureMap` class, registered by its ``kind`` in :data:`FEATURE_MAPS`
+(:func:`register_feature_map`, also for a map of the user's own); every shipped feature is
 scaled into [0, 1] with fixed bounds (so kernels and inducing points live in the unit cube):
 
 * ``position_count`` (default, D = 3): ``[x / W, y / H, k / k_max]`` with ``k`` the number of
@@ -177,8 +178,7 @@ class FeatureMap(ABC):
         arguments as in :meth:`__call__`)."""
         raise ValueError(
             f"features.kind={self.kind!r} gives no team states (the other rovers' inputs in "
-            f"z_-i are not recomputed); use one of "
-            f"{tuple(k for k, c in FEATURE_MAPS.items() if c.has_team_states)}"
+            f"z_-i are not recomputed); use one of {team_feature_kinds()}"
         )
 
 
@@ -306,16 +306,55 @@ class Sensors(FeatureMap):
         return feats[..., 1, :], feats[..., 0, :], feats[..., 2:, :]
 
 
-FEATURE_MAPS: dict[str, type[FeatureMap]] = {
-    c.kind: c for c in (PositionCount, Sensors, PoiRelative)
-}
-FEATURE_KINDS = tuple(FEATURE_MAPS)
+FEATURE_MAPS: dict[str, type[FeatureMap]] = {}
+
+
+def register_feature_map(kind: str, cls: type[FeatureMap] | None = None, *, replace: bool = False):
+    """Register a :class:`FeatureMap` subclass as ``reward.features.kind=<kind>``; with ``cls``
+    left out, a class decorator (``@register_feature_map("mine")``).
+
+    The class sets ``dim`` (D, an int >= 1), implements ``__call__`` (and ``team_states`` with
+    ``has_team_states = True`` for the team models), declares ``needs_obs`` / ``needs_layout``,
+    and reads its parameters from :class:`FeatureConfig` (``validate`` checks them). Its
+    ``kind`` is set to ``kind``.
+
+    Returns:
+        ``cls`` (or the decorator).
+    """
+    if cls is None:
+        return lambda c: register_feature_map(kind, c, replace=replace)
+    if not isinstance(kind, str) or not kind.isidentifier():
+        raise ValueError(f"a feature map kind must be a name such as 'my_map', got {kind!r}")
+    if not (isinstance(cls, type) and issubclass(cls, FeatureMap)):
+        raise TypeError(f"feature map {kind!r} must be a FeatureMap subclass, got {cls!r}")
+    dim = getattr(cls, "dim", None)
+    if isinstance(dim, bool) or not isinstance(dim, int) or dim < 1:
+        raise ValueError(f"feature map {kind!r} must set dim (an int >= 1), got {dim!r}")
+    if kind in FEATURE_MAPS and not replace:
+        raise ValueError(f"feature map kind {kind!r} is already registered; pass replace=True")
+    cls.kind = kind
+    FEATURE_MAPS[kind] = cls
+    return cls
+
+
+for _cls in (PositionCount, Sensors, PoiRelative):
+    register_feature_map(_cls.kind, _cls)
+
+
+def feature_kinds() -> tuple[str, ...]:
+    """Every registered feature map kind."""
+    return tuple(FEATURE_MAPS)
+
+
+def team_feature_kinds() -> tuple[str, ...]:
+    """The registered kinds whose maps give team states (``has_team_states``)."""
+    return tuple(k for k, c in FEATURE_MAPS.items() if c.has_team_states)
 
 
 def feature_map_class(kind: str) -> type[FeatureMap]:
     """The registered class of ``kind`` (a ValueError naming ``features.kind`` otherwise)."""
     if kind not in FEATURE_MAPS:
-        raise ValueError(f"features.kind must be one of {FEATURE_KINDS}, got {kind!r}")
+        raise ValueError(f"features.kind must be one of {feature_kinds()}, got {kind!r}")
     return FEATURE_MAPS[kind]
 
 

@@ -1,6 +1,7 @@
 """Reward rules: one table entry per reward kind, from counterfactuals to per-step rewards.
 
-Every reward kind is a :class:`RewardRule` in :data:`REWARD_RULES`: which counterfactual source
+Every reward kind is a :class:`RewardRule` registered in :data:`REWARD_RULES`
+(:func:`register_reward_rule`): which counterfactual source
 it reads (the functional form or a learned model), which counterfactuals it needs, which model
 (if any), which timings it supports, and the function that shapes the rewards:
 
@@ -17,9 +18,10 @@ kind          source      shaped reward                                model
                           centrally, used by every rover)              the joint state
 ============  ==========  ===========================================  =====================
 
-A new reward kind is one more entry; the trainer, the config checks and the report read this
-table and never compare reward names. :func:`check_reward_model` (run by the config checks)
-gives each rule the ``model`` group option its ``model`` names.
+A new reward kind is one more :func:`register_reward_rule` call (from any module); the trainer,
+the config checks and the report read this table and never compare reward names.
+:func:`check_reward_model` (run by the config checks) gives each rule the ``model`` group option
+its ``model`` names.
 
 Shapes: B worlds, T steps, N rovers, K partners.
 """
@@ -33,9 +35,9 @@ from typing import Any, NamedTuple
 
 from torch import Tensor
 
-from egr_gp.models import GP_MODELS, ROVER_GP_KINDS
+from egr_gp.models import REWARD_MODELS, TEAM_MODELS, model_kinds
 from egr_gp.shaping.counterfactuals import TIMINGS, Counterfactuals
-from egr_gp.shaping.features import FEATURE_MAPS
+from egr_gp.shaping.features import feature_map_class, team_feature_kinds
 from egr_gp.shaping.needed_queries import PLUS_QUERIES
 from egr_gp.shaping.stepping_stones import algorithm1
 
@@ -108,7 +110,8 @@ class RewardRule:
         minus, plus: whether the rule needs ``G(z_{-i})`` and ``G(z_{+n})``.
         shape: ``(counterfactuals, n_rovers, threshold) ->`` :class:`Shaped`.
         model: for model sources, ``neural`` (``reward.neural``) or ``gp`` (the ``model``
-            group: exact or sparse); for team sources ``team`` (``model=team``).
+            group: a per-rover model of ``egr_gp.models.REWARD_MODELS``); for team sources
+            ``team`` (a team model of ``egr_gp.models.TEAM_MODELS``, ``model=team``).
         timings: the ``reward.timing`` values it supports.
     """
 
@@ -127,17 +130,59 @@ class RewardRule:
 # Learned models model the instantaneous G(z_t): only the functional form has increments.
 _MODEL_TIMINGS = ("instantaneous",)
 
-REWARD_RULES: dict[str, RewardRule] = {
-    "g": RewardRule("true", minus=False, plus=False, shape=broadcast_g),
-    "d": RewardRule("true", minus=True, plus=False, shape=difference),
-    "dpp": RewardRule("true", minus=True, plus=True, shape=stepping_stones),
-    "nn": RewardRule("model", True, True, stepping_stones, model="neural", timings=_MODEL_TIMINGS),
-    "egr": RewardRule("model", True, True, stepping_stones, model="gp", timings=_MODEL_TIMINGS),
-    "egr_team": RewardRule(
-        "team", True, True, stepping_stones, model="team", timings=_MODEL_TIMINGS
-    ),
-}
-REWARD_KINDS = tuple(REWARD_RULES)
+REWARD_RULES: dict[str, RewardRule] = {}
+# the sources a rule may read (the trainer builds each) and the models each source takes
+RULE_MODELS = {"true": (None,), "model": ("neural", "gp"), "team": ("team",)}
+
+
+def register_reward_rule(kind: str, rule: RewardRule, *, replace: bool = False) -> RewardRule:
+    """Register ``rule`` as ``reward.kind=<kind>`` (select it with a method:
+    ``egr_gp.training.register_method(name, reward=kind, ...)``).
+
+    Args:
+        kind: the reward kind's name.
+        rule: its :class:`RewardRule`: a source of :data:`RULE_MODELS` with one of the models
+            that source takes, and the timings it supports (of ``TIMINGS``).
+        replace: replace an earlier registration of ``kind``.
+
+    Returns:
+        ``rule``.
+    """
+    if not isinstance(kind, str) or not kind.isidentifier():
+        raise ValueError(f"a reward kind must be a name such as 'my_rule', got {kind!r}")
+    if not isinstance(rule, RewardRule):
+        raise TypeError(f"rule of reward kind {kind!r} must be a RewardRule, got {rule!r}")
+    if kind in REWARD_RULES and not replace:
+        raise ValueError(f"reward kind {kind!r} is already registered; pass replace=True")
+    if rule.source not in RULE_MODELS or rule.model not in RULE_MODELS[rule.source]:
+        raise ValueError(
+            f"reward kind {kind!r}: source {rule.source!r} with model {rule.model!r}; a rule reads "
+            f"one of the sources and models {RULE_MODELS}"
+        )
+    if not rule.timings or any(t not in TIMINGS for t in rule.timings):
+        raise ValueError(f"reward kind {kind!r}: timings must be some of {TIMINGS}")
+    if rule.source != "true" and rule.timings != _MODEL_TIMINGS:
+        raise ValueError(
+            f"reward kind {kind!r}: a learned source models the instantaneous G(z): timings "
+            f"must be {_MODEL_TIMINGS}"
+        )
+    REWARD_RULES[kind] = rule
+    return rule
+
+
+register_reward_rule("g", RewardRule("true", minus=False, plus=False, shape=broadcast_g))
+register_reward_rule("d", RewardRule("true", minus=True, plus=False, shape=difference))
+register_reward_rule("dpp", RewardRule("true", minus=True, plus=True, shape=stepping_stones))
+register_reward_rule(
+    "nn", RewardRule("model", True, True, stepping_stones, model="neural", timings=_MODEL_TIMINGS)
+)
+register_reward_rule(
+    "egr", RewardRule("model", True, True, stepping_stones, model="gp", timings=_MODEL_TIMINGS)
+)
+register_reward_rule(
+    "egr_team",
+    RewardRule("team", True, True, stepping_stones, model="team", timings=_MODEL_TIMINGS),
+)
 
 
 def _check_plus_queries(reward: Any, rule: RewardRule, diagnostics: bool) -> None:
@@ -170,41 +215,59 @@ def _check_plus_queries(reward: Any, rule: RewardRule, diagnostics: bool) -> Non
 
 def check_reward_model(reward: Any, model: Any, *, diagnostics: bool = False) -> None:
     """Raise a ValueError naming the field where the ``model`` group does not fit the reward:
-    ``model=team`` exactly for the rules whose model is ``team`` (with features that give team
-    states), a GP per rover (``model=exact|sparse``) for ``gp`` rules; the per-rover and the
-    team forms of eq. 4 (``reward.estimated_g``, ``reward.anchored``) only where they are read.
+    a team model (:data:`~egr_gp.models.TEAM_MODELS`, ``model=team``) exactly for the rules
+    whose model is ``team`` (with features that give team states), a per-rover model
+    (:data:`~egr_gp.models.REWARD_MODELS`, ``model=exact|sparse|<registered>``) for ``gp``
+    rules, no model needed by the others; the per-rover and the team forms of eq. 4
+    (``reward.estimated_g``, ``reward.anchored``) only where they are read.
 
     Args:
         reward: the reward config (``kind``, ``features.kind``, ``estimated_g``, ``anchored``;
             :class:`~egr_gp.training.config.RewardConfig`).
-        model: the ``model`` group's config (one of :data:`egr_gp.models.GP_MODELS`' configs).
+        model: the ``model`` group's config (a registered model's config), or None (no model:
+            the rules of the functional form and the neural baseline, whose network is
+            ``reward.neural``).
         diagnostics: ``trainer.diagnostics`` (they need every ``z_{+n}`` estimated).
     """
-    spec = GP_MODELS.get(getattr(model, "kind", None))
-    if spec is None or type(model) is not spec.config:
-        raise ValueError(
-            f"model must be the config of one of the GP models {sorted(GP_MODELS)} "
-            f"(model={'|'.join(GP_MODELS)}), got {type(model).__name__}"
-        )
-    spec.validate(model)
     rule, kind = REWARD_RULES[reward.kind], reward.kind
     team = rule.model == "team"
     team_kinds = "|".join(k for k, x in REWARD_RULES.items() if x.model == "team")
-    if team and model.kind != "team":
-        raise ValueError(
-            f"reward.kind={kind} needs model=team (its additive team GP), got "
-            f"model.kind={model.kind!r}"
+    if model is None:
+        if team or rule.uses_gp:
+            need = (
+                f"model={'|'.join(TEAM_MODELS)} (a team model)"
+                if team
+                else f"a GP per rover (model={'|'.join(REWARD_MODELS)})"
+            )
+            raise ValueError(
+                f"reward.kind={kind} needs {need}, got no model (model=null): choose a method "
+                "that names a model, or set model=<kind>"
+            )
+    else:
+        spec = REWARD_MODELS.get(getattr(model, "kind", None)) or TEAM_MODELS.get(
+            getattr(model, "kind", None)
         )
-    if rule.uses_gp and model.kind not in ROVER_GP_KINDS:
+        if spec is None or type(model) is not spec.config:
+            raise ValueError(
+                f"model must be the config of one of the registered models "
+                f"{sorted(model_kinds())} (model={'|'.join(model_kinds())}), got "
+                f"{type(model).__name__}"
+            )
+        spec.validate(model)
+        if team and not spec.team:
+            raise ValueError(
+                f"reward.kind={kind} needs model={'|'.join(TEAM_MODELS)} (a team model: one "
+                f"model of G over the joint state), got model.kind={model.kind!r}"
+            )
+        if rule.uses_gp and spec.team:
+            raise ValueError(
+                f"reward.kind={kind} needs a GP per rover, model={'|'.join(REWARD_MODELS)}, got "
+                f"model.kind={model.kind!r} (the team GP of reward.kind={team_kinds})"
+            )
+    if team and not feature_map_class(reward.features.kind).has_team_states:
         raise ValueError(
-            f"reward.kind={kind} needs a GP per rover, model={'|'.join(ROVER_GP_KINDS)}, got "
-            f"model.kind={model.kind!r} (the team GP of reward.kind={team_kinds})"
-        )
-    if team and not FEATURE_MAPS[reward.features.kind].has_team_states:
-        kinds = tuple(k for k, c in FEATURE_MAPS.items() if c.has_team_states)
-        raise ValueError(
-            f"reward.features.kind must be one of {kinds} for reward.kind={kind} (maps that "
-            f"give team states), got {reward.features.kind!r}"
+            f"reward.features.kind must be one of {team_feature_kinds()} for reward.kind={kind} "
+            f"(maps that give team states), got {reward.features.kind!r}"
         )
     if team and reward.estimated_g:
         raise ValueError(

@@ -1,15 +1,10 @@
 """The configuration schema of ``egr-train`` (Hydra structured configs) and its range checks.
 
-Importing this module registers every schema in Hydra's ConfigStore, so the configs compose
-(``egr-train``, tests, notebooks using ``hydra.compose``):
-
-* ``schema``: :class:`Config`, the whole run; its ``model`` and ``env.layout`` are left to the
-  groups below, so that each option brings its own typed schema;
-* ``model/{exact,sparse,team}_schema``: :class:`~egr_gp.models.ExactGPConfig`,
-  :class:`~egr_gp.models.SparseGPConfig` and :class:`~egr_gp.models.TeamGPConfig`, the schemas
-  of ``conf/model/{exact,sparse,team}.yaml``;
-* ``env/layout/{uniform,concentric,file}_schema``: the layout configs of
-  :mod:`egr_gp.domain.layouts`, the schemas of ``conf/env/layout/*.yaml``.
+Importing this module registers every schema in Hydra's ConfigStore (:func:`register_schemas`,
+run again before every compose so that kinds registered later are there too), so the configs
+compose (``egr-train``, :mod:`egr_gp.training.api`, tests, notebooks using ``hydra.compose``):
+``schema`` (:class:`Config`, the whole run), and each registered model, layout and method as
+``model/<kind>``, ``env/layout/<kind>`` and ``method/<name>`` (:mod:`egr_gp.training.schemas`).
 
 Each setting has one default, in its dataclass; YAML files set only what differs. OmegaConf
 rejects wrong types and unknown keys while composing; :func:`validate_config` rejects
@@ -29,20 +24,15 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import torch
-from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING, OmegaConf
+from omegaconf import OmegaConf
 
 from egr_gp.domain.env import RoverEnvConfig, validate_env_config
-from egr_gp.domain.layouts import (
-    ConcentricLayoutConfig,
-    FileLayoutConfig,
-    UniformLayoutConfig,
-    poi_extent,
-)
-from egr_gp.models import GP_MODELS, NeuralConfig, SparseGPConfig
-from egr_gp.shaping import REWARD_KINDS, REWARD_RULES, ShapingConfig, validate_shaping_config
+from egr_gp.domain.layouts import poi_extent
+from egr_gp.models import NeuralConfig, SparseGPConfig
+from egr_gp.shaping import REWARD_RULES, ShapingConfig, validate_shaping_config
 from egr_gp.shaping.features import FeatureConfig, validate_feature_config
 from egr_gp.shaping.rules import check_reward_model
+from egr_gp.training.schemas import sync_schemas
 
 # `${egr_ceil_div:18,${env.layout.coupling}}`: experiment/coupling_sweep scales the POI count.
 if not OmegaConf.has_resolver("egr_ceil_div"):
@@ -81,9 +71,6 @@ FLOAT32_SECTIONS = ("env", "trainer", "reward.features")
 FLOAT32_MAX = float(torch.finfo(torch.float32).max)
 GIB = 2**30
 
-# Keys that were renamed: a run that still uses the old one is stopped with the new name.
-RENAMED_KEYS = {"model.policy": "model.memory_policy"}
-
 
 @dataclass
 class RewardConfig(ShapingConfig):
@@ -92,12 +79,13 @@ class RewardConfig(ShapingConfig):
     Attributes:
         kind: a key of :data:`egr_gp.shaping.REWARD_RULES`: ``g`` (system reward), ``d``
             (difference), ``dpp`` (D++ with the functional form), ``nn`` (the neural baseline
-            through Algorithm 1), ``egr`` (a GP per rover, ``model=exact|sparse``),
-            ``egr_team`` (one additive team GP, ``model=team``, fitted centrally).
+            through Algorithm 1), ``egr`` (a GP per rover: ``method=egr_sparse``, ...),
+            ``egr_team`` (one additive team GP, fitted centrally: ``method=egr_team_botorch``).
+            Under Hydra the method sets it (``conf/method/*.yaml``).
         timing: ``instantaneous`` (``G(z_t)`` and its counterfactuals at every step) or
             ``increment`` (the running episode objective's increase; functional-form kinds only).
         features: the learned models' input (:class:`~egr_gp.shaping.features.FeatureConfig`).
-        neural: the neural baseline's settings (``kind=nn``).
+        neural: the neural baseline's network (``kind=nn``; its seed is the run's).
         anchored: ``egr_team`` only: ``G(z) - (G_hat(z) - G_hat(z_{-i}))`` (the team's eq. 4;
             ``estimated_g`` is the per-rover models'); false: the model's own values.
         plus_queries: which ``z_{+n}`` a learned source estimates: ``stones`` (default), ``all``,
@@ -186,9 +174,12 @@ class Config:
     Attributes:
         env: the rover domain (:class:`~egr_gp.domain.env.RoverEnvConfig`).
         reward: which reward and its settings (:class:`RewardConfig`).
-        model: the GP of ``reward=egr``: :class:`~egr_gp.models.SparseGPConfig` (default) or
-            :class:`~egr_gp.models.ExactGPConfig`; of ``reward=egr_team``:
-            :class:`~egr_gp.models.TeamGPConfig`; under Hydra the ``model`` group sets it.
+        model: the learned GP of the reward kinds that read one (``egr``: a per-rover model
+            such as :class:`~egr_gp.models.SparseGPConfig` or
+            :class:`~egr_gp.models.ExactGPConfig`; ``egr_team``:
+            :class:`~egr_gp.models.TeamGPConfig`), None for the others (``g``, ``d``, ``dpp``,
+            and ``nn``, whose network is ``reward.neural``); under Hydra the method sets it
+            (``override /model: <kind>``; the seed is the run's ``trainer.seed``).
         trainer: REINFORCE and the run's outputs (:class:`TrainerConfig`).
         resume: false, true (continue the checkpoint in this run's directory, e.g. with
             ``hydra.run.dir=<old run>``), ``auto`` (continue if that checkpoint exists, else
@@ -197,7 +188,7 @@ class Config:
 
     env: RoverEnvConfig = field(default_factory=RoverEnvConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
-    model: Any = field(default_factory=SparseGPConfig)
+    model: Any = None
     trainer: TrainerConfig = field(default_factory=TrainerConfig)
     resume: Any = False
 
@@ -265,7 +256,7 @@ def validate_config(cfg: Config) -> None:
     n_pois, total_value = poi_extent(cfg.env.layout, n_rovers=cfg.env.n_rovers, world=world)
     r = cfg.reward
     if r.kind not in REWARD_RULES:
-        raise ValueError(f"reward.kind must be one of {REWARD_KINDS}, got {r.kind!r}")
+        raise ValueError(f"reward.kind must be one of {tuple(REWARD_RULES)}, got {r.kind!r}")
     rule = REWARD_RULES[r.kind]
     if r.timing not in rule.timings:
         raise ValueError(
@@ -433,18 +424,10 @@ def _section(cfg: Any, dotted: str) -> Any:
     return cfg
 
 
-def _register() -> None:
-    cs = ConfigStore.instance()
-    schema = OmegaConf.structured(Config)
-    # the model and layout groups give these nodes their own typed schema (merging one GP's or
-    # layout's schema into another's would fail: they are different dataclasses)
-    schema.model = MISSING
-    schema.env.layout = MISSING
-    cs.store(name="schema", node=schema)
-    for kind, spec in GP_MODELS.items():
-        cs.store(group="model", name=f"{kind}_schema", node=spec.config)
-    for layout in (UniformLayoutConfig, ConcentricLayoutConfig, FileLayoutConfig):
-        cs.store(group="env/layout", name=f"{layout().kind}_schema", node=layout)
+def register_schemas() -> None:
+    """Store :class:`Config` and every registered model, layout and method in Hydra's
+    ConfigStore (:func:`~egr_gp.training.schemas.sync_schemas`); call it before composing."""
+    sync_schemas(Config)
 
 
-_register()
+register_schemas()

@@ -45,7 +45,7 @@ from torch import Tensor
 from tqdm import tqdm
 
 from egr_gp.domain.env import RoverEnv
-from egr_gp.models import GP_MODELS, NeuralRewardModel, RewardModel, TeamGPRewardModel
+from egr_gp.models import REWARD_MODELS, TEAM_MODELS, NeuralRewardModel, RewardModel
 from egr_gp.shaping import REWARD_RULES, ModelCounterfactuals, Rollout, TrueCounterfactuals
 from egr_gp.shaping.counterfactuals import GroupedCounterfactuals
 from egr_gp.shaping.features import feature_dim
@@ -68,13 +68,13 @@ log = logging.getLogger(__name__)  # Hydra's job log (<run dir>/<job>.log) recei
 
 
 def _neural_model(cfg: Config, n: int, dim: int, seed: int, device) -> RewardModel:
-    config = dataclasses.replace(cfg.reward.neural, seed=seed)
-    return NeuralRewardModel(n, dim, config, device=device)
+    return NeuralRewardModel(n, dim, cfg.reward.neural, seed=seed, device=device)
 
 
 def _gp_model(cfg: Config, n: int, dim: int, seed: int, device) -> RewardModel:
-    model_class = GP_MODELS[cfg.model.kind].model
-    return model_class(n, dim, dataclasses.replace(cfg.model, seed=seed), device=device)
+    # the constructor contract of a registered per-rover model (egr_gp.models.base.RewardModel)
+    model_class = REWARD_MODELS[cfg.model.kind].model
+    return model_class(n, dim, cfg.model, seed=seed, device=device)
 
 
 # a rule's ``model`` and ``source`` fields name these (egr_gp.shaping.rules)
@@ -205,8 +205,9 @@ class Trainer:
     def _team_source(self, seed: int | None = None) -> TeamCounterfactuals:
         """The team GP's source: one model of G (this seed's, one group), fitted centrally."""
         r, seed = self.cfg.reward, self.seeds[0] if seed is None else seed
-        config, dim = dataclasses.replace(self.cfg.model, seed=seed), feature_dim(r.features.kind)
-        model = TeamGPRewardModel(1, dim, config, seeds=[seed], device=self.device)
+        config, dim = self.cfg.model, feature_dim(r.features.kind)
+        model_class = TEAM_MODELS[config.kind].model
+        model = model_class(1, dim, config, seed=seed, seeds=[seed], device=self.device)
         kw = dict(max_partners=self.k, world=self.world, min_dist=self.cfg.env.min_dist, groups=1)
         kw.update(anchored=r.anchored, plus_queries=r.plus_queries)
         return TeamCounterfactuals(model, r.shaping(), r.features, **kw)

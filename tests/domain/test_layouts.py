@@ -130,10 +130,14 @@ def test_file_layout_errors(tmp_path, content, n, match):
         _draw(FileLayoutConfig(path=str(path)), n=n)
 
 
-def test_layout_config_from_mapping_and_omegaconf():
+def test_layout_config_from_a_mapping_and_an_omegaconf_node_converted_first():
     assert layout_config({"kind": "concentric", "n_inner": 4}) == ConcentricLayoutConfig(n_inner=4)
     node = OmegaConf.create({"kind": "uniform", "radius_range": [1.0, 2.0]})
-    assert layout_config(node) == UniformLayoutConfig(radius_range=[1.0, 2.0])
+    # the domain reads plain data only: an OmegaConf node is converted by its caller
+    with pytest.raises(TypeError, match="an OmegaConf node: OmegaConf.to_object"):
+        layout_config(node)
+    plain = OmegaConf.to_container(node, resolve=True)
+    assert layout_config(plain) == UniformLayoutConfig(radius_range=[1.0, 2.0])
 
 
 def test_layout_kind_must_match_its_config_class():

@@ -13,8 +13,14 @@ from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
 from egr_gp.domain.env import RoverEnv, RoverEnvConfig
-from egr_gp.domain.layouts import ConcentricLayoutConfig, FileLayoutConfig, UniformLayoutConfig
-from egr_gp.models import ExactGPConfig, SparseGPConfig
+from egr_gp.domain.layouts import (
+    ConcentricLayoutConfig,
+    FileLayoutConfig,
+    UniformLayoutConfig,
+    layout_kinds,
+    layout_spec,
+)
+from egr_gp.models import ExactGPConfig, SparseGPConfig, model_kinds, model_spec
 from egr_gp.training import config as config_module
 from egr_gp.training.config import (
     Config,
@@ -93,23 +99,32 @@ def test_layout_fields_override_and_are_checked():
 
 
 def _schema_defaults() -> dict[str, dict]:
-    """Each group option's schema, as plain defaults."""
-    gp = {"exact": ExactGPConfig(), "sparse": SparseGPConfig()}
-    layouts = {
-        "uniform": UniformLayoutConfig(),
-        "concentric": ConcentricLayoutConfig(),
-        "file": FileLayoutConfig(),
-    }
+    """Each group option's YAML file with its schema, as plain defaults (the registered kinds
+    are stored options without a YAML file; four_corners is the file layout's schema)."""
+    envs = ("uniform", "concentric", "file")
     return {
-        **{f"model/{k}.yaml": dataclasses.asdict(v) for k, v in gp.items()},
-        **{f"env/layout/{k}.yaml": dataclasses.asdict(v) for k, v in layouts.items()},
-        **{f"env/{k}.yaml": dataclasses.asdict(RoverEnvConfig()) for k in layouts},
+        "env/layout/four_corners.yaml": dataclasses.asdict(FileLayoutConfig()),
+        **{f"env/{k}.yaml": dataclasses.asdict(RoverEnvConfig()) for k in envs},
         "trainer/default.yaml": dataclasses.asdict(TrainerConfig()),
         **{
             f"reward/{p.stem}.yaml": dataclasses.asdict(RewardConfig())
             for p in (CONF / "reward").glob("*.yaml")
         },
     }
+
+
+def test_no_yaml_file_shadows_a_registered_kind():
+    """A stored option (``model/<kind>``, ``env/layout/<kind>``) is shadowed by a YAML file of
+    its name; the registered kinds have none, and every option composes its own schema."""
+    kinds = {"model": model_kinds(), "env/layout": layout_kinds()}
+    for group, names in kinds.items():
+        assert not [k for k in names if (CONF / group / f"{k}.yaml").exists()], group
+    for kind, schema in {k: model_spec(k).config for k in model_kinds()}.items():
+        cfg = OmegaConf.to_object(_compose(["experiment=none", f"model={kind}"]))
+        assert type(cfg.model) is schema and cfg.model == schema()
+    for kind in ("uniform", "concentric"):
+        cfg = OmegaConf.to_object(_compose(["experiment=none", f"env/layout={kind}"]))
+        assert cfg.env.layout == layout_spec(kind).config()
 
 
 @pytest.mark.parametrize("path", sorted(_schema_defaults()))
