@@ -35,7 +35,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
-import egr_gp.training.config  # noqa: F401 - importing it registers the schemas
+from egr_gp.training.config import register_schemas
 from egr_gp.training.launch import (  # noqa: F401 - run, plan, RunError: egr-train's API
     PRELOCKED,
     RunError,
@@ -46,10 +46,15 @@ from egr_gp.training.launch import (  # noqa: F401 - run, plan, RunError: egr-tr
     run,
 )
 from egr_gp.training.rundir import DirectoryLock, LockedError, holds_run, read_finished
+from egr_gp.training.schemas import load_plugins
 
 # where multirun jobs report failures to the parent process (a file it made)
 _FAILURES_ENV = "EGR_TRAIN_FAILURES"
 log = logging.getLogger(__name__)
+# the registrations of installed packages (entry points "egr_gp.plugins"), then every registry
+# in Hydra's ConfigStore; at import, so that a multirun's worker processes have them too
+load_plugins()
+register_schemas()
 
 
 def preflight(argv: list[str]) -> list[str]:

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import csv
+import os
+import subprocess
+import sys
 from dataclasses import dataclass
 
 import pytest
@@ -115,3 +118,58 @@ def test_plugins_are_loaded_once_from_their_entry_points(monkeypatch):
     monkeypatch.setattr(importlib.metadata, "entry_points", lambda group: [EntryPoint()])
     assert load_plugins() == ["test_plugin"] and load_plugins() == []
     assert loaded == ["test_plugin"]
+
+
+PLUGIN = """
+from dataclasses import dataclass
+
+import torch
+
+from egr_gp.domain.layouts import Layout, register_layout
+from egr_gp.training import register_method
+
+
+@dataclass
+class PluginLine:
+    kind: str = "plugin_line"
+    n_pois: int = 3
+
+
+def draw(cfg, draws, n_rovers, world, generator):
+    x = torch.linspace(5.0, 25.0, cfg.n_pois, dtype=torch.float64)
+    pois = torch.stack([x, torch.full_like(x, 15.0)], -1).expand(draws, -1, -1)
+    full = torch.ones(draws, cfg.n_pois, dtype=torch.float64)
+    start = torch.full((draws, n_rovers, 2), 15.0, dtype=torch.float64)
+    return Layout(pois, full, 3 * full, full.long(), start)
+
+
+register_layout("plugin_line", config=PluginLine, draw=draw)
+register_method("plugin_dpp", reward="dpp")
+"""
+
+
+@pytest.mark.slow
+def test_egr_train_loads_an_installed_plugin_and_selects_its_kinds_by_name(tmp_path):
+    """A package names its registering module as an ``egr_gp.plugins`` entry point; egr-train
+    imports it and the kinds it registers are options like the shipped ones."""
+    (tmp_path / "my_egr_plugin.py").write_text(PLUGIN)
+    info = tmp_path / "my_egr_plugin-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: my-egr-plugin\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text("[egr_gp.plugins]\nline = my_egr_plugin\n")
+    run_dir = tmp_path / "run"
+    world = [o for o in TINY if not o.startswith("env.layout.")]
+    args = [*world, "env/layout=plugin_line", "env.layout.n_pois=4", "method=plugin_dpp"]
+    proc = subprocess.run(
+        [sys.executable, "-m", "egr_gp.training.cli", *args, f"hydra.run.dir={run_dir}"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "PYTHONPATH": str(tmp_path)},
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    saved = yaml.safe_load((run_dir / "config.yaml").read_text())
+    assert saved["env"]["layout"] == {"kind": "plugin_line", "n_pois": 4}
+    assert saved["reward"]["kind"] == "dpp" and saved["model"] is None
+    assert len((run_dir / "metrics.csv").read_text().splitlines()) == 1 + 3
