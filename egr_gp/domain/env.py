@@ -2,7 +2,7 @@
 
 Every tensor is batch first. ``reset`` and ``step`` are plain tensor programs with no Python loop
 over worlds, rovers or POIs; the rover-target distances computed for the sensors are reused for
-the system reward. Conventions are those of ``shared/spec/rover-domain.md`` (see
+the system reward. Conventions are those of docs/domain.md (see
 :mod:`egr_gp.domain.rewards` and :mod:`egr_gp.domain.sensors`).
 
 Shapes: B worlds, N rovers, P POIs, T steps per episode.

@@ -1,6 +1,6 @@
 """The system reward G, the difference reward D and D++ of the tightly coupled rover domain.
 
-Pure functions, batched over any leading dimensions. Conventions (``shared/spec/rover-domain.md``):
+Pure functions, batched over any leading dimensions. Conventions (docs/domain.md):
 
 * POI ``k`` at one joint state scores ``V_k / mean(d_1 .. d_c)`` (``score="mean_closest"``, paper
   eq. 7) or ``V_k / max(min_dist^2, d_1^2)`` (``score="closest_sq"``, the lab's 2018 domain), where

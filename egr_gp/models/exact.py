@@ -3,7 +3,7 @@ Cholesky factor.
 
 Why not the straightforward GPyTorch path: for 10 agents with 2000 points each, the library's
 first posterior costs ~3 s, ``get_fantasy_model`` ~3.4 s for one new point, and above 800 points its
-default solver (CG) inflates small variances (``shared/notes/gp-reward-models.md``). Here:
+default solver (CG) inflates small variances (docs/models.md, "Exact GP"). Here:
 
 * **Bounded memory** (``capacity`` points per agent) with a configurable policy: ``window`` keeps
   the latest points (tracks a reward that drifts as policies learn), ``reservoir`` keeps a uniform

@@ -7,7 +7,7 @@
 * :func:`make_kernel`: ``ScaleKernel`` over RBF (default), Matern 5/2 or RQ, with ARD lengthscales.
 * :func:`fit_exact_mll`: GPyTorch's exact marginal likelihood fitted by BoTorch's
   ``fit_gpytorch_mll`` (L-BFGS-B by default; dense Cholesky below 800 points, not the CG that
-  inflates small variances above it, gpytorch #728).
+  inflates small variances above it: docs/models.md, "Exact GP").
 * :func:`fitting_threads`: the thread settings every fit runs under (single-threaded BLAS for
   SciPy's L-BFGS-B, ``fit_threads`` torch threads); :func:`run_mll_fit`: BoTorch's fitting with
   them (the SGPR bound's fit is in :mod:`egr_gp.models.sgpr`).
@@ -82,7 +82,7 @@ class GPHyperConfig:
             meet at a POI, maximum likelihood drives the outputscale to 0: the posterior turns
             certain everywhere, also at the counterfactual inputs it has never seen, and EGR's
             optimism a constant (measured: outputscale 1e-10 after the first refit on
-            experiment=uniform_tight, REPRODUCTION.md).
+            experiment=uniform_tight, paper/NOTES.md).
     """
 
     kind: str = ""
@@ -334,8 +334,8 @@ def fitting_threads(threads: int | None) -> Iterator[None]:
     process's settings, unchanged); the previous thread count comes back afterwards.
 
     L-BFGS-B takes many small sequential steps. SciPy >= 1.15's L-BFGS-B calls OpenBLAS, whose
-    idle threads spin against torch's (scipy issue #22438; BoTorch limits them in its own SciPy
-    calls, PR #2712, but not in the batched fit that ``fit_gpytorch_mll`` runs here), and on two
+    idle threads spin against torch's (a known SciPy behaviour; BoTorch limits them in its own
+    SciPy calls, but not in the batched fit that ``fit_gpytorch_mll`` runs here), and on two
     shared cores torch's OpenMP threads cost more than they give on a bound over 10 x 64 x 1000
     kernel entries. Measured on refits of 10 agents x 1000 points (30 steps, GPyTorch's bound)
     while the 2-core machine was shared (load 4), four refits each: 47-58 s with the process's

@@ -1,6 +1,6 @@
 """Hyperparameter priors for the GP reward models' kernels and noise (``model.priors``), against
 the long-lengthscale, large-outputscale fits maximum likelihood finds on the rovers' rewards
-(REPRODUCTION.md: exact-GP lengthscales 1.7-40 in the unit cube, outputscales up to 187).
+(paper/NOTES.md: exact-GP lengthscales 1.7-40 in the unit cube, outputscales up to 187).
 
 * ``none``: maximum likelihood (the default).
 * ``botorch``: BoTorch's current defaults: the dimension-scaled LogNormal lengthscale prior of

@@ -19,7 +19,7 @@ knows the inducing points: fitted instead by the exact likelihood of the reservo
 prior almost everywhere. Since the statistics depend on the hyperparameters and on ``Z``, they are
 then rebuilt from the reservoir, each point weighted by ``n_seen / n_held`` so that the posterior
 keeps the confidence of everything seen; between refits they are exact for all data. (GPyTorch's
-own SGPR has no online update, issue #784, and adds a diagonal correction to the predictive
+own SGPR has no online update, and adds a diagonal correction to the predictive
 variance.)
 
 Shapes: A agents, S observations, Q queries, D features, M inducing points.

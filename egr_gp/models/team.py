@@ -5,7 +5,7 @@ state (the unit cube of a feature map's team states, :mod:`egr_gp.shaping.featur
 ``eps ~ N(0, sigma^2)``. A sum of GP values is a GP (``cov(G_t, G_u) = s2 sum_ij c(s_{t,i},
 s_{u,j})``); with one shared set of M inducing inputs ``U`` and ``u = f(U)``, ``G_t`` is the
 linear-Gaussian model ``phi_t^T u + eps_t`` with the summed features
-``phi_t = C_UU^{-1} a_t``, ``a_t = sum_i c(U, s_{t,i})`` (``shared/notes/team-gp.md``). So:
+``phi_t = C_UU^{-1} a_t``, ``a_t = sum_i c(U, s_{t,i})`` (docs/models.md, "Team GP"). So:
 
 * **Streaming statistics** (float64): ``S = sum_t a_t a_t^T`` and ``r = sum_t a_t G_t``. These
   are the phi-space sums ``A = sum phi phi^T = C^{-1} S C^{-1}``, ``b = sum phi G = C^{-1} r``

@@ -14,7 +14,7 @@ from egr_gp.domain import scoring
 import reference as ref
 
 # ---------------------------------------------------------------------------------------------
-# The worked numbers of shared/spec/rover-domain.md
+# The worked numbers of docs/domain.md ("Worked numbers")
 # ---------------------------------------------------------------------------------------------
 
 POIS = [(6, 6), (24, 6), (24, 24), (6, 24)]

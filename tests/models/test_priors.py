@@ -74,7 +74,7 @@ def test_the_sparse_refit_objective_is_the_bound_plus_the_log_prior_per_point():
 
 def test_priors_hold_the_fit_where_ml_drifts_to_long_lengthscales_and_large_outputscales():
     """Targets that depend on x0 only: maximum likelihood sends the other lengthscales past 40
-    and the outputscale past 3 (the fits REPRODUCTION.md reports); Gamma(3, 6) holds every
+    and the outputscale past 3 (the fits paper/NOTES.md reports); Gamma(3, 6) holds every
     lengthscale near 1 and the outputscale below 1; BoTorch's LogNormal lies between."""
     gen = torch.Generator().manual_seed(1)
     x = torch.rand(2, 300, 3, generator=gen, dtype=torch.float64)

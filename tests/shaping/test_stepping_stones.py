@@ -134,7 +134,7 @@ def test_g_plus_must_be_three_dimensional():
 
 
 def test_dpp_pays_two_pairs_at_coupling_3_pois_more_than_a_full_team():
-    """What the rings' D++ rovers do (REPRODUCTION.md, "The rings answered"): with the functional
+    """What the rings' D++ rovers do (paper/README.md, "The concentric rings"): with the functional
     form, Algorithm 1 pays each rover of a PAIR at a coupling-3 POI the POI's whole score (one
     imagined partner completes it, D++(i, 1) = G(z_{+1}) - G(z)), as D pays each rover of a
     full team. Four rovers as two pairs (G = 0) earn 4 x 5; as a team of three and one idle
