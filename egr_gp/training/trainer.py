@@ -43,6 +43,7 @@ from typing import Any
 import torch
 from torch import Tensor
 from tqdm import tqdm
+from tqdm.contrib.logging import logging_redirect_tqdm
 
 from egr_gp.domain.env import RoverEnv
 from egr_gp.models import REWARD_MODELS, TEAM_MODELS, NeuralRewardModel, RewardModel
@@ -239,33 +240,35 @@ class Trainer:
             disable=not t.progress,
             desc=f"{self.cfg.reward.kind}",
         )
-        try:
-            for it in bar:
-                start = time.perf_counter()
-                fits = [m.n_fits if m is not None else 0 for m in self.models]
-                rows = self.iteration()
-                self.elapsed += time.perf_counter() - start
-                for k, (row, metrics) in enumerate(zip(rows, logs, strict=True)):
-                    row = {M.ITERATION: it, **row, M.WALL_TIME: round(self.elapsed, 4)}
-                    self.seed_rows[k].append(row)
-                    metrics.append(row)
-                    model = self.models[k]
-                    if model is not None and model.n_fits > fits[k]:
-                        stats = {c: v for c, v in row.items() if c.startswith(M.MODEL_PREFIX)}
-                        log.info("iteration %d: reward model refit: %s", it + 1, _fmt(stats))
-                self.iteration_index = it + 1
-                if self.iteration_index in self._map_at:
-                    self.save_posterior_maps()
-                bar.set_postfix(objective=f"{self.seed_rows[0][-1][M.OBJECTIVE]:.3f}")
-                done = self.iteration_index == t.iterations
-                if self.iteration_index % t.checkpoint_every == 0 or done:
-                    self.save_checkpoint()
-            for k, metrics in enumerate(logs):
-                config = checkpoint.plain(dataclasses.asdict(self.seed_config(k)))
-                metrics.add_hparams(config, self.seed_rows[k])
-        finally:
-            for metrics in logs:
-                metrics.close()
+        # the log's console lines print above the bar (tqdm.write), not into it
+        with logging_redirect_tqdm():
+            try:
+                for it in bar:
+                    start = time.perf_counter()
+                    fits = [m.n_fits if m is not None else 0 for m in self.models]
+                    rows = self.iteration()
+                    self.elapsed += time.perf_counter() - start
+                    for k, (row, metrics) in enumerate(zip(rows, logs, strict=True)):
+                        row = {M.ITERATION: it, **row, M.WALL_TIME: round(self.elapsed, 4)}
+                        self.seed_rows[k].append(row)
+                        metrics.append(row)
+                        model = self.models[k]
+                        if model is not None and model.n_fits > fits[k]:
+                            stats = {c: v for c, v in row.items() if c.startswith(M.MODEL_PREFIX)}
+                            log.info("iteration %d: reward model refit: %s", it + 1, _fmt(stats))
+                    self.iteration_index = it + 1
+                    if self.iteration_index in self._map_at:
+                        self.save_posterior_maps()
+                    bar.set_postfix(objective=f"{self.seed_rows[0][-1][M.OBJECTIVE]:.3f}")
+                    done = self.iteration_index == t.iterations
+                    if self.iteration_index % t.checkpoint_every == 0 or done:
+                        self.save_checkpoint()
+                for k, metrics in enumerate(logs):
+                    config = checkpoint.plain(dataclasses.asdict(self.seed_config(k)))
+                    metrics.add_hparams(config, self.seed_rows[k])
+            finally:
+                for metrics in logs:
+                    metrics.close()
         paths = self.evaluate()
         for k, out in enumerate(self.outs):
             last = self.seed_rows[k][-1] if self.seed_rows[k] else {}
