@@ -41,10 +41,10 @@ from egr_gp.models import model_spec
 from egr_gp.training.config import Config, RewardConfig, TrainerConfig
 from egr_gp.training.trainer import Trainer
 
-CASES = {
-    "g": ("g", "sparse"),
-    "dpp": ("dpp", "sparse"),
-    "nn": ("nn", "sparse"),
+CASES = {  # reward kind, model kind (None: the reward reads no model)
+    "g": ("g", None),
+    "dpp": ("dpp", None),
+    "nn": ("nn", None),
     "egr_sparse": ("egr", "sparse"),
     "egr_sparse_needed": ("egr", "sparse"),  # reward.plus_queries=needed
     "egr_exact": ("egr", "exact"),
@@ -54,11 +54,11 @@ NEEDED = {"egr_sparse_needed"}
 
 
 def iteration_times(
-    reward: str, model: str, iterations: int, diagnostics: bool = False, plus_queries="stones"
+    reward: str, model: str | None, iterations: int, diagnostics=False, plus_queries="stones"
 ) -> list[float]:
     cfg = Config(
         reward=RewardConfig(kind=reward, plus_queries=plus_queries),
-        model=model_spec(model).config(),
+        model=model_spec(model).config() if model else None,
         trainer=TrainerConfig(
             iterations=iterations + 1, batch_size=32, progress=False, diagnostics=diagnostics
         ),
@@ -77,11 +77,12 @@ def iteration_times(
 
 
 SEED_AXIS = {
-    "dpp": ["reward=dpp"],
+    "dpp": ["method=dpp"],
     "egr_sparse": ["method=egr_sparse"],
     "egr_sparse_needed": ["method=egr_sparse", "reward.plus_queries=needed"],
 }
 WORLD = [
+    "experiment=none",  # the schema's world: T = 50
     "env.n_rovers=10",
     "env.layout.n_pois=18",
     "env.episode_length=50",

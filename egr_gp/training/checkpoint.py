@@ -33,6 +33,12 @@ RESUMABLE_FIELDS = {
     },
     "model": {"fit_threads"},  # like trainer.threads: how many threads, not what is computed
 }
+# Fields that left the schema, each with the value every run had (None: any value; the trainer
+# set the seeds from trainer.seed): a record made before holds them and is compared without them.
+RETIRED_FIELDS = {
+    "model": {"seed": None, "fit_objective": "sgpr", "fit_bound": "direct"},
+    "reward": {"neural": {"seed": None}},
+}
 STATE_KEYS = ("iteration", "elapsed", "config", "policy", "optimizer", "model", "rng", "rows")
 
 
@@ -78,6 +84,9 @@ def frozen_config(cfg: Any) -> dict[str, Any]:
     out = {}
     for key in FROZEN_SECTIONS:
         section = plain(getattr(cfg, key))
+        if section is None:  # no model (g, d, dpp, nn)
+            out[key] = None
+            continue
         free = RESUMABLE_FIELDS.get(key, set())
         out[key] = {k: v for k, v in section.items() if k not in free}
     return out
@@ -191,8 +200,29 @@ def check_progress(state: dict[str, Any], path: Path, iterations: int, metrics: 
 
 def config_diff(theirs: dict[str, Any], ours: dict[str, Any]) -> list[str]:
     """The dotted fields where two frozen configs differ. A field ``theirs`` lacks (a record
-    made before the field existed) counts as the field's default."""
-    return _diff(_with_defaults(theirs, ours, frozen_config(_default_config())), ours)
+    made before the field existed) counts as the field's default; one that left the schema
+    (:data:`RETIRED_FIELDS`) is not compared when the record holds the value every run had; and
+    where ``ours`` has no model (a reward that reads none), the record's model is not compared
+    (records made before held the unused settings of a sparse GP there)."""
+    theirs = _without_retired(theirs, ours, RETIRED_FIELDS)
+    if isinstance(theirs, dict) and ours.get("model") is None:
+        theirs = {**theirs, "model": None}
+    return _diff(_with_defaults(theirs, ours, frozen_config(_default_config(ours))), ours)
+
+
+def _without_retired(record: Any, ours: Any, retired: dict[str, Any]) -> Any:
+    """``record`` less the retired fields ``ours`` lacks that hold the value every run had."""
+    if not (isinstance(record, dict) and isinstance(ours, dict)):
+        return record
+    out = dict(record)
+    for key, spec in retired.items():
+        if isinstance(spec, dict):
+            out[key] = _without_retired(out.get(key), ours.get(key), spec)
+            if key not in record:
+                del out[key]
+        elif key in out and key not in ours and (spec is None or out[key] == spec):
+            del out[key]
+    return out
 
 
 def _diff(theirs: dict[str, Any], ours: dict[str, Any]) -> list[str]:
@@ -217,10 +247,16 @@ def _with_defaults(record: Any, ours: Any, defaults: Any) -> Any:
     return filled
 
 
-def _default_config():
-    from egr_gp.training.config import Config  # the schema's defaults (imported when needed)
+def _default_config(ours: dict[str, Any]):
+    """The schema's defaults, with the defaults of ``ours``'s model kind as the model."""
+    from egr_gp.models import model_spec  # imported when needed
+    from egr_gp.training.config import Config
 
-    return Config()
+    kind = (ours.get("model") or {}).get("kind")
+    try:
+        return Config(model=model_spec(kind).config() if kind else None)
+    except ValueError:  # a kind no longer registered: its fields are compared as they are
+        return Config()
 
 
 def stack_optimizer_states(states: list[dict[str, Any]]) -> dict[str, Any]:
