@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import copy
 import dataclasses
+import functools
 import json
 import math
 import statistics
@@ -35,13 +36,17 @@ import time
 
 import torch
 
+import egr_gp.models.sparse as sparse_module
 from egr_gp.models import SparseGPConfig, SparseGPRewardModel
 from egr_gp.models.gp import noise, parameters_snapshot, restore_parameters
-from egr_gp.models.sgpr import collapsed_bound
+from egr_gp.models.sgpr import collapsed_bound, fit_sgpr
 from egr_gp.training.config import Config, RewardConfig, TrainerConfig
 from egr_gp.training.trainer import Trainer
 
-OLD = {"fit_steps": 30, "fit_bound": "gpytorch", "fit_threads": None}
+OLD = {"fit_steps": 30, "fit_threads": None}
+# the former refits evaluated the bound through GPyTorch's operators (fit_sgpr's bound="gpytorch",
+# no setting of the model any more: the refits use the direct bound, the same objective)
+OLD_BOUND = "gpytorch"
 
 
 def capture(seed: int, iterations: int, model: SparseGPConfig) -> list[tuple[dict, tuple]]:
@@ -94,8 +99,19 @@ def score(m: SparseGPRewardModel, held: tuple) -> tuple[float, float]:
     return float(nll.mean()), float(bound.mean())
 
 
-def chain(captured: list, config: SparseGPConfig, subset_seed: int | None = None) -> list[dict]:
-    """Refit every captured state in order, each from this setting's previous fit."""
+def chain(
+    captured: list, config: SparseGPConfig, subset_seed: int | None = None, bound: str = "direct"
+) -> list[dict]:
+    """Refit every captured state in order, each from this setting's previous fit, the bound
+    evaluated the ``bound`` way (:func:`~egr_gp.models.sgpr.fit_sgpr`)."""
+    refit, sparse_module.fit_sgpr = sparse_module.fit_sgpr, functools.partial(fit_sgpr, bound=bound)
+    try:
+        return _chain(captured, config, subset_seed)
+    finally:
+        sparse_module.fit_sgpr = refit
+
+
+def _chain(captured: list, config: SparseGPConfig, subset_seed: int | None) -> list[dict]:
     own, rows = None, []
     for k, (state, held) in enumerate(captured):
         agents, _, dim = state["inducing"].shape
@@ -141,14 +157,12 @@ def main(argv: list[str] | None = None) -> None:
         args.seeds, args.iterations = 1, 3
         old_settings["fit_steps"] = 2
     old = dataclasses.replace(new, **old_settings)
-    yardstick = dataclasses.replace(
-        old, fit_bound="direct", fit_threads=1, fit_points=int(0.9 * new.fit_capacity)
-    )
+    yardstick = dataclasses.replace(old, fit_threads=1, fit_points=int(0.9 * new.fit_capacity))
     runs = {"new": [], "old": [], "noise": []}
     for seed in range(1000, 1000 + args.seeds):
         captured = capture(seed, args.iterations, new)
         runs["new"] += chain(captured, new)
-        runs["old"] += chain(captured, old)
+        runs["old"] += chain(captured, old, bound=OLD_BOUND)
         runs["noise"] += chain(captured, yardstick, subset_seed=seed)
     out: dict[str, object] = {
         "benchmark": "refit_cost",
@@ -160,8 +174,11 @@ def main(argv: list[str] | None = None) -> None:
         "agents": 10,
         "reservoir_points": new.fit_capacity,
         "inducing": new.n_inducing,
-        "new": {k: getattr(new, k) for k in (*OLD, "fit_points", "learn_inducing")},
-        "old": old_settings,
+        "new": {
+            **{k: getattr(new, k) for k in (*OLD, "fit_points", "learn_inducing")},
+            "fit_bound": "direct",
+        },
+        "old": {**old_settings, "fit_bound": OLD_BOUND},
     }
     for name in ("new", "old"):
         rows = runs[name]

@@ -75,7 +75,6 @@ class GPHyperConfig:
         fit_growth: each interval between refits is this times the previous one (1: every
             ``fit_every`` calls; 2 with ``fit_every=5``: after 5, 15, 35, 75, ... calls), so that
             hyperparameters follow the data early and refits stop dominating long runs.
-        seed: seeds the reservoir and fit-subset draws.
         fit_flat_targets: also fit the agents whose held targets are all equal (default False:
             they keep their current hyperparameters, the prior until the first informative
             data). On constant targets, e.g. G = 0 everywhere while untrained rovers never
@@ -100,7 +99,6 @@ class GPHyperConfig:
     fit_threads: int | None = 1
     fit_every: int = 10
     fit_growth: float = 1.0
-    seed: int = 0
     fit_flat_targets: bool = False
 
 

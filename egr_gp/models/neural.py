@@ -21,14 +21,14 @@ from egr_gp.models.base import RewardModel, check_module_state
 
 @dataclass
 class NeuralConfig:
-    """Configuration of :class:`NeuralRewardModel` (also the Hydra ``model=nn`` schema)."""
+    """Configuration of :class:`NeuralRewardModel`: ``reward.neural`` of the ``nn`` reward (its
+    seed is the constructor's ``seed``, the run's)."""
 
     hidden: int = 32
     layers: int = 2
     lr: float = 1e-3
     steps_per_observe: int = 4
     batch_size: int = 256
-    seed: int = 0
 
 
 FLOAT32_MAX = float(torch.finfo(torch.float32).max) ** 0.5  # squared errors must stay finite

@@ -131,8 +131,10 @@ def fit_sgpr(
         steps, lr, optimizer: as in :func:`~egr_gp.models.gp.fit_exact_mll`.
         keep_flat: as there (those agents keep their inducing inputs too).
         threads: :func:`~egr_gp.models.gp.fitting_threads`.
-        bound: ``direct`` (:func:`collapsed_bound`) or ``gpytorch`` (:class:`CollapsedSGPR`'s
-            GPyTorch operators, the former path): the same objective.
+        bound: ``direct`` (:func:`collapsed_bound`, what the sparse model's refits use) or
+            ``gpytorch`` (:class:`CollapsedSGPR`'s GPyTorch operators: the former refits' path,
+            kept as the reference of the tests and of ``benchmarks/refit_cost.py``): the same
+            objective.
 
     Returns:
         ``(succeeded, inducing [A, M, D])``: the fitted inducing inputs (the given ones when the

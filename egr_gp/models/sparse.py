@@ -11,16 +11,15 @@ inducing points at the data, the posterior is the exact GP's (tested).
 Refits (``fit()``, or on the ``fit_every`` schedule of observe calls) fit the kernel, the noise
 and the inducing inputs to Titsias' collapsed bound (computed directly in torch, the value of
 GPyTorch's ``InducingPointKernel`` with its ``ExactMarginalLogLikelihood``, through BoTorch's
-fitting; :func:`~egr_gp.models.sgpr.fit_sgpr`), warm-started from the last fit, on
-a bounded reservoir sample of the observations (``fit_capacity`` points per agent). The bound
-knows the inducing points: fitted instead by the exact likelihood of the reservoir
-(``fit_objective=exact``, the former behaviour, kept for ablation) the lengthscales fell to
-0.014-0.06 in the unit cube, far below the spacing of 64 fixed points, and the posterior was the
-prior almost everywhere. Since the statistics depend on the hyperparameters and on ``Z``, they are
-then rebuilt from the reservoir, each point weighted by ``n_seen / n_held`` so that the posterior
-keeps the confidence of everything seen; between refits they are exact for all data. (GPyTorch's
-own SGPR has no online update, and adds a diagonal correction to the predictive
-variance.)
+fitting; :func:`~egr_gp.models.sgpr.fit_sgpr`), warm-started from the last fit, on a bounded
+reservoir sample of the observations (``fit_capacity`` points per agent). The bound knows the
+inducing points: fitted instead by the exact likelihood of the reservoir (the former behaviour,
+retired) the lengthscales fell to 0.014-0.06 in the unit cube, far below the spacing of 64 fixed
+points, and the posterior was the prior almost everywhere. Since the statistics depend on the
+hyperparameters and on ``Z``, they are then rebuilt from the reservoir, each point weighted by
+``n_seen / n_held`` so that the posterior keeps the confidence of everything seen; between
+refits they are exact for all data. (GPyTorch's own SGPR has no online update, and adds a
+diagonal correction to the predictive variance.)
 
 Shapes: A agents, S observations, Q queries, D features, M inducing points.
 """
@@ -49,12 +48,9 @@ from egr_gp.models.gp import (
 )
 from egr_gp.models.priors import PRIORS, register_priors
 from egr_gp.models.registry import register_reward_model
-from egr_gp.models.sgpr import BOUNDS, fit_sgpr
+from egr_gp.models.sgpr import fit_sgpr
 
 log = logging.getLogger(__name__)
-
-
-FIT_OBJECTIVES = ("sgpr", "exact")
 
 
 @dataclass
@@ -66,20 +62,12 @@ class SparseGPConfig(GPHyperConfig):
         fit_capacity: reservoir points per agent kept for hyperparameter refits.
         fit_points: points of the reservoir the refit's objective uses (the SGPR bound costs
             ``O(S M^2)``, so by default all of it).
-        fit_objective: ``sgpr`` (the collapsed bound, which knows the inducing points) or
-            ``exact`` (the exact marginal likelihood of the reservoir, inducing points fixed: the
-            former behaviour, for ablation).
-        learn_inducing: with ``sgpr``, fit the inducing inputs too (else they stay where they
-            are: the Sobol set).
-        fit_bound: with ``sgpr``, how the bound is evaluated: ``direct``
-            (:func:`~egr_gp.models.sgpr.collapsed_bound`, plain torch) or ``gpytorch`` (its
-            ``InducingPointKernel``, the former path): the same objective, the direct one about
-            0.8x the time per evaluation.
+        learn_inducing: fit the inducing inputs too (else they stay where they are: the Sobol
+            set).
         fit_steps: L-BFGS-B iterations per refit, 10 here (30 before; see below).
         query_chunk: queries per block in ``predict``.
         priors: hyperparameter priors, one of :data:`~egr_gp.models.priors.PRIORS` (its
-            docstring), added to the direct bound of the refits (``fit_objective=sgpr``,
-            ``fit_bound=direct`` only); ``gamma``'s outputscale prior has mean
+            docstring), added to the bound of the refits; ``gamma``'s outputscale prior has mean
             ``outputscale_init``.
         the rest: see :class:`~egr_gp.models.gp.GPHyperConfig`.
 
@@ -107,9 +95,7 @@ class SparseGPConfig(GPHyperConfig):
     fit_capacity: int = 1000
     fit_points: int = 1000
     fit_steps: int = 10
-    fit_objective: str = "sgpr"
     learn_inducing: bool = True
-    fit_bound: str = "direct"
     query_chunk: int = 1024  # cache-sized blocks: 3x faster than 16384 here
     priors: str = "none"
 
@@ -117,23 +103,11 @@ class SparseGPConfig(GPHyperConfig):
 def validate_sparse_config(cfg: SparseGPConfig) -> None:
     """Raise a ValueError naming the first out-of-range field."""
     validate_gp_config(cfg)
-    if cfg.fit_objective not in FIT_OBJECTIVES:
-        raise ValueError(
-            f"model.fit_objective must be one of {FIT_OBJECTIVES}, got {cfg.fit_objective!r}"
-        )
-    if cfg.fit_bound not in BOUNDS:
-        raise ValueError(f"model.fit_bound must be one of {BOUNDS}, got {cfg.fit_bound!r}")
     for name in ("n_inducing", "fit_capacity", "query_chunk"):
         if getattr(cfg, name) < 1:
             raise ValueError(f"model.{name} must be >= 1, got {getattr(cfg, name)!r}")
     if cfg.priors not in PRIORS:
         raise ValueError(f"model.priors must be one of {PRIORS}, got {cfg.priors!r}")
-    if cfg.priors != "none" and (cfg.fit_objective, cfg.fit_bound) != ("sgpr", "direct"):
-        raise ValueError(
-            f"model.priors={cfg.priors!r} needs model.fit_objective=sgpr and "
-            f"model.fit_bound=direct (the bound that adds them), got {cfg.fit_objective!r} and "
-            f"{cfg.fit_bound!r}"
-        )
 
 
 class SparseGPRewardModel(RewardModel):
@@ -250,34 +224,30 @@ class SparseGPRewardModel(RewardModel):
 
     def _fit(self) -> None:
         mem, cfg = self.memory, self.config
-        if cfg.fit_objective == "exact":
-            mem.fit()
-        else:
-            if cfg.reward_scale is None:
-                scale = rms(mem.y)
-                if scale > 0:
-                    mem.y_scale = scale
-            x, y = mem.x, mem.y / mem.y_scale
-            if mem.n_held > cfg.fit_points:
-                idx = torch.randperm(mem.n_held, generator=mem.generator, device=self.device)
-                x, y = x[:, idx[: cfg.fit_points]], y[:, idx[: cfg.fit_points]]
-            if cfg.fit_steps:
-                ok, self.inducing = fit_sgpr(
-                    mem.gp,
-                    self.inducing,
-                    x,
-                    y,
-                    steps=cfg.fit_steps,
-                    lr=cfg.fit_lr,
-                    optimizer=cfg.fit_optimizer,
-                    learn_inducing=cfg.learn_inducing,
-                    keep_flat=not cfg.fit_flat_targets,
-                    threads=cfg.fit_threads,
-                    bound=cfg.fit_bound,
-                )
-                if not ok:
-                    log.warning("sparse GP: the SGPR fit failed; the previous fit is kept")
-            mem._cache = None
+        if cfg.reward_scale is None:
+            scale = rms(mem.y)
+            if scale > 0:
+                mem.y_scale = scale
+        x, y = mem.x, mem.y / mem.y_scale
+        if mem.n_held > cfg.fit_points:
+            idx = torch.randperm(mem.n_held, generator=mem.generator, device=self.device)
+            x, y = x[:, idx[: cfg.fit_points]], y[:, idx[: cfg.fit_points]]
+        if cfg.fit_steps:
+            ok, self.inducing = fit_sgpr(
+                mem.gp,
+                self.inducing,
+                x,
+                y,
+                steps=cfg.fit_steps,
+                lr=cfg.fit_lr,
+                optimizer=cfg.fit_optimizer,
+                learn_inducing=cfg.learn_inducing,
+                keep_flat=not cfg.fit_flat_targets,
+                threads=cfg.fit_threads,
+            )
+            if not ok:
+                log.warning("sparse GP: the SGPR fit failed; the previous fit is kept")
+        mem._cache = None
         self._rebuild_statistics()
 
     @torch.no_grad()

@@ -97,8 +97,6 @@ def test_priors_hold_the_fit_where_ml_drifts_to_long_lengthscales_and_large_outp
     "kw",
     [
         {"priors": "flat"},
-        {"priors": "gamma", "fit_bound": "gpytorch"},
-        {"priors": "botorch", "fit_objective": "exact"},
     ],
 )
 def test_priors_the_refit_cannot_carry_are_refused_by_name(kw):

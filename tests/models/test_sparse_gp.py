@@ -5,6 +5,7 @@ refits' bound, computed directly, is GPyTorch's."""
 
 from __future__ import annotations
 
+import functools
 import math
 
 import gpytorch
@@ -49,14 +50,6 @@ def test_the_collapsed_bound_keeps_the_sparse_gp_informative():
     rmse_ratio, std_ratio = _fit(SparseGPConfig(n_inducing=64))
     assert (rmse_ratio <= 0.25).all(), rmse_ratio  # at most a quarter of predicting the mean
     assert (std_ratio <= 0.5).all(), std_ratio  # confident where the data are
-
-
-@pytest.mark.slow
-def test_the_former_fit_to_the_reservoirs_exact_likelihood_was_not():
-    """The same data and API with fit_objective=exact (fixed Sobol points): the lengthscales fall
-    below what 64 points can represent and the fit is no better than a constant."""
-    rmse_ratio, _ = _fit(SparseGPConfig(n_inducing=64, fit_objective="exact", fit_points=256))
-    assert (rmse_ratio > 0.5).all(), rmse_ratio
 
 
 @pytest.mark.parametrize("learn", [True, pytest.param(False, marks=pytest.mark.slow)])
@@ -105,12 +98,18 @@ def test_the_direct_bound_is_gpytorchs_in_value_and_gradient(kernel):
         torch.testing.assert_close(a, b, rtol=1e-8, atol=1e-10)
 
 
-def test_the_direct_and_the_gpytorch_bound_fit_the_same_model():
+def test_the_direct_and_the_gpytorch_bound_fit_the_same_model(monkeypatch):
+    import egr_gp.models.sparse as sparse_module
+    from egr_gp.models import sgpr
+
     gen = torch.Generator().manual_seed(3)
     x, y, _ = _ripple(300, gen)
     fitted = []
-    for bound in ("direct", "gpytorch"):
-        cfg = SparseGPConfig(n_inducing=16, fit_every=0, fit_steps=6, fit_bound=bound)
+    for bound in ("direct", "gpytorch"):  # the refits' bound, and GPyTorch's statement of it
+        monkeypatch.setattr(
+            sparse_module, "fit_sgpr", functools.partial(sgpr.fit_sgpr, bound=bound)
+        )
+        cfg = SparseGPConfig(n_inducing=16, fit_every=0, fit_steps=6)
         model = SparseGPRewardModel(2, 3, cfg)
         model.observe(x, y)
         model.fit()
@@ -121,9 +120,7 @@ def test_the_direct_and_the_gpytorch_bound_fit_the_same_model():
     assert not torch.allclose(fitted[0][-1], start)  # it did fit
 
 
-@pytest.mark.parametrize(
-    ("field", "value"), [("fit_bound", "cg"), ("fit_threads", 0), ("fit_threads", -2)]
-)
+@pytest.mark.parametrize(("field", "value"), [("fit_threads", 0), ("fit_threads", -2)])
 def test_bad_refit_settings_are_refused_by_name(field, value):
     with pytest.raises(ValueError, match=f"model.{field}"):
         SparseGPRewardModel(2, 3, SparseGPConfig(**{field: value}))

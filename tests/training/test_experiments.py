@@ -174,7 +174,7 @@ def test_posterior_maps_equal_direct_queries_of_a_lone_rover():
     cfg = RoverEnvConfig(n_rovers=4, layout=UniformLayoutConfig(n_pois=3))
     env = RoverEnv(cfg, batch_size=2)
     env.reset(seed=3)
-    model = SparseGPRewardModel(4, 3, SparseGPConfig(n_inducing=16, seed=0))
+    model = SparseGPRewardModel(4, 3, SparseGPConfig(n_inducing=16))
     gen = torch.Generator().manual_seed(0)
     model.observe(
         torch.rand(4, 50, 3, generator=gen, dtype=torch.float64),
