@@ -24,7 +24,7 @@ form's D++, "dpp") are computed, and compared over all rover-steps:
   bonus left out), per rover, averaged over rovers.
 
 Estimates a rule does not make (``G(z_{+n})`` for ``d``, both for ``g``) are blank. For
-``reward=dpp`` the diagnostics are a self-check: RMSE 0, agreement, rank correlation and cosine
+``method=dpp`` the diagnostics are a self-check: RMSE 0, agreement, rank correlation and cosine
 1 (tested).
 
 Shapes: B worlds, T steps, N rovers, K partners.
