@@ -20,8 +20,8 @@ from torch import Tensor
 class RewardModel(ABC):
     """A batch of A independent models of the system reward, one per agent.
 
-    **Construction** (what the trainer calls, ``egr_gp.training.trainer``, once per seed and
-    again before a checkpoint is loaded into it)::
+    **Construction** (what the trainer calls, ``egr_gp.training.trainer``, once per seed; a
+    resumed run builds it the same way, then loads the checkpoint into it)::
 
         model = cls(n_agents, dim, config, seed=seed, device=device)
 
@@ -58,7 +58,9 @@ class RewardModel(ABC):
       float64 ``(mean [A, Q], std [A, Q])`` in reward units; a model without uncertainty sets
       ``has_uncertainty = False`` (its std is ignored: Algorithm 1 on the mean, like the
       neural baseline). With uncertainty, :meth:`prior_std` (``[A]``) and
-      :attr:`reward_scale` enter the optimism's std transform and ``reward.std_units``.
+      :attr:`reward_scale` enter the optimism's std transform and ``reward.std_units``;
+    * at ``trainer.posterior_maps``, :meth:`predict` on a grid of each rover alone and with
+      imagined partners (``posterior_maps.pt``).
 
     :meth:`posterior_block` (BoTorch's acquisition, differentiable in ``x``) has a default from
     ``predict``. **Checkpoints**: :meth:`state_dict` returns tensors, numbers and containers of
