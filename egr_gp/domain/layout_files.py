@@ -8,8 +8,10 @@ looked up in the working directory, then in the directories of :func:`layout_dir
 the training layer adds the configuration folder it ships, so that ``layout_files/*.yaml`` are
 found from any directory; :func:`add_layout_dir` adds one of the user's own).
 A file that gives a key twice in one mapping is refused (YAML's ``safe_load`` and ``json.loads``
-would keep the last one silently), as are more than :data:`~egr_gp.domain.layouts.MAX_POIS`
-POIs and numbers beyond the float32 range the environment computes in.
+would keep the last one silently), as are keys other than those above (a typo such as
+``radus`` would otherwise take the default), more than :data:`~egr_gp.domain.layouts.MAX_POIS`
+POIs, files larger than :data:`MAX_LAYOUT_BYTES` (checked before parsing) and numbers beyond the
+float32 range the environment computes in.
 
 Shapes: B worlds (draws), N rovers, P POIs.
 """
@@ -28,6 +30,13 @@ import yaml
 from egr_gp.domain.layout_registry import MAX_POIS, Layout, register_layout, require
 
 FLOAT32_MAX = float(torch.finfo(torch.float32).max)
+# the largest layout file read: 256 bytes per POI (a POI of five full-precision keys in JSON
+# indented by 4 takes about 190) and 64 KiB for the rest; checked before parsing, since YAML
+# parses about 200 KB/s and a 200,000-POI file took a minute to be refused by its count
+MAX_LAYOUT_BYTES = 256 * MAX_POIS + 64 * 1024
+# the keys a layout file may give, at its top level and in each POI
+LAYOUT_KEYS = ("pois", "rovers", "world")
+POI_KEYS = ("x", "y", "value", "radius", "coupling")
 # where a relative layout path is looked up after the working directory (add_layout_dir)
 _LAYOUT_DIRS: list[Path] = []
 
@@ -39,8 +48,9 @@ class FileLayoutConfig:
     The file holds ``pois``: a list of ``{x, y, value, radius, coupling}`` (value, radius and
     coupling fall back to the defaults below), and optionally ``rovers``: a list of ``[x, y]``
     start positions (one per rover; random starts when absent) and ``world: [width, height]``,
-    which must then agree with the environment's world. At most :data:`MAX_POIS` POIs; no key
-    twice in one mapping; numbers within the float32 range the environment computes in.
+    which must then agree with the environment's world. At most :data:`MAX_POIS` POIs and
+    :data:`MAX_LAYOUT_BYTES` bytes; no other key and no key twice in one mapping; numbers within
+    the float32 range the environment computes in.
     """
 
     kind: str = "file"
@@ -123,6 +133,13 @@ def _unique_pairs(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
 def load_layout_file(path: str | Path) -> dict[str, Any]:
     """Read a layout file (``.yaml``/``.yml`` or ``.json``) into a dict, with clear errors."""
     path = find_layout_file(path)
+    size = path.stat().st_size
+    if size > MAX_LAYOUT_BYTES:
+        raise ValueError(
+            f"layout.path: {path} holds {size} bytes; a layout file must be at most "
+            f"{MAX_LAYOUT_BYTES} bytes (MAX_LAYOUT_BYTES: 256 per POI for MAX_POIS={MAX_POIS}, "
+            "and 64 KiB for the rest)"
+        )
     text = path.read_text()
     try:
         if path.suffix == ".json":
@@ -141,7 +158,17 @@ def load_layout_file(path: str | Path) -> dict[str, Any]:
         ) from None
     if not isinstance(data, dict) or "pois" not in data:
         raise ValueError(f"layout.path: {path} must be a mapping with a 'pois' list")
+    _known_keys(data, LAYOUT_KEYS, f"layout file {path}")
     return data
+
+
+def _known_keys(mapping: dict, allowed: tuple[str, ...], where: str) -> None:
+    """A ValueError naming the first key of ``mapping`` not in ``allowed``, and ``allowed``."""
+    unknown = [k for k in mapping if k not in allowed]
+    if unknown:
+        raise ValueError(
+            f"{where}: unknown key {unknown[0]!r}; the allowed keys are {', '.join(allowed)}"
+        )
 
 
 def layout_from_file(cfg: FileLayoutConfig, draws: int, n_rovers: int, world, gen) -> Layout:
@@ -172,6 +199,7 @@ def layout_from_file(cfg: FileLayoutConfig, draws: int, n_rovers: int, world, ge
         where = f"layout file {cfg.path}: pois[{i}]"
         if not isinstance(row, dict) or "x" not in row or "y" not in row:
             raise ValueError(f"{where} must be a mapping with at least x and y")
+        _known_keys(row, POI_KEYS, where)
         x, y = _number(row["x"], f"{where}.x"), _number(row["y"], f"{where}.y")
         require(
             0 <= x <= width and 0 <= y <= height,

@@ -8,9 +8,11 @@ import re
 
 import pytest
 import torch
+import yaml
 
 from egr_gp.domain import rewards as R
-from egr_gp.domain.layouts import FileLayoutConfig, draw_layout
+from egr_gp.domain.layout_files import MAX_LAYOUT_BYTES
+from egr_gp.domain.layouts import MAX_POIS, FileLayoutConfig, draw_layout
 
 GEN = torch.Generator().manual_seed(0)
 
@@ -126,9 +128,57 @@ def test_layout_files_with_a_key_twice_are_refused_naming_the_key_and_file(
 
 
 def test_yaml_merge_keys_are_not_duplicates(tmp_path):
+    path = tmp_path / "w.yaml"  # the anchor on a POI: a top-level key of its own is unknown
+    path.write_text("pois:\n  - &b {y: 5, value: 2, x: 4}\n  - {<<: *b, x: 6}\n")
+    lay = _draw_file(path)
+    assert lay.values[0].tolist() == [2.0, 2.0] and lay.pois[0, :, 0].tolist() == [4.0, 6.0]
+
+
+@pytest.mark.parametrize(
+    "text, where, key",
+    [
+        ("pois:\n  - {x: 5, y: 5, radus: 12}\n", "pois[0]", "radus"),
+        ("pois:\n  - {x: 5, y: 5}\n  - {x: 6, y: 6, Value: 2}\n", "pois[1]", "Value"),
+        ("pois:\n  - {x: 5, y: 5}\ncoupling: 1\n", None, "coupling"),
+        ("base: &b {y: 5}\npois:\n  - {<<: *b, x: 4}\n", None, "base"),
+    ],
+)
+def test_layout_files_with_an_unknown_key_are_refused_naming_it_and_the_allowed_keys(
+    tmp_path, text, where, key
+):
+    """`radus: 12` took the default radius, a top-level `coupling: 1` was ignored."""
     path = tmp_path / "w.yaml"
-    path.write_text("base: &b {y: 5, value: 2}\npois:\n  - {<<: *b, x: 4}\n  - {<<: *b, x: 6}\n")
-    assert _draw_file(path).values[0].tolist() == [2.0, 2.0]
+    path.write_text(text)
+    at = f"layout file {path}" + (f": pois{where[4:]}" if where else "")
+    allowed = "x, y, value, radius, coupling" if where else "pois, rovers, world"
+    with pytest.raises(
+        ValueError,
+        match=re.escape(f"{at}: unknown key {key!r}; the allowed keys are {allowed}") + "$",
+    ):
+        _draw_file(path)
+
+
+def test_a_layout_file_larger_than_its_bound_is_refused_before_parsing(tmp_path, monkeypatch):
+    """200,000 POIs were refused by their count after a minute of parsing."""
+    path = tmp_path / "w.yaml"
+    row = "  - {x: 1, y: 1}\n"
+    path.write_text("pois:\n" + row * (MAX_LAYOUT_BYTES // len(row)))
+    size = path.stat().st_size
+    assert size > MAX_LAYOUT_BYTES >= 256 * MAX_POIS
+
+    def parse(*args, **kwargs):
+        raise AssertionError("parsed")
+
+    monkeypatch.setattr(yaml, "load", parse)
+    with pytest.raises(
+        ValueError,
+        match=re.escape(f"{path} holds {size} bytes; a layout file must be at most "),
+    ):
+        _draw_file(path)
+    with path.open("r+") as f:  # at the bound: read and parsed
+        f.truncate(MAX_LAYOUT_BYTES)
+    with pytest.raises(AssertionError, match="parsed"):
+        _draw_file(path)
 
 
 @pytest.mark.parametrize(

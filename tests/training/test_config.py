@@ -210,6 +210,9 @@ def test_a_file_layout_is_read_and_checked_before_the_run(tmp_path):
     path.write_text("pois:\n  - {x: 5, y: 5}\n  - {x: 6, y: 6, x: 7}\n")
     with pytest.raises(ValueError, match=f"{re.escape(str(path))} gives the key 'x' twice"):
         _validated(["env=file", f"env.layout.path={path}"])
+    path.write_text("pois:\n  - {x: 5, y: 5, radus: 12}\n")  # a typo took the default radius
+    with pytest.raises(ValueError, match=r"pois\[0\]: unknown key 'radus'; the allowed keys"):
+        _validated(["env=file", f"env.layout.path={path}"])
 
 
 @pytest.mark.parametrize(
