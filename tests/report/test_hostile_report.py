@@ -40,12 +40,14 @@ def _sweep(root):
     # unfinished: the header and the first 2 of 6 rows (a killed run)
     lines = (runs[1] / "metrics.csv").read_text().splitlines()
     (runs[1] / "metrics.csv").write_text("\n".join(lines[:3]) + "\n")
+    (runs[1] / "finished.json").unlink()  # written last: a killed run has none
     # corrupt: a cell that is not a number
     text = (runs[2] / "metrics.csv").read_text().splitlines()
     text[3] = "3,garbage" + text[3][text[3].index(",", 2) :]
     (runs[2] / "metrics.csv").write_text("\n".join(text) + "\n")
     (runs[3] / "metrics.csv").write_bytes(b"")  # empty
     (runs[4] / "eval_trajectory.pt").unlink()  # stopped before its evaluation
+    (runs[4] / "finished.json").unlink()  # (and so before its finished record)
     return runs
 
 
