@@ -10,6 +10,7 @@ Shapes: A agents, S observations, Q queries, D feature dimensions.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from typing import Any, ClassVar
 
@@ -224,8 +225,8 @@ class RewardModel(ABC):
         raise ValueError(f"state_dict is no {kind} reward model's: it lacks {missing}")
 
     def _check_state_tensor(self, name: str, t: Any, dims: tuple[str | int | None, ...]) -> None:
-        """Refuse ``state[name]`` unless it is a tensor of shape ``dims``: ``"A"`` this model's
-        agent count, ``"D"`` its feature dim, an int that size, None any size."""
+        """Refuse ``state[name]`` unless it is a finite tensor of shape ``dims``: ``"A"`` this
+        model's agent count, ``"D"`` its feature dim, an int that size, None any size."""
         layout = "[" + ", ".join("*" if d is None else str(d) for d in dims) + "]"
         if not isinstance(t, Tensor) or t.ndim != len(dims):
             got = tuple(t.shape) if isinstance(t, Tensor) else type(t).__name__
@@ -246,6 +247,7 @@ class RewardModel(ABC):
                     f"state_dict {name} must be {layout}, got {tuple(t.shape)} "
                     f"(dimension {i}: {t.shape[i]} != {d})"
                 )
+        check_state_finite(name, t)
 
 
 def _subclasses(cls: type) -> list[type]:
@@ -256,9 +258,80 @@ def _subclasses(cls: type) -> list[type]:
     return out
 
 
+def check_state_shape(name: str, t: Any, shape: tuple[int | None, ...]) -> None:
+    """Refuse ``state[name]`` unless it is a finite tensor of ``shape`` (None: any size)."""
+    layout = "[" + ", ".join("*" if d is None else str(d) for d in shape) + "]"
+    ok = isinstance(t, Tensor) and t.ndim == len(shape)
+    if not ok or any(d is not None and t.shape[i] != d for i, d in enumerate(shape)):
+        got = tuple(t.shape) if isinstance(t, Tensor) else type(t).__name__
+        raise ValueError(f"state_dict {name} must be a {layout} tensor, got {got}")
+    check_state_finite(name, t)
+
+
+def check_state_finite(name: str, value: Any) -> None:
+    """Refuse NaN or inf in ``value`` (a tensor, a number, or dicts, lists and tuples of them),
+    naming the key (``name[key]...``) that holds it."""
+    if isinstance(value, Tensor):
+        if (value.is_floating_point() or value.is_complex()) and not bool(
+            torch.isfinite(value).all()
+        ):
+            raise ValueError(f"state_dict {name} must be finite (no NaN or inf)")
+    elif isinstance(value, float) and not math.isfinite(value):
+        raise ValueError(f"state_dict {name} must be finite (no NaN or inf), got {value!r}")
+    elif isinstance(value, dict):
+        for key, v in value.items():
+            check_state_finite(f"{name}[{key!r}]", v)
+    elif isinstance(value, (list, tuple)):
+        for i, v in enumerate(value):
+            check_state_finite(f"{name}[{i}]", v)
+
+
+def check_state_count(name: str, value: Any, at_most: int | None = None) -> int:
+    """``value`` if it is an integer in ``[0, at_most]``, else a ValueError naming ``name``."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int)
+        or value < 0
+        or (at_most is not None and value > at_most)
+    ):
+        bound = f"in [0, {at_most}]" if at_most is not None else ">= 0"
+        raise ValueError(f"state_dict {name} must be an integer {bound}, got {value!r}")
+    return value
+
+
+def check_state_scale(name: str, value: Any) -> None:
+    """Refuse a reward scale (a number or a tensor of them) that is not finite and > 0."""
+    t = value if isinstance(value, Tensor) else None
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    ok = (
+        bool(torch.isfinite(t).all() and (t > 0).all())
+        if t is not None and t.is_floating_point()
+        else number and math.isfinite(value) and value > 0
+    )
+    if not ok:
+        got = f"a {t.dtype} tensor" if t is not None else repr(value)
+        raise ValueError(f"state_dict {name} must be finite and > 0, got {got}")
+
+
+def check_generator_state(name: str, given: Any, generator: torch.Generator) -> None:
+    """Refuse a generator state unlike ``generator``'s own (a uint8 tensor of its size)."""
+    want = generator.get_state()
+    if not isinstance(given, Tensor) or given.dtype != torch.uint8 or given.shape != want.shape:
+        got = (
+            f"a {given.dtype} tensor of shape {tuple(given.shape)}"
+            if isinstance(given, Tensor)
+            else type(given).__name__
+        )
+        raise ValueError(
+            f"state_dict {name} must be a generator state (uint8, shape {tuple(want.shape)}), "
+            f"got {got}"
+        )
+
+
 def check_module_state(name: str, given: Any, module: torch.nn.Module) -> None:
     """Refuse a module state_dict ``given`` whose keys or tensor shapes differ from ``module``'s
-    (another kernel, another network size), naming the first difference."""
+    (another kernel, another network size), naming the first difference, or that holds NaN or
+    inf where ``module`` holds a finite value (a constraint's bound of inf stays allowed)."""
     if not isinstance(given, dict):
         raise ValueError(f"state_dict {name} must be a dict, got {type(given).__name__}")
     expected = module.state_dict()
@@ -276,3 +349,6 @@ def check_module_state(name: str, given: Any, module: torch.nn.Module) -> None:
             raise ValueError(
                 f"state_dict {name}[{key!r}] has shape {shape}, this model's {tuple(want.shape)}"
             )
+        if isinstance(want, Tensor) and got.is_floating_point():
+            if bool((~torch.isfinite(got) & (got != want.to(got.device, got.dtype))).any()):
+                raise ValueError(f"state_dict {name}[{key!r}] must be finite (no NaN or inf)")

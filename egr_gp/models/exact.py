@@ -31,7 +31,13 @@ import gpytorch
 import torch
 from torch import Tensor
 
-from egr_gp.models.base import RewardModel, check_module_state
+from egr_gp.models.base import (
+    RewardModel,
+    check_generator_state,
+    check_module_state,
+    check_state_count,
+    check_state_scale,
+)
 from egr_gp.models.gp import (
     GPHyperConfig,
     fit_due,
@@ -284,8 +290,21 @@ class ExactGPRewardModel(RewardModel):
         agent count, feature dim and kernel (another kind's, a crafted one)."""
         self._check_state(state)
         self._check_state_tensor("x", state["x"], ("A", None, "D"))
-        self._check_state_tensor("y", state["y"], ("A", state["x"].shape[1]))
+        held = state["x"].shape[1]
+        self._check_state_tensor("y", state["y"], ("A", held))
+        if held > self.config.capacity:
+            raise ValueError(
+                f"state_dict x holds {held} points, more than model.capacity = "
+                f"{self.config.capacity}"
+            )
         check_module_state("gp", state["gp"], self.gp)
+        check_state_scale("y_scale", state["y_scale"])
+        if check_state_count("n_seen", state["n_seen"]) < held:
+            raise ValueError(
+                f"state_dict n_seen must be at least the {held} points held, got {state['n_seen']}"
+            )
+        check_state_count("observe_calls", state["observe_calls"])
+        check_generator_state("generator", state["generator"], self.generator)
 
     def load_state_dict(self, state: dict) -> None:
         """Restore :meth:`state_dict`'s output; a ValueError (nothing changed) if it does not fit

@@ -12,11 +12,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch import Tensor, nn
 
-from egr_gp.models.base import RewardModel, check_module_state
+from egr_gp.models.base import (
+    RewardModel,
+    check_generator_state,
+    check_module_state,
+    check_state_count,
+    check_state_finite,
+)
 
 
 @dataclass
@@ -144,6 +151,49 @@ class NeuralRewardModel(RewardModel):
         if isinstance(net, dict) and "weights.0" in net:
             self._check_state_tensor("net weights.0", net["weights.0"], ("A", "D", None))
         check_module_state("net", net, self.net)
+        self._check_optimizer_state(state["optimizer"])
+        check_generator_state("generator", state["generator"], self.generator)
+        check_state_count("n_seen", state["n_seen"])
+
+    def _check_optimizer_state(self, given: Any) -> None:
+        """Refuse an Adam state whose moments do not have the network's parameter shapes, or
+        that holds NaN, inf, a negative step or a negative second moment."""
+        ours = self.optimizer.state_dict()
+        if not isinstance(given, dict) or not isinstance(given.get("state"), dict):
+            raise ValueError(
+                "state_dict optimizer must be an Adam state_dict (a dict with 'state')"
+            )
+        groups = given.get("param_groups")
+        ids = [g["params"] for g in ours["param_groups"]]
+        if (
+            not isinstance(groups, list)
+            or [g.get("params") if isinstance(g, dict) else g for g in groups] != ids
+        ):
+            raise ValueError(
+                "state_dict optimizer's param_groups are not this network's (another network size)"
+            )
+        check_state_finite("optimizer", given)
+        flat = [i for group in ids for i in group]
+        shapes = dict(zip(flat, (p.shape for p in self.net.parameters()), strict=True))
+        for i, moments in given["state"].items():
+            where = f"state_dict optimizer['state'][{i!r}]"
+            if i not in shapes or not isinstance(moments, dict):
+                raise ValueError(f"{where} is no parameter's of this network")
+            for key in ("exp_avg", "exp_avg_sq"):
+                t = moments.get(key)
+                if not isinstance(t, Tensor) or t.shape != shapes[i]:
+                    got = tuple(t.shape) if isinstance(t, Tensor) else type(t).__name__
+                    raise ValueError(
+                        f"{where}[{key!r}] must have the parameter's shape {tuple(shapes[i])}, "
+                        f"got {got}"
+                    )
+            if bool((moments["exp_avg_sq"] < 0).any()):
+                raise ValueError(f"{where}['exp_avg_sq'] must be >= 0")
+            step = moments.get("step")
+            if not isinstance(step, (Tensor, int, float)) or bool(
+                (torch.as_tensor(step) < 0).any()
+            ):
+                raise ValueError(f"{where}['step'] must be a number >= 0, got {step!r}")
 
     def load_state_dict(self, state: dict) -> None:
         """Restore :meth:`state_dict`'s output; a ValueError (nothing changed) if it does not fit

@@ -32,7 +32,7 @@ from dataclasses import dataclass, fields
 import torch
 from torch import Tensor
 
-from egr_gp.models.base import RewardModel
+from egr_gp.models.base import RewardModel, check_state_count
 from egr_gp.models.exact import ExactGPConfig, ExactGPRewardModel
 from egr_gp.models.gp import (
     GPHyperConfig,
@@ -321,10 +321,12 @@ class SparseGPRewardModel(RewardModel):
         agent count and feature dim (another kind's, a crafted one)."""
         self._check_state(state)
         self.memory.check_state_dict(state["memory"])
-        self._check_state_tensor("inducing", state["inducing"], ("A", None, "D"))
-        m = state["inducing"].shape[1]
+        m = self.inducing.shape[1]  # model.n_inducing (or the inducing inputs it was built with)
+        self._check_state_tensor("inducing", state["inducing"], ("A", m, "D"))
         self._check_state_tensor("S", state["S"], ("A", m, m))
         self._check_state_tensor("r", state["r"], ("A", m))
+        check_state_count("n_seen", state["n_seen"])
+        check_state_count("observe_calls", state["observe_calls"])
 
     def load_state_dict(self, state: dict) -> None:
         """Restore :meth:`state_dict`'s output; a ValueError (nothing changed) if it does not fit

@@ -46,6 +46,13 @@ from botorch.exceptions.errors import ModelFittingError
 from linear_operator.utils.errors import NotPSDError
 from torch import Tensor
 
+from egr_gp.models.base import (
+    check_generator_state,
+    check_module_state,
+    check_state_count,
+    check_state_scale,
+    check_state_shape,
+)
 from egr_gp.models.gp import (
     GPHyperConfig,
     fit_due,
@@ -67,6 +74,19 @@ from egr_gp.models.team_features import as_states, summed_features
 from egr_gp.models.team_posterior import TeamPosterior
 
 log = logging.getLogger(__name__)
+# the keys of TeamGPRewardModel.state_dict
+TEAM_STATE_KEYS = (
+    "hypers",
+    "S",
+    "r",
+    "y_scale",
+    "x_held",
+    "y_held",
+    "generators",
+    "n_seen",
+    "n_fits",
+    "observe_calls",
+)
 
 
 @dataclass
@@ -322,7 +342,50 @@ class TeamGPRewardModel(TeamPosterior):
             "observe_calls": self._observe_calls,
         }
 
+    def check_state_dict(self, state: dict) -> None:
+        """Raise a ValueError naming the key when ``state`` is not a team GP's of this group
+        count, state dim, kernel and inducing count, or holds NaN, inf or negative counts."""
+        if not isinstance(state, dict):
+            raise ValueError(f"state_dict must be a dict, got {type(state).__name__}")
+        missing = [k for k in TEAM_STATE_KEYS if k not in state]
+        if missing:
+            raise ValueError(f"state_dict is no team GP's: it lacks {missing}")
+        g, m, d = self.n_groups, self.inducing.shape[1], self.dim
+        check_module_state("hypers", state["hypers"], self.hypers)
+        check_state_shape("S", state["S"], (g, m, m))
+        check_state_shape("r", state["r"], (g, m))
+        check_state_shape("y_scale", state["y_scale"], (g,))
+        check_state_scale("y_scale", state["y_scale"])
+        x_held, y_held = state["x_held"], state["y_held"]
+        held = 0
+        if x_held is not None or y_held is not None:
+            check_state_shape("x_held", x_held, (g, None, None, d))
+            held = x_held.shape[1]
+            check_state_shape("y_held", y_held, (g, held))
+            if held > self.config.fit_capacity or x_held.shape[2] < 1:
+                raise ValueError(
+                    f"state_dict x_held must hold 1 to model.fit_capacity = "
+                    f"{self.config.fit_capacity} steps of at least one rover, got "
+                    f"{tuple(x_held.shape)}"
+                )
+        gens = state["generators"]
+        if not isinstance(gens, (list, tuple)) or len(gens) != g:
+            raise ValueError(
+                f"state_dict generators must list {g} generator states (one per group)"
+            )
+        for k, (given, gen) in enumerate(zip(gens, self.generators, strict=True)):
+            check_generator_state(f"generators[{k}]", given, gen)
+        if check_state_count("n_seen", state["n_seen"]) < held:
+            raise ValueError(
+                f"state_dict n_seen must be at least the {held} steps held, got {state['n_seen']}"
+            )
+        check_state_count("n_fits", state["n_fits"])
+        check_state_count("observe_calls", state["observe_calls"])
+
     def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict`'s output; a ValueError (nothing changed) if it does not fit
+        this model (:meth:`check_state_dict`)."""
+        self.check_state_dict(state)
         self.hypers.load_state_dict(state["hypers"])
         self.hypers.eval()
         dev = self.device

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import itertools
 
 import pytest
@@ -163,3 +164,136 @@ def test_load_state_dict_of_the_same_shape_still_loads(kind):
     x = torch.rand(2, 5, 3, dtype=torch.float64)
     for a, b in zip(model.predict(x), other.predict(x), strict=True):
         torch.testing.assert_close(a, b)
+
+
+def _team(n_groups=2, dim=3):
+    from egr_gp.models import TeamGPConfig, TeamGPRewardModel
+
+    model = TeamGPRewardModel(
+        n_groups, dim, TeamGPConfig(n_inducing=8, fit_every=1, fit_steps=3, fit_capacity=20)
+    )
+    gen = torch.Generator().manual_seed(0)
+    x = torch.rand(n_groups, 12, 3, dim, generator=gen, dtype=torch.float64)
+    model.observe(x, torch.rand(n_groups, 12, generator=gen, dtype=torch.float64))
+    return model
+
+
+def _set(state, path, value):
+    """``state`` with ``state[path[0]][path[1]]... = value`` (a copy along the path)."""
+    state = dict(state)
+    head, *rest = path
+    state[head] = _set(state[head], rest, value) if rest else value
+    return state
+
+
+NAN, INF = float("nan"), float("inf")
+CRAFTED = [
+    # (kind, key path, how: a callable of the stored value, the message)
+    ("exact", ["x"], lambda v: v.fill_(NAN), "state_dict x must be finite"),
+    ("exact", ["y"], lambda v: v.fill_(INF), "state_dict y must be finite"),
+    ("exact", ["y"], lambda v: v[:, :3], r"state_dict y must be \[A, S\]|dimension 1: 3 != 12"),
+    (
+        "exact",
+        ["gp", "covar_module.base_kernel.raw_lengthscale"],
+        lambda v: v.fill_(NAN),
+        r"state_dict gp\['covar_module.base_kernel.raw_lengthscale'\] must be finite",
+    ),
+    ("exact", ["y_scale"], lambda v: NAN, "state_dict y_scale must be finite and > 0, got nan"),
+    ("exact", ["y_scale"], lambda v: -1.0, "state_dict y_scale must be finite and > 0"),
+    ("exact", ["n_seen"], lambda v: -5, r"state_dict n_seen must be an integer >= 0, got -5"),
+    ("exact", ["n_seen"], lambda v: 3, "n_seen must be at least the 12 points held, got 3"),
+    ("exact", ["observe_calls"], lambda v: 1.5, "state_dict observe_calls must be an integer"),
+    ("exact", ["generator"], lambda v: v[:10], "state_dict generator must be a generator state"),
+    ("sparse", ["S"], lambda v: v[:, :4, :4], "state_dict S must be"),
+    ("sparse", ["S"], lambda v: v.fill_(NAN), "state_dict S must be finite"),
+    ("sparse", ["r"], lambda v: v.fill_(-INF), "state_dict r must be finite"),
+    ("sparse", ["inducing"], lambda v: v[:, :4], "state_dict inducing must be"),
+    ("sparse", ["inducing"], lambda v: v.fill_(INF), "state_dict inducing must be finite"),
+    ("sparse", ["memory", "x"], lambda v: v.fill_(NAN), "state_dict x must be finite"),
+    ("sparse", ["n_seen"], lambda v: -5, "state_dict n_seen must be an integer >= 0, got -5"),
+    (
+        "neural",
+        ["net", "weights.0"],
+        lambda v: v.fill_(NAN),
+        "state_dict net weights.0 must be finite",
+    ),
+    ("neural", ["n_seen"], lambda v: -5, "state_dict n_seen must be an integer >= 0, got -5"),
+    (
+        "neural",
+        ["optimizer", "state", 0, "exp_avg"],
+        lambda v: v[:1],
+        r"optimizer\['state'\]\[0\]\['exp_avg'\] must have the parameter's shape \(2, 3, 32\)",
+    ),
+    (
+        "neural",
+        ["optimizer", "state", 1, "exp_avg_sq"],
+        lambda v: v.fill_(-1.0),
+        r"optimizer\['state'\]\[1\]\['exp_avg_sq'\] must be >= 0",
+    ),
+    (
+        "neural",
+        ["optimizer", "state", 2, "exp_avg"],
+        lambda v: v.fill_(INF),
+        r"state_dict optimizer\['state'\]\[2\]\['exp_avg'\] must be finite",
+    ),
+    ("neural", ["generator"], lambda v: torch.zeros(3), "generator must be a generator state"),
+    ("team", ["S"], lambda v: v[:, :4, :4], r"state_dict S must be a \[2, 8, 8\] tensor"),
+    ("team", ["S"], lambda v: v.fill_(NAN), "state_dict S must be finite"),
+    ("team", ["r"], lambda v: v.fill_(INF), "state_dict r must be finite"),
+    ("team", ["y_scale"], lambda v: v.fill_(0.0), "state_dict y_scale must be finite and > 0"),
+    ("team", ["y_scale"], lambda v: v[:1], r"state_dict y_scale must be a \[2\] tensor"),
+    ("team", ["x_held"], lambda v: v[..., :2], r"state_dict x_held must be a \[2, \*, \*, 3\]"),
+    ("team", ["x_held"], lambda v: v.fill_(NAN), "state_dict x_held must be finite"),
+    ("team", ["y_held"], lambda v: v[:, :5], r"state_dict y_held must be a \[2, 12\] tensor"),
+    ("team", ["y_held"], lambda v: None, r"state_dict y_held must be a \[2, 12\] tensor"),
+    ("team", ["hypers", "inducing"], lambda v: v[:, :4], r"state_dict hypers\['inducing'\] has"),
+    (
+        "team",
+        ["hypers", "inducing"],
+        lambda v: v.fill_(NAN),
+        r"state_dict hypers\['inducing'\] must be finite",
+    ),
+    ("team", ["n_seen"], lambda v: -5, "state_dict n_seen must be an integer >= 0, got -5"),
+    ("team", ["n_seen"], lambda v: 4, "n_seen must be at least the 12 steps held, got 4"),
+    ("team", ["n_fits"], lambda v: -1, "state_dict n_fits must be an integer >= 0, got -1"),
+    ("team", ["observe_calls"], lambda v: True, "observe_calls must be an integer >= 0"),
+    ("team", ["generators"], lambda v: v[:1], "generators must list 2 generator states"),
+]
+
+
+@pytest.mark.parametrize(
+    "kind, path, craft, message",
+    CRAFTED,
+    ids=[f"{c[0]}-{'.'.join(map(str, c[1]))}" for c in CRAFTED],
+)
+def test_crafted_model_states_are_refused_naming_the_key_and_nothing_is_loaded(
+    kind, path, craft, message
+):
+    """Wrong shapes, NaN or inf tensors and negative counts loaded and crashed training later
+    (in a Cholesky) or went unnoticed."""
+    model = _team() if kind == "team" else _observed(kind)
+    fresh = _team() if kind == "team" else _observed(kind)
+    state = copy.deepcopy(model.state_dict())
+    value = state
+    for key in path:
+        value = value[key]
+    crafted = _set(state, path, craft(value.clone() if isinstance(value, torch.Tensor) else value))
+    before = copy.deepcopy(fresh.state_dict())
+    with pytest.raises(ValueError, match=message):
+        fresh.load_state_dict(crafted)
+    after = fresh.state_dict()  # nothing of the crafted state was loaded
+    assert torch.equal(
+        torch.cat([t.flatten().double() for t in _tensors(after)]),
+        torch.cat([t.flatten().double() for t in _tensors(before)]),
+    )
+    fresh.load_state_dict(model.state_dict())  # the state as saved still loads
+
+
+def _tensors(value):
+    if isinstance(value, torch.Tensor):
+        return [value]
+    if isinstance(value, dict):
+        return [t for v in value.values() for t in _tensors(v)]
+    if isinstance(value, (list, tuple)):
+        return [t for v in value for t in _tensors(v)]
+    return [torch.tensor(float(value))] if isinstance(value, (int, float)) else []

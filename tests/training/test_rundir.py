@@ -226,6 +226,40 @@ def test_crafted_checkpoints_are_refused_and_change_nothing(tmp_path, craft, mes
     assert _snapshot(tmp_path) == before
 
 
+TEAM = [*TINY, "method=egr_team_botorch", "model.n_inducing=8", "model.fit_every=1"]
+
+
+@pytest.mark.parametrize(
+    "method, key, craft, message",
+    [
+        (TEAM, "n_seen", lambda v: -5, "state_dict n_seen must be an integer >= 0, got -5"),
+        (TEAM, "S", lambda v: torch.full_like(v, float("nan")), "state_dict S must be finite"),
+        (TEAM, "S", lambda v: v[:, :2, :2], r"state_dict S must be a \[1, 8, 8\] tensor"),
+        (TEAM, "y_scale", lambda v: torch.full_like(v, float("inf")), "y_scale must be finite"),
+        (
+            [*TINY, "method=egr_exact"],
+            "y",
+            lambda v: torch.full_like(v, float("inf")),
+            "state_dict y must be finite",
+        ),
+    ],
+)
+def test_crafted_model_tensors_are_refused_on_resume_and_change_nothing(
+    tmp_path, method, key, craft, message
+):
+    """They loaded and crashed the training later (a Cholesky of NaN), or went unnoticed."""
+    cli.run(_compose(method), tmp_path)
+    (tmp_path / "finished.json").unlink()
+    ckpt = tmp_path / "checkpoints" / "last.pt"
+    state = torch.load(ckpt, weights_only=True)
+    state["model"][key] = craft(state["model"][key])
+    torch.save(state, ckpt)
+    before = _snapshot(tmp_path)
+    with pytest.raises(CheckpointError, match=f"{ckpt} does not fit this run.*{message}"):
+        cli.run(_compose([*method, "resume=true"]), tmp_path)
+    assert _snapshot(tmp_path) == before
+
+
 def test_resume_with_fewer_iterations_than_done_is_refused(tmp_path):
     cli.run(_compose([*TINY, "trainer.iterations=4"]), tmp_path)
     (tmp_path / "finished.json").unlink()
