@@ -28,7 +28,7 @@ from omegaconf import OmegaConf
 
 from egr_gp.domain.env import RoverEnvConfig, validate_env_config
 from egr_gp.domain.layouts import poi_extent
-from egr_gp.models import NeuralConfig, SparseGPConfig
+from egr_gp.models import NeuralConfig, SparseGPConfig, TeamGPConfig
 from egr_gp.shaping import REWARD_RULES, ShapingConfig, validate_shaping_config
 from egr_gp.shaping.features import FeatureConfig, validate_feature_config
 from egr_gp.shaping.rules import check_reward_model
@@ -339,9 +339,12 @@ def memory_estimates(cfg: Config, n_pois: int) -> list[tuple[str, int, str]]:
       work tensors ``[B, N, P + N]`` (four float32, one int64);
     * a sparse GP (GP rewards): per rover the statistics ``S [M, M]`` and, while its posterior
       is factorised, ``C_mm``, its Cholesky factor and ``Q`` (float64);
-    * posterior maps (GP rewards, when saved): each rover alone at each of ``R^2`` points, the
-      positions ``[N, R^2, N, 2]``, the sensors ``[N R^2, N, 8]`` and their work tensors
-      ``[N R^2, N, P + N]``.
+    * a team GP (team rewards): per seed the statistics ``S [M, M]`` and, while one posterior
+      is factorised, ``C_UU``, its Cholesky factor and ``Q`` (float64); and the kernel features
+      of a batch's steps, ``[B T N, M]`` float64 (``observe``, before summing over the rovers);
+    * posterior maps (GP and team rewards, when saved): each rover alone at each of ``R^2``
+      points, the positions ``[N, R^2, N, 2]``, the sensors ``[N R^2, N, 8]`` and their work
+      tensors ``[N R^2, N, P + N]``.
     """
     t, n, steps = cfg.trainer, cfg.env.n_rovers, cfg.env.episode_length
     targets = n_pois + n
@@ -352,11 +355,24 @@ def memory_estimates(cfg: Config, n_pois: int) -> list[tuple[str, int, str]]:
         f" x trainer.seed_batch={t.seed_batch}" if t.seed_batch > 1 else ""
     )
     out = [(worlds, rollout, "its rollouts")]
-    if not REWARD_RULES[cfg.reward.kind].uses_gp:
+    if REWARD_RULES[cfg.reward.kind].model not in ("gp", "team"):  # the GP reward models
         return out
     if isinstance(cfg.model, SparseGPConfig):
         m = cfg.model.n_inducing
         out.append((f"model.n_inducing={m}", 4 * 8 * n * m * m, "its sparse GPs' statistics"))
+    if isinstance(cfg.model, TeamGPConfig):
+        m = cfg.model.n_inducing
+        out.append(
+            (f"model.n_inducing={m}", 8 * (t.seed_batch + 3) * m * m, "its team GPs' statistics")
+        )
+        features = 8 * t.batch_size * steps * n * m
+        out.append(
+            (
+                f"model.n_inducing={m} with trainer.batch_size={t.batch_size}",
+                features,
+                "its team GP's features of a batch",
+            )
+        )
     if t.posterior_maps:
         r = t.map_resolution
         maps = n * n * r * r * (8 + 32 + 24 * targets)

@@ -174,6 +174,45 @@ def test_memory_sized_settings_are_refused_with_the_estimate(override, what):
     assert need > have
 
 
+@pytest.mark.parametrize(
+    "overrides, setting, what",
+    [
+        (["model.n_inducing=100000"], "model.n_inducing=100000", "its team GPs' statistics"),
+        (
+            ["model.n_inducing=4000", "trainer.batch_size=20000"],
+            "model.n_inducing=4000 with trainer.batch_size=20000",
+            "its team GP's features of a batch",
+        ),
+        (["trainer.map_resolution=20000"], "trainer.map_resolution=20000", "its posterior maps"),
+    ],
+)
+def test_memory_sized_team_gp_settings_are_refused_with_the_estimate(
+    monkeypatch, overrides, setting, what
+):
+    """The memory check covered the sparse GP only: model.n_inducing=100000 raised an allocator
+    RuntimeError when the team GP allocated its statistics."""
+    monkeypatch.setattr(config_module, "device_memory", lambda device: (8 * 2**30, "8 GiB's"))
+    with pytest.raises(ValueError) as err:
+        _validated(["method=egr_team_botorch", *overrides])
+    assert re.fullmatch(
+        rf"{re.escape(setting)} needs about [\d,.]+ GiB for {what}, more than 8 GiB's 8.0 GiB "
+        r"of memory; lower it",
+        str(err.value),
+    ), str(err.value)
+    _validated(["method=egr_team_botorch"])  # the shipped settings fit
+
+
+def test_the_team_gp_estimates_count_its_statistics_and_features():
+    config = OmegaConf.to_object(
+        _compose(["method=egr_team_botorch", "model.n_inducing=1000", "trainer.seed_batch=2"])
+    )
+    need = {s: b for s, b, _ in memory_estimates(config, n_pois=18)}
+    b, t, n = config.trainer.batch_size, config.env.episode_length, config.env.n_rovers
+    # S of each of the 2 seeds, and C_UU, its Cholesky factor and Q of one: float64 1000 x 1000
+    assert need["model.n_inducing=1000"] == 8 * (2 + 3) * 1000 * 1000
+    assert need[f"model.n_inducing=1000 with trainer.batch_size={b}"] == 8 * b * t * n * 1000
+
+
 def test_the_memory_check_compares_against_the_device_memory(monkeypatch):
     config = OmegaConf.to_object(_compose(["trainer.batch_size=4096"]))
     need = dict((s, b) for s, b, _ in memory_estimates(config, n_pois=18))
