@@ -24,6 +24,7 @@ Shapes: A agents, S points, Q queries, D feature dimensions.
 from __future__ import annotations
 
 import math
+import os
 import warnings
 from collections.abc import Iterator
 from contextlib import AbstractContextManager, contextmanager, nullcontext
@@ -326,6 +327,14 @@ def restore_parameters(
                 p[agents] = snapshot[name][agents]
 
 
+def machine_cores() -> int:
+    """The cores this process may run on (its CPU affinity, else ``os.cpu_count()``)."""
+    try:
+        return max(len(os.sched_getaffinity(0)), 1)
+    except (AttributeError, OSError):  # no affinity on macOS and Windows
+        return os.cpu_count() or 1
+
+
 @contextmanager
 def fitting_threads(threads: int | None) -> Iterator[None]:
     """Run a fit with ``threads`` torch intra-op threads and single-threaded BLAS (``None``: the
@@ -338,13 +347,14 @@ def fitting_threads(threads: int | None) -> Iterator[None]:
     kernel entries. Measured on refits of 10 agents x 1000 points (30 steps, GPyTorch's bound)
     while the 2-core machine was shared (load 4), four refits each: 47-58 s with the process's
     2 torch + 2 BLAS threads, 24-54 s with 2 + 1, 2.6-3.8 s with 1 + 1 (4.6 s with 2 + 2 when
-    it was idle; ``benchmarks/refit_cost.py``).
+    it was idle; ``benchmarks/refit_cost.py``). More threads than :func:`machine_cores` only
+    spin against each other: ``threads`` is capped there (the trainer warns of it).
     """
     if threads is None:
         yield
         return
     before = torch.get_num_threads()
-    torch.set_num_threads(threads)
+    torch.set_num_threads(min(threads, machine_cores()))
     try:
         with threadpool_limits(limits=1, user_api="blas"):
             yield

@@ -17,6 +17,7 @@ whose allocations (:func:`memory_estimates`) cannot fit in the device's memory.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import os
 import secrets
@@ -29,10 +30,13 @@ from omegaconf import OmegaConf
 from egr_gp.domain.env import RoverEnvConfig, validate_env_config
 from egr_gp.domain.layouts import poi_extent
 from egr_gp.models import NeuralConfig, SparseGPConfig, TeamGPConfig
+from egr_gp.models.gp import machine_cores
 from egr_gp.shaping import REWARD_RULES, ShapingConfig, validate_shaping_config
 from egr_gp.shaping.features import FeatureConfig, validate_feature_config
 from egr_gp.shaping.rules import check_reward_model
 from egr_gp.training.schemas import sync_schemas
+
+log = logging.getLogger(__name__)
 
 # `${egr_ceil_div:18,${env.layout.coupling}}`: experiment/coupling_sweep scales the POI count.
 if not OmegaConf.has_resolver("egr_ceil_div"):
@@ -378,6 +382,26 @@ def memory_estimates(cfg: Config, n_pois: int) -> list[tuple[str, int, str]]:
         maps = n * n * r * r * (8 + 32 + 24 * targets)
         out.append((f"trainer.map_resolution={r}", maps, "its posterior maps"))
     return out
+
+
+def usable_threads(threads: int, field_name: str) -> int:
+    """``threads``, or the machine's cores (:func:`~egr_gp.models.gp.machine_cores`) with a
+    warning naming ``field_name`` where it asks for more: more threads than cores only spin
+    against each other (``trainer.threads=1000`` took 14 s for 3 tiny iterations). A cap, not a
+    refusal, so that settings written for a larger machine (the paper's scripts pass
+    ``trainer.threads=2``) still run on a smaller one."""
+    cores = machine_cores()
+    if threads <= cores:
+        return threads
+    log.warning(
+        "%s=%d is more than this machine's %d core(s) (allowed: 1 to %d, or null); using %d",
+        field_name,
+        threads,
+        cores,
+        cores,
+        cores,
+    )
+    return cores
 
 
 def device_memory(device: torch.device) -> tuple[int, str] | None:

@@ -54,7 +54,7 @@ from egr_gp.shaping.rules import Shaped, check_reward_model, shaped_stats
 from egr_gp.shaping.team_counterfactuals import TeamCounterfactuals
 from egr_gp.training import checkpoint, reinforce
 from egr_gp.training import metrics as M
-from egr_gp.training.config import Config, validate_device
+from egr_gp.training.config import Config, usable_threads, validate_device
 from egr_gp.training.diagnostics import counterfactual_diagnostics, per_rover_cosine
 from egr_gp.training.outputs import (
     MetricsLog,
@@ -120,8 +120,10 @@ class Trainer:
         self.outs = [self.out / f"seed{k}" for k in self.seeds] if batch_dirs else [self.out]
         for out in self.outs:
             out.mkdir(parents=True, exist_ok=True)
-        if t.threads is not None:
-            torch.set_num_threads(t.threads)
+        if t.threads is not None:  # more threads than cores: capped, with a warning
+            torch.set_num_threads(usable_threads(t.threads, "trainer.threads"))
+        if getattr(cfg.model, "fit_threads", None) is not None:  # capped in fitting_threads
+            usable_threads(cfg.model.fit_threads, "model.fit_threads")
         torch.manual_seed(self.seeds[0])
         self.device = validate_device(t.device)
         self.env = RoverEnv(cfg.env, batch_size=t.batch_size * s, device=self.device, groups=s)

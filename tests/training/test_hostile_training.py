@@ -272,3 +272,46 @@ def test_a_sweep_goes_on_past_a_job_that_crashes_and_exits_1(tmp_path, monkeypat
     text = (failed / "error.txt").read_text()
     assert "RuntimeError: a numerical failure in iteration 1" in text and "Traceback" in text
     assert len(list(tmp_path.glob("*/eval_trajectory.pt"))) == 1  # the other seed finished
+
+
+@pytest.mark.parametrize("method", ["method=dpp", "method=egr_sparse"])
+def test_more_threads_than_cores_are_capped_with_a_warning_naming_the_field(
+    tmp_path, monkeypatch, caplog, method
+):
+    """trainer.threads=1000 was accepted as given: 14 s for 3 tiny iterations."""
+    from egr_gp.models import gp
+    from egr_gp.training import config as config_module
+    from egr_gp.training.trainer import Trainer
+
+    monkeypatch.setattr(config_module, "machine_cores", lambda: 2)
+    monkeypatch.setattr(gp, "machine_cores", lambda: 2)
+    before = torch.get_num_threads()
+    overrides = [*TINY, method, "trainer.threads=1000"]
+    if method != "method=dpp":
+        overrides.append("model.fit_threads=64")
+    cfg = config_module.OmegaConf.to_object(_compose(overrides))
+    try:
+        with caplog.at_level("WARNING", logger="egr_gp.training.config"):
+            Trainer(cfg, tmp_path)
+        assert torch.get_num_threads() == 2
+        with gp.fitting_threads(64):
+            assert torch.get_num_threads() == 2
+        with gp.fitting_threads(1):
+            assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)
+    warned = [r.getMessage() for r in caplog.records]
+    want = [
+        "trainer.threads=1000 is more than this machine's 2 core(s) (allowed: 1 to 2, or null); "
+        "using 2"
+    ]
+    if method != "method=dpp":
+        want.append(
+            "model.fit_threads=64 is more than this machine's 2 core(s) (allowed: 1 to 2, or "
+            "null); using 2"
+        )
+    assert warned == want
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="egr_gp.training.config"):
+        assert config_module.usable_threads(2, "trainer.threads") == 2  # as many as cores: as given
+    assert not caplog.records
