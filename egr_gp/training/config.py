@@ -270,6 +270,7 @@ def validate_config(cfg: Config) -> None:
         )
     validate_shaping_config(r.shaping())
     check_stones_reachable(r.stones_near_pois, cfg.env, total_value)
+    check_optimism(cfg, total_value)
     try:
         validate_feature_config(r.features)
     except ValueError as e:  # the features module names features.<field>
@@ -319,6 +320,45 @@ def max_poi_sensor(env: RoverEnvConfig, total_value: float) -> float:
     most ``total_value``) in one quadrant at the clamp distance ``env.min_dist``, so
     ``V / min_dist`` (``sensor_density=inverse``) or ``V / min_dist^2`` (``inverse_sq``)."""
     return total_value / env.min_dist ** (1 if env.sensor_density == "inverse" else 2)
+
+
+def max_optimism(cfg: Config, total_value: float) -> float:
+    """The largest ``reward.alpha`` whose optimism keeps REINFORCE's float32 sums finite.
+
+    The optimistic value adds at most ``alpha * u * std_range[1]`` to a reward (the clip and
+    the normalised std both end at ``hi``), ``u`` the std unit: 1 with
+    ``reward.std_units=absolute``, else the model's reward scale (``model.reward_scale``, or
+    the RMS of the rewards held, at most the largest POI value sum ``total_value``, or 1).
+    Summed over a seed's ``trainer.batch_size x env.episode_length x env.n_rovers`` rewards (the
+    returns sum a rover's steps, the logged ``shaped_reward_mean`` all of them), with a factor 4
+    for the mean reward, the baseline and the normalisation, that must stay below float32's
+    3.4e38 (``reward.alpha=1e37`` with the paper's [0.4, 1.2] gave inf returns, NaN advantages
+    and, after them, NaN actions; ``1e308`` an inf optimism)."""
+    r, t = cfg.reward, cfg.trainer
+    hi = float(r.std_range[1])
+    unit = 1.0
+    if r.std_units == "reward_scale":
+        scale = getattr(cfg.model, "reward_scale", None)
+        unit = float(scale) if scale is not None else max(float(total_value), 1.0)
+    count = t.batch_size * cfg.env.episode_length * cfg.env.n_rovers
+    per_unit = 4.0 * count * hi * unit
+    return FLOAT32_MAX / per_unit if per_unit > 0 else math.inf
+
+
+def check_optimism(cfg: Config, total_value: float) -> None:
+    """Refuse a ``reward.alpha`` beyond :func:`max_optimism` for the rules with a GP (whose
+    std the optimism scales), naming it, the fields it depends on and the allowed range."""
+    if REWARD_RULES[cfg.reward.kind].model not in ("gp", "team"):
+        return
+    bound, r, t = max_optimism(cfg, total_value), cfg.reward, cfg.trainer
+    if r.alpha > bound:
+        raise ValueError(
+            f"reward.alpha must be in [0, {bound:.4g}], got {r.alpha!r}: alpha x "
+            f"reward.std_range[1]={r.std_range[1]:g} x the std unit (reward.std_units="
+            f"{r.std_units}) over the trainer.batch_size={t.batch_size} x env.episode_length="
+            f"{cfg.env.episode_length} x env.n_rovers={cfg.env.n_rovers} rewards of a batch "
+            f"would overflow the float32 sums REINFORCE computes (|x| <= {FLOAT32_MAX:.4g})"
+        )
 
 
 def check_stones_reachable(threshold: float, env: RoverEnvConfig, total_value: float) -> None:

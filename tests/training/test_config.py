@@ -7,6 +7,7 @@ import re
 from pathlib import Path
 
 import pytest
+import torch
 import yaml
 from hydra import compose, initialize_config_module
 from hydra.errors import ConfigCompositionException
@@ -26,6 +27,7 @@ from egr_gp.training.config import (
     Config,
     RewardConfig,
     TrainerConfig,
+    max_optimism,
     memory_estimates,
     validate_config,
 )
@@ -211,6 +213,47 @@ def test_the_team_gp_estimates_count_its_statistics_and_features():
     # S of each of the 2 seeds, and C_UU, its Cholesky factor and Q of one: float64 1000 x 1000
     assert need["model.n_inducing=1000"] == 8 * (2 + 3) * 1000 * 1000
     assert need[f"model.n_inducing=1000 with trainer.batch_size={b}"] == 8 * b * t * n * 1000
+
+
+@pytest.mark.parametrize(
+    "method", ["method=egr_sparse", "method=egr_exact", "method=egr_team_botorch"]
+)
+@pytest.mark.parametrize("alpha", ["1e308", "1e37"])
+def test_an_optimism_that_overflows_the_returns_is_refused_naming_reward_alpha(method, alpha):
+    """reward.alpha=1e308 was reported as 'actions must not be NaN': alpha * std was inf (1e37:
+    the float32 returns were), the advantages NaN, then the actions."""
+    with pytest.raises(ValueError) as err:
+        _validated([method, f"reward.alpha={alpha}"])
+    assert re.match(
+        rf"reward.alpha must be in \[0, [\d.e+]+\], got {re.escape(repr(float(alpha)))}: alpha x "
+        r"reward.std_range\[1\]=1.2 x the std unit",
+        str(err.value),
+    ), str(err.value)
+
+
+def test_the_optimism_bound_follows_the_std_range_units_and_episode_length():
+    absolute = OmegaConf.to_object(
+        _compose(
+            [
+                "method=egr_sparse",
+                "reward.std_units=absolute",
+                "reward.std_range=[0.5,2.0]",
+                "env.episode_length=40",
+            ]
+        )
+    )
+    fmax = float(torch.finfo(torch.float32).max)
+    b, n = absolute.trainer.batch_size, absolute.env.n_rovers
+    assert max_optimism(absolute, total_value=50.0) == fmax / (4 * b * 40 * n * 2.0)
+    scaled = OmegaConf.to_object(_compose(["method=egr_sparse", "reward.std_units=reward_scale"]))
+    t, hi = scaled.env.episode_length, scaled.reward.std_range[1]
+    t *= scaled.trainer.batch_size * scaled.env.n_rovers  # every reward of a batch
+    assert max_optimism(scaled, total_value=50.0) == fmax / (4 * t * hi * 50.0)
+    fixed = OmegaConf.to_object(
+        _compose(["method=egr_sparse", "reward.std_units=reward_scale", "model.reward_scale=1e3"])
+    )
+    assert max_optimism(fixed, total_value=50.0) == fmax / (4 * t * hi * 1e3)
+    _validated(["method=dpp", "reward.alpha=1e308"])  # no GP: alpha scales nothing
 
 
 def test_the_memory_check_compares_against_the_device_memory(monkeypatch):

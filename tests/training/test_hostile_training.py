@@ -315,3 +315,24 @@ def test_more_threads_than_cores_are_capped_with_a_warning_naming_the_field(
     with caplog.at_level("WARNING", logger="egr_gp.training.config"):
         assert config_module.usable_threads(2, "trainer.threads") == 2  # as many as cores: as given
     assert not caplog.records
+
+
+def test_the_largest_allowed_optimism_trains_with_finite_rewards(tmp_path):
+    """reward.alpha is refused beyond max_optimism; at it, a run's returns stay finite."""
+    from omegaconf import OmegaConf
+
+    from egr_gp.domain.layouts import poi_extent
+    from egr_gp.training.config import max_optimism
+
+    overrides = [*TINY, "method=egr_sparse", "model.n_inducing=8", "reward.std_units=absolute"]
+    cfg = OmegaConf.to_object(_compose(overrides))
+    world = (cfg.env.world_width, cfg.env.world_height)
+    _, total = poi_extent(cfg.env.layout, n_rovers=cfg.env.n_rovers, world=world)
+    bound = max_optimism(cfg, total)
+    with pytest.raises(ValueError, match=r"^reward.alpha must be in \[0, "):
+        cli.run(_compose([*overrides, f"reward.alpha={bound * 1.01!r}"]), tmp_path / "over")
+    rows = cli.run(_compose([*overrides, f"reward.alpha={bound!r}"]), tmp_path / "at")
+    assert len(rows) == 2
+    assert all(
+        torch.isfinite(torch.tensor(list(r.values()), dtype=torch.float64)).all() for r in rows
+    )
