@@ -132,7 +132,7 @@ def run_config(run_dir: str | Path) -> Config:
         raw = yaml.safe_load(path.read_text())
         model, layout = raw.pop("model"), raw["env"].pop("layout")
         config = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(Config), raw))
-        config.model = model_spec(model["kind"]).config(**model)
+        config.model = None if model is None else model_spec(model["kind"]).config(**model)
         config.env.layout = layout_config(layout)
     except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError, ValueError) as e:
         raise RingsError(f"{path}: not a run's config ({type(e).__name__}: {e})") from None
