@@ -12,29 +12,14 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_module
 from hydra.errors import ConfigCompositionException
 
 from egr_gp.training import checkpoint, cli
 from egr_gp.training.cli import RunError
 from egr_gp.training.trainer import CheckpointError
 
-TINY = [
-    "experiment=none",
-    "env.n_rovers=3",
-    "env.episode_length=4",
-    "env.layout.n_pois=3",
-    "trainer.iterations=2",
-    "trainer.batch_size=2",
-    "trainer.progress=false",
-    "trainer.posterior_maps=[]",
-    "method=dpp",
-]
-
-
-def _compose(overrides):
-    with initialize_config_module("egr_gp.conf", version_base="1.3"):
-        return compose("config", overrides=list(overrides))
+from tiny import TINY
+from tiny import compose_overrides as _compose
 
 
 def _egr_train(*args, cwd=None, wait=True):

@@ -12,31 +12,17 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_module
 
 from egr_gp.training import checkpoint, cli, rundir
 from egr_gp.training.cli import RunError
 from egr_gp.training.rundir import DirectoryLock
 from egr_gp.training.trainer import CheckpointError
 
-TINY = [
-    "experiment=none",
-    "env.n_rovers=3",
-    "env.episode_length=4",
-    "env.layout.n_pois=3",
-    "trainer.iterations=2",
-    "trainer.batch_size=2",
-    "trainer.progress=false",
-    "trainer.posterior_maps=[]",
-    "method=dpp",
-]
+from tiny import TINY
+from tiny import compose_overrides as _compose
+
 # long enough (several seconds) that two processes started together overlap
 SLOW = [*TINY, "trainer.iterations=400", "trainer.checkpoint_every=100", "trainer.threads=1"]
-
-
-def _compose(overrides):
-    with initialize_config_module("egr_gp.conf", version_base="1.3"):
-        return compose("config", overrides=list(overrides))
 
 
 def _start(*args, cwd=None, pre=""):
