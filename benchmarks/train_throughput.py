@@ -15,7 +15,7 @@ The seed axis: ``seeds10_<reward>_batched_s`` is the wall time of ``egr-train
 trainer.seed=0 trainer.seed_batch=10 trainer.threads=2`` (10 seeds in one process on both cores),
 ``seeds10_<reward>_separate_s`` that of the same 10 seeds as separate runs, ``egr-train -m
 hydra/launcher=local hydra.launcher.n_jobs=2 trainer.seed=range(0,10) trainer.threads=1`` (two
-workers, as egr-reproduce ran them), both whole commands (``--seed-iterations`` iterations each,
+workers, as the reproduction ran them), both whole commands (``--seed-iterations`` iterations each,
 default 30, the world above, checkpoints every 10), for D++ and EGR with the sparse GP;
 ``seeds10_batched_over_separate_<reward>`` their ratio, ``seeds10_batched_over_separate`` the
 larger of D++'s and EGR's (goal at most 0.25; ``egr_sparse_needed``'s is reported beside).

@@ -1,9 +1,9 @@
 """Argument checks shared by the public domain functions.
 
-Every public function of :mod:`egr_gp.domain.rewards` and :mod:`egr_gp.domain.sensors` converts its inputs here
-and raises a ``ValueError`` that names the offending argument and says what was expected. The
-batched environment validates once at construction and then calls the unchecked kernels, so these
-checks (which synchronise on ``.all()``) never run in the hot path.
+Every public function of :mod:`egr_gp.domain.rewards` and :mod:`egr_gp.domain.sensors` converts
+its inputs here and raises a ``ValueError`` that names the offending argument and says what was
+expected. The batched environment validates once at construction and then calls the unchecked
+kernels, so these checks (which synchronise on ``.all()``) never run in the hot path.
 """
 
 from __future__ import annotations

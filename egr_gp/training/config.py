@@ -187,7 +187,7 @@ class Config:
         trainer: REINFORCE and the run's outputs (:class:`TrainerConfig`).
         resume: false, true (continue the checkpoint in this run's directory, e.g. with
             ``hydra.run.dir=<old run>``), ``auto`` (continue if that checkpoint exists, else
-            start; what ``egr-reproduce`` passes), or the path of a run directory to continue.
+            start; what ``paper.reproduce`` passes), or the path of a run directory to continue.
     """
 
     env: RoverEnvConfig = field(default_factory=RoverEnvConfig)

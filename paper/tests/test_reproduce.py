@@ -1,4 +1,5 @@
-"""egr-reproduce: sweep sizes, and progress on the terminal while the sweeps log to files."""
+"""python -m paper.reproduce: sweep sizes, progress on the terminal while the sweeps log to
+files, and the profiles' checks."""
 
 from __future__ import annotations
 
