@@ -28,3 +28,19 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.path.suffix == ".ipynb" and item.path.name in SLOW_NOTEBOOKS:
             item.add_marker(pytest.mark.slow)
+
+
+@pytest.fixture(autouse=True)
+def _restore_logging():
+    """Each test leaves the logging configuration as it found it: a test that runs egr-train's
+    Hydra main in-process gets Hydra's console handler on the root logger, bound to that test's
+    captured stream; left there, every later log line (in any test) would write to a closed file."""
+    import logging
+
+    root = logging.getLogger()
+    handlers, level = list(root.handlers), root.level
+    yield
+    for handler in root.handlers:
+        if handler not in handlers:
+            root.removeHandler(handler)
+    root.setLevel(level)
