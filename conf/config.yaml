@@ -54,7 +54,7 @@ hydra:
         uniform               the paper's first experiment: 30 x 30, 10 rovers, 18 POIs (default)
         concentric            the paper's rings: inner POIs worth 5, outer worth 15
         concentric_reversed   the rings with the inner ring the valuable one
-        demo                  a small uniform world, a couple of minutes (make demo)
+        demo                  a small uniform world, about 20 s of training (make demo)
         none                  the schema's defaults, no preset
 
       == Other groups ==

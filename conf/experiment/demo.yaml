@@ -1,6 +1,6 @@
 # @package _global_
-# `make demo`: EGR (method=egr_sparse, the default) on a small uniform world, a couple of minutes
-# on 2 cores. Sets fields only, so `experiment=demo method=dpp` etc. compose.
+# `make demo`: EGR (method=egr_sparse, the default) on a small uniform world, about 20 s of
+# training on 2 cores. Sets fields only, so `experiment=demo method=dpp` etc. compose.
 env:
   n_rovers: 6
   episode_length: 30

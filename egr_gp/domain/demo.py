@@ -1,8 +1,8 @@
 """``egr-demo``: a seeded rollout of random rovers on the uniform layout.
 
 Prints the episode objective (and D, D++ of world 0) as one JSON line and saves a PNG of the world
-with the rovers' trajectories. This is the small default job behind ``make demo`` until the trainer
-exists.
+with the rovers' trajectories: ``make rollout``, the domain alone, without training (``make demo``
+trains EGR: ``egr-train experiment=demo``).
 """
 
 from __future__ import annotations

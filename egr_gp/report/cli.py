@@ -1,5 +1,6 @@
-"""``egr-report``: learning curves, final-score tables, trajectories and posterior-std maps from
-sweep directories.
+"""``egr-report``: the tables and figures of any sweep of runs.
+
+Learning curves, final-score tables, trajectories and posterior-std maps from sweep directories.
 
 Reads every run directory (one with ``metrics.csv``) under the given roots, groups them
 (:mod:`egr_gp.report.runs`), and writes per sweep ``<out>/<sweep>/``: ``final_scores.csv``,
