@@ -24,7 +24,6 @@ import argparse
 import dataclasses
 import datetime
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -38,12 +37,12 @@ from paper.calibration import (
     MAX_UNTRAINED_POIS,
     MIN_RATIO_LOWER_END,
     criterion_1,
-    parse_seeds,
 )
 from paper.candidates import (
     PLAIN_NAME,
     OneLineParser,
     candidate_arguments,
+    candidate_options,
     cell,
     print_row,
     read_rows,
@@ -297,18 +296,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     return print_row(
-        PROG,
-        lambda: calibrate(
-            args.overrides,
-            args.name,
-            parse_seeds(args.seeds),
-            root=args.root,
-            table=args.table,
-            iterations=args.iterations,
-            reporting=args.reporting,
-            replace=args.replace,
-            say=lambda line: print(f"{PROG}: {line}", file=sys.stderr, flush=True),
-        ),
+        PROG, lambda: calibrate(args.overrides, args.name, **candidate_options(args, PROG))
     )
 
 

@@ -26,7 +26,6 @@ import argparse
 import dataclasses
 import datetime
 import math
-import sys
 from pathlib import Path
 
 from egr_gp.report.runs import per_seed
@@ -38,12 +37,12 @@ from paper.calibration import (
     MARGIN_FROM_COUPLING,
     MIN_FINAL_POIS,
     MIN_RATIO_LOWER_END,
-    parse_seeds,
 )
 from paper.candidates import (
     PLAIN_NAME,
     OneLineParser,
     candidate_arguments,
+    candidate_options,
     cell,
     print_row,
     read_rows,
@@ -230,16 +229,7 @@ def main(argv: list[str] | None = None) -> int:
     return print_row(
         PROG,
         lambda: calibrate_coupling(
-            args.coupling,
-            args.overrides,
-            args.name,
-            parse_seeds(args.seeds),
-            root=args.root,
-            table=args.table,
-            iterations=args.iterations,
-            reporting=args.reporting,
-            replace=args.replace,
-            say=lambda line: print(f"{PROG}: {line}", file=sys.stderr, flush=True),
+            args.coupling, args.overrides, args.name, **candidate_options(args, PROG)
         ),
     )
 

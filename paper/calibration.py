@@ -31,7 +31,7 @@ MIN_RATIO_LOWER_END = 1.5
 # the coupling sweep, written before any run it judges: at every coupling D++
 # with the functional form ends with at least this many POIs observed per episode (the LOWER end
 # of the 95 % t interval over seeds of each seed's mean over the last 10 % of iterations; the
-# issue asks it of the mean, we judge the interval), and from MARGIN_FROM_COUPLING on D++ / D
+# mean alone could pass on luck, so we judge the interval), and from MARGIN_FROM_COUPLING on D++ / D
 # has the margin above (the lower end of its bootstrap interval >= MIN_RATIO_LOWER_END)
 MIN_FINAL_POIS = 1.0
 MARGIN_FROM_COUPLING = 3

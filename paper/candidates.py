@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from egr_gp.report.runs import scan_runs
-from paper.calibration import one_line
+from paper.calibration import one_line, parse_seeds
 
 # a candidate's (or an experiment's) name: one plain path component
 PLAIN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
@@ -109,6 +109,21 @@ def candidate_arguments(
     parser.add_argument("--reporting", action="store_true", help="allow seeds below 1000")
     parser.add_argument("--replace", action="store_true", help="replace the candidate's row")
     parser.add_argument("overrides", nargs="*", help=overrides)
+
+
+def candidate_options(args: argparse.Namespace, prog: str) -> dict[str, Any]:
+    """The keyword arguments :func:`candidate_arguments` parsed, for the command's function:
+    ``seeds`` (a range), ``root``, ``table``, ``iterations``, ``reporting``, ``replace`` and
+    ``say`` (progress lines on stderr, prefixed with ``prog``)."""
+    return {
+        "seeds": parse_seeds(args.seeds),
+        "root": args.root,
+        "table": args.table,
+        "iterations": args.iterations,
+        "reporting": args.reporting,
+        "replace": args.replace,
+        "say": lambda line: print(f"{prog}: {line}", file=sys.stderr, flush=True),
+    }
 
 
 def print_row(prog: str, compute: Callable[[], dict[str, Any]]) -> int:
