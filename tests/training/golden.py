@@ -51,6 +51,15 @@ CASES = {
     "egr_team_botorch": ["method=egr_team_botorch", *NEAR, *DIAG],
     "egr_team_botorch_needed": ["method=egr_team_botorch", *NEEDED],
     "egr_team_botorch_near_needed": ["method=egr_team_botorch", *NEAR, *NEEDED],
+    # small query blocks: the team model's queries split inside a block of world-steps
+    "egr_team_botorch_chunked": ["method=egr_team_botorch", "model.query_chunk=40", *DIAG],
+    "egr_team_botorch_chunked_needed": [
+        "method=egr_team_botorch",
+        "model.query_chunk=40",
+        *NEAR,
+        *NEEDED,
+    ],
+    "egr_sparse_chunked_needed": ["method=egr_sparse", "model.query_chunk=40", *NEEDED],
 }
 
 
