@@ -169,6 +169,19 @@ def validate_gp_config(cfg: GPHyperConfig, *, prefix: str = "model") -> None:
         raise ValueError(f"{prefix}.reward_scale must be > 0 or null, got {cfg.reward_scale!r}")
 
 
+def sum_last(x: Tensor) -> Tensor:
+    """``x.sum(-1)`` for ``x [..., D]``, as explicit additions where D <= 4: torch's reduction over
+    a short last dimension is several times slower than the additions, which give the same
+    numbers (it adds such a row in order; tested to the bit)."""
+    d = x.shape[-1]
+    if d > 4 or d == 0:
+        return x.sum(-1)
+    out = x[..., 0]
+    for i in range(1, d):
+        out = out + x[..., i]
+    return out
+
+
 def kernel_of_sqdist(base: gpytorch.kernels.Kernel, d2: Tensor) -> Tensor:
     """A unit-outputscale base kernel (``make_kernel``'s RBF, Matern-5/2 or RQ, batch ``[A]``)
     as a function of the squared lengthscale-scaled distance ``d2 [A, ...]``: GPyTorch's
@@ -189,7 +202,7 @@ def cross_kernel(base: gpytorch.kernels.Kernel, x1: Tensor, x2: Tensor) -> Tenso
     ``covar_dist`` (one matmul, differentiable), clamped at 0."""
     ls = base.lengthscale  # [A, 1, D]
     a, b = x1 / ls, x2 / ls
-    d2 = a.square().sum(-1, keepdim=True) + b.square().sum(-1).unsqueeze(-2) - 2 * a @ b.mT
+    d2 = sum_last(a.square()).unsqueeze(-1) + sum_last(b.square()).unsqueeze(-2) - 2 * a @ b.mT
     return kernel_of_sqdist(base, d2.clamp_min(0.0))
 
 

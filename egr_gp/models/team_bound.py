@@ -33,7 +33,7 @@ from botorch.models.gpytorch import BatchedMultiOutputGPyTorchModel
 from botorch.optim.fit import fit_gpytorch_mll_torch
 from torch import Tensor
 
-from egr_gp.models.gp import cross_kernel, kernel_of_sqdist, make_kernel
+from egr_gp.models.gp import cross_kernel, kernel_of_sqdist, make_kernel, sum_last
 from egr_gp.models.priors import log_prior, register_priors
 
 _BOUND_JITTER = 1e-6  # added to C_UU (unit diagonal) inside the bound, so that its gradients exist
@@ -96,7 +96,7 @@ class TeamHypers(gpytorch.models.GP, BatchedMultiOutputGPyTorchModel):
         ``states [G, q, J, D]``."""
         x = states / self.covar_module.base_kernel.lengthscale.unsqueeze(1)  # [G, q, J, D]
         # J is small: the differences themselves (exact zeros on the diagonal)
-        return self.of_sqdist((x.unsqueeze(-2) - x.unsqueeze(-3)).square().sum(-1))
+        return self.of_sqdist(sum_last((x.unsqueeze(-2) - x.unsqueeze(-3)).square()))
 
     def of_sqdist(self, d2: Tensor) -> Tensor:
         """The base kernel of the squared scaled distance ``d2 [G, ...]``

@@ -23,7 +23,12 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from egr_gp.models.gp import sum_last
 from egr_gp.models.team_bound import TeamHypers
+
+# features_at's base-side kernel rows come from a table of every base term's row once the
+# changed entries outnumber the base terms by this factor (both give the same numbers)
+TABLE_FROM = 1.0
 
 
 def as_states(
@@ -75,6 +80,13 @@ class BaseSums(NamedTuple):
     a: Tensor
     prior: Tensor
 
+    def slice(self, lo: int, hi: int) -> BaseSums:
+        """The sums of bases ``lo .. hi - 1`` (``J`` terms each)."""
+        j = self.terms.shape[2] // max(self.a.shape[2], 1)
+        return BaseSums(
+            self.terms[:, :, lo * j : hi * j], self.a[:, :, lo:hi], self.prior[:, lo:hi]
+        )
+
 
 def base_sums(hypers: TeamHypers, base: Tensor, base_weights: Tensor) -> BaseSums:
     """:class:`BaseSums` of ``base [G, c, J, D]`` with ``base_weights [G, c, J]``."""
@@ -88,20 +100,26 @@ def base_sums(hypers: TeamHypers, base: Tensor, base_weights: Tensor) -> BaseSum
 
 
 def features_around(
-    hypers: TeamHypers, base: Tensor, base_weights: Tensor, states: Tensor, weights: Tensor
+    hypers: TeamHypers,
+    base: Tensor,
+    base_weights: Tensor,
+    states: Tensor,
+    weights: Tensor,
+    sums: BaseSums | None = None,
 ) -> tuple[Tensor, Tensor]:
     """``(a [G, M, c, R], prior [G, c, R])``: the features of ``states [G, c, R, J, D]`` with
     ``weights [G, c, R, J]`` and each sum's unit-outputscale prior variance ``sum_jk w_j w_k
     c(s_j, s_k)``, where query ``[g, t, r]`` is the base sum ``base[g, t] [J, D]``
     (``base_weights [G, c, J]``) with some terms changed (term ``j`` of a query replaces term
-    ``j`` of its base): :func:`features_at` with R queries per base."""
+    ``j`` of its base): :func:`features_at` with R queries per base. ``sums``: the bases'
+    :func:`base_sums`, when the caller has them (computed here otherwise)."""
     g, c, r, j, d = states.shape
     base_of = torch.arange(c, device=states.device).repeat_interleave(r).expand(g, c * r)
     a, prior = features_at(
         hypers,
         base,
         base_weights,
-        base_sums(hypers, base, base_weights),
+        base_sums(hypers, base, base_weights) if sums is None else sums,
         states.reshape(g, c * r, j, d),
         weights.reshape(g, c * r, j),
         base_of,
@@ -157,9 +175,15 @@ def features_at(
             (x, states, weights, w_new, query),
             (x_b, base, base_weights, w_old, step),
         ):
-            s = terms.gather(1, at[..., None, None].expand(-1, -1, j, d))  # [G, n, J, D]
             sw = tw.gather(1, at.unsqueeze(-1).expand(-1, -1, j))  # [G, n, J]
-            k = _rows(hypers, own, s) * sw  # [G, n, J]
+            if terms is base and n_max > TABLE_FROM * base.shape[1] * j:
+                # many changed entries share a base term: every base term's row once (c J
+                # rows, the same numbers as per entry), then each entry's gathered
+                table = _rows(hypers, base.reshape(g, -1, d), base.repeat_interleave(j, dim=1))
+                k = table.gather(1, base_idx.unsqueeze(-1).expand(-1, -1, j)) * sw
+            else:
+                s = terms.gather(1, at[..., None, None].expand(-1, -1, j, d))  # [G, n, J, D]
+                k = _rows(hypers, own, s) * sw  # [G, n, J]
             rows.append(w_own * (2 * k.sum(-1) - (k * delta).sum(-1)))
         prior.scatter_add_(1, query, rows[0] - rows[1])
     return a, prior
@@ -168,4 +192,4 @@ def features_at(
 def _rows(hypers: TeamHypers, x: Tensor, s: Tensor) -> Tensor:
     """``[G, n, J]`` the unit-outputscale kernel between ``x [G, n, D]`` and ``s [G, n, J, D]``."""
     ls = hypers.covar_module.base_kernel.lengthscale.unsqueeze(1)  # [G, 1, 1, D]
-    return hypers.of_sqdist(((x.unsqueeze(-2) - s) / ls).square().sum(-1))
+    return hypers.of_sqdist(sum_last(((x.unsqueeze(-2) - s) / ls).square()))

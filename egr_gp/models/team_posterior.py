@@ -13,7 +13,13 @@ import torch
 from torch import Tensor
 
 from egr_gp.models.gp import robust_cholesky
-from egr_gp.models.team_features import as_weights, base_sums, features_around, features_at
+from egr_gp.models.team_features import (
+    BaseSums,
+    as_weights,
+    base_sums,
+    features_around,
+    features_at,
+)
 
 
 class TeamPosterior:
@@ -73,36 +79,78 @@ class TeamPosterior:
         return tuple(torch.cat([p[i] for p in parts], dim=1) for i in range(2))
 
     @torch.no_grad()
+    def base_sums(self, base: Tensor, base_mask: Tensor | None = None) -> BaseSums:
+        """The kernel features of the base sums ``base [G, c, J, D]`` (``base_mask [G, c,
+        J]``), for :meth:`predict_at` calls around the same bases to share
+        (:func:`~egr_gp.models.team_features.base_sums`)."""
+        base = self._check_states(base, "base")
+        return base_sums(self.hypers, base, self._weights(base, base_mask))
+
+    def _around_blocks(self, c: int, r: int) -> list[slice]:
+        """The blocks of bases :meth:`predict_around` takes R queries per base in."""
+        step = max(1, self.config.query_chunk // max(r, 1))
+        return [slice(lo, lo + step) for lo in range(0, c, step)]
+
+    @torch.no_grad()
+    def around_sums(self, base: Tensor, base_mask: Tensor, r: int) -> list[BaseSums]:
+        """The base sums' features block by block as :meth:`predict_around` with R = ``r``
+        queries per base computes them (so that two calls around the same bases, as
+        ``G_hat(z_{-i})`` and ``G_hat(z_{+K})`` of every rover, share them, to the bit)."""
+        base = self._check_states(base, "base")
+        base_w = self._weights(base, base_mask)
+        blocks = self._around_blocks(base.shape[1], r)
+        return [base_sums(self.hypers, base[:, sl], base_w[:, sl]) for sl in blocks]
+
+    @torch.no_grad()
     def predict_around(
-        self, base: Tensor, base_mask: Tensor, states: Tensor, mask: Tensor
+        self,
+        base: Tensor,
+        base_mask: Tensor,
+        states: Tensor,
+        mask: Tensor,
+        sums: list[BaseSums] | None = None,
     ) -> tuple[Tensor, Tensor]:
         """:meth:`predict` of ``states [G, c, R, J, D]`` (``mask [G, c, R, J]``), each query
         ``[g, t, r]`` its base sum ``base [G, c, J, D]`` (``base_mask [G, c, J]``) with some
         terms changed, through the changed terms only
         (:func:`~egr_gp.models.team_features.features_around`; :meth:`predict`'s values up to
-        floating-point order). Returns ``(mean, std)``, each ``[G, c, R]``."""
+        floating-point order). ``sums``: the bases' :meth:`around_sums` for this R, when the
+        caller has them (computed here otherwise). Returns ``(mean, std)``, each ``[G, c, R]``."""
         base = self._check_states(base, "base")
         states = self._check_states(states, "states", ndim=5)
         g, c, r = states.shape[:3]
         base_w = self._weights(base, base_mask)
         w_terms = self._weights(states, mask)
-        step = max(1, self.config.query_chunk // max(r, 1))
+        blocks = self._around_blocks(c, r)
+        if sums is not None and len(sums) != len(blocks):
+            raise ValueError(f"sums must be around_sums(base, base_mask, {r}) ({len(blocks)})")
         parts = []
-        for lo in range(0, c, step):
-            sl = slice(lo, lo + step)
+        for i, sl in enumerate(blocks):
             a, prior = features_around(
-                self.hypers, base[:, sl], base_w[:, sl], states[:, sl], w_terms[:, sl]
+                self.hypers,
+                base[:, sl],
+                base_w[:, sl],
+                states[:, sl],
+                w_terms[:, sl],
+                None if sums is None else sums[i],
             )
             parts.append(self._moments(a.flatten(2), prior.flatten(1)))
         return tuple(torch.cat([p[i] for p in parts], dim=1).reshape(g, c, r) for i in range(2))
 
     @torch.no_grad()
     def predict_at(
-        self, base: Tensor, base_mask: Tensor, states: Tensor, mask: Tensor, base_of: Tensor
+        self,
+        base: Tensor,
+        base_mask: Tensor,
+        states: Tensor,
+        mask: Tensor,
+        base_of: Tensor,
+        sums: BaseSums | None = None,
     ) -> tuple[Tensor, Tensor]:
         """:meth:`predict` of ``states [G, Q, J, D]`` (``mask [G, Q, J]``), query ``[g, q]``
         being base sum ``base_of[g, q]`` of ``base [G, c, J, D]`` (``base_mask [G, c, J]``)
-        with some terms changed: the bases' features once, then each query's changed terms
+        with some terms changed: the bases' features once (or ``sums``, the caller's
+        :meth:`base_sums` of them, shared by its calls), then each query's changed terms
         (:func:`~egr_gp.models.team_features.features_at`; for queries of a few bases each, as
         Algorithm 1's pending ``z_{+n}``). Returns ``(mean, std)``, each ``[G, Q]``."""
         base = self._check_states(base, "base")
@@ -117,7 +165,8 @@ class TeamPosterior:
             )
         if base_of.numel() and (int(base_of.min()) < 0 or int(base_of.max()) >= base.shape[1]):
             raise ValueError(f"base_of must index the {base.shape[1]} base sums")
-        sums = base_sums(self.hypers, base, base_w)
+        if sums is None:
+            sums = base_sums(self.hypers, base, base_w)
         step = self.config.query_chunk
         parts = []
         for lo in range(0, states.shape[1], step):

@@ -41,6 +41,7 @@ import torch
 from torch import Tensor
 
 from egr_gp.models.team import TeamGPRewardModel
+from egr_gp.models.team_features import BaseSums
 from egr_gp.shaping.acquisition import optimistic_value
 from egr_gp.shaping.counterfactuals import Counterfactuals, Rollout
 from egr_gp.shaping.features import FeatureConfig, PoiSites, TeamStates, make_feature_map
@@ -164,15 +165,17 @@ class TeamCounterfactuals:
         g_hat, _ = self.model.predict(z, z.new_ones(g, c, n))
         return ts, z, g_hat
 
-    def _minus(self, ts: TeamStates, z: Tensor) -> Tensor:
+    def _minus(self, ts: TeamStates, z: Tensor, sums: list[BaseSums] | None = None) -> Tensor:
         """``[G, c, N]`` ``G_hat(z_{-i})``: z with rover i's term dropped and its neighbours'
-        changed, around z."""
+        changed, around z (whose ``around_sums`` for N queries per base are ``sums``, if
+        given)."""
         g, c, n, d = z.shape
         mean, _ = self.model.predict_around(
             z,
             z.new_ones(g, c, n),
             ts.minus.reshape(g, c, n, n, d).double(),
             ts.minus_weight.expand(g, c, n, n).double(),
+            sums,
         )
         return mean
 
@@ -265,13 +268,18 @@ class TeamCounterfactuals:
         k = self.max_partners
         ts, z, g_hat = self._team_states(positions, obs, sites)
         d = z.shape[-1]
-        est = self._minus(ts, z)
+        ones = z.new_ones(g, c, n)
+        # every query of the block is a sum around its world-step's z: z's kernel features once
+        # for z_{-i} and z_{+K} (N queries per base each) and once for the pending z_{+n}
+        around = self.model.around_sums(z, ones, n)
+        est = self._minus(ts, z, around)
         plus = ts.plus.reshape(g, c, n, k, n, d)
         plus_w = ts.plus_weight.expand(g, c, n, k, n)
 
         # z_{+K} of every rover-step
         last_s, last_w = plus[:, :, :, -1].double(), plus_w[:, :, :, -1].double()
-        mean, std = self.model.predict_around(z, z.new_ones(g, c, n), last_s, last_w)
+        mean, std = self.model.predict_around(z, ones, last_s, last_w, around)
+        bases = self.model.base_sums(z, ones)
         opt = self._optimistic(mean, std, last_s, last_w)
 
         def query(j: int, rows: Tensor, agents: Tensor):
@@ -291,7 +299,7 @@ class TeamCounterfactuals:
             s_q = plus[gi, at_step, at_agent, j].double()  # [G, P, N, D]
             w_q = plus_w[gi, at_step, at_agent, j].double()  # [G, P, N]
             # the block's world-step sums are the bases (their features once per call)
-            m, sd = self.model.predict_at(z, z.new_ones(g, c, n), s_q, w_q, at_step)
+            m, sd = self.model.predict_at(z, ones, s_q, w_q, at_step, bases)
             o = self._optimistic(m, sd, s_q, w_q)
             return tuple(v[group, pos].reshape(rows.shape) for v in (m, o, sd))
 

@@ -6,6 +6,8 @@ from __future__ import annotations
 import pytest
 import torch
 
+from egr_gp.models import team_features
+from egr_gp.models.gp import sum_last
 from egr_gp.models.team import TeamGPConfig, TeamGPRewardModel
 from egr_gp.models.team_bound import TeamHypers
 from egr_gp.models.team_features import features_around, summed_features
@@ -125,3 +127,52 @@ def test_predict_at_named_bases_is_predict_of_the_queries():
         model.predict_at(base, base_w, s_q, w_q, base_of + c)
     with pytest.raises(ValueError, match=r"base_of must be a long tensor of shape \(2, 9\)"):
         model.predict_at(base, base_w, s_q, w_q, base_of[:, :3])
+
+
+@pytest.mark.parametrize("kernel", ["rbf", "matern52", "rq"])
+def test_the_base_row_table_gives_the_rows_per_entry_to_the_bit(kernel, monkeypatch):
+    """features_at's base-side kernel rows from the table of every base term's row equal those
+    computed per changed entry, bit for bit (so switching between them never moves a result)."""
+    h, gen = _hypers(kernel)
+    base, base_w, states, weights = _queries(gen, r=9)
+    monkeypatch.setattr(team_features, "TABLE_FROM", float("inf"))  # per entry
+    per_entry = features_around(h, base, base_w, states, weights)
+    monkeypatch.setattr(team_features, "TABLE_FROM", 0.0)  # always the table
+    table = features_around(h, base, base_w, states, weights)
+    for x, y in zip(per_entry, table, strict=True):
+        assert torch.equal(x, y)
+
+
+def test_shared_base_sums_give_the_same_predictions_to_the_bit():
+    """predict_around and predict_at with the caller's base sums (around_sums, base_sums) are
+    the calls that compute their own."""
+    gen = torch.Generator().manual_seed(5)
+    cfg = TeamGPConfig(fit_every=0, reward_scale=1.0, query_chunk=11)  # several blocks
+    model = TeamGPRewardModel(2, 3, cfg)
+    x = torch.rand(2, 40, 4, 3, generator=gen, dtype=torch.float64)
+    model.observe(x, torch.sin(3 * x[..., 0]).sum(-1))
+    base, base_w, states, weights = _queries(gen)
+    g, c, r, j, d = states.shape
+    own = model.predict_around(base, base_w, states, weights)
+    shared = model.predict_around(base, base_w, states, weights, model.around_sums(base, base_w, r))
+    base_of = torch.randint(0, c, (g, 13), generator=gen)
+    q_states, q_w = states[:, 0, :1].expand(g, 13, j, d), weights[:, 0, :1].expand(g, 13, j)
+    own_at = model.predict_at(base, base_w, q_states, q_w, base_of)
+    shared_at = model.predict_at(
+        base, base_w, q_states, q_w, base_of, model.base_sums(base, base_w)
+    )
+    for x, y in zip((*own, *own_at), (*shared, *shared_at), strict=True):
+        assert torch.equal(x, y)
+    with pytest.raises(ValueError, match="around_sums"):
+        model.predict_around(base, base_w, states, weights, model.around_sums(base, base_w, 1))
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("d", [1, 2, 3, 4, 6, 8])
+def test_sum_last_is_torch_sum_to_the_bit(d, dtype):
+    gen = torch.Generator().manual_seed(d)
+    x = torch.randn(3, 2000, 7, d, generator=gen, dtype=dtype) * 10 ** torch.randint(
+        -3, 4, (3, 2000, 7, d), generator=gen
+    ).to(dtype)
+    assert torch.equal(sum_last(x), x.sum(-1))
+    assert torch.equal(sum_last(x[..., ::2, :]), x[..., ::2, :].sum(-1))  # strided rows
