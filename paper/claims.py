@@ -328,21 +328,11 @@ PAPER_CLAIMS: list[Claim] = [
         BothAtLeast(0.9, 0.7),
     ),
     # the learned-credit score bar at every coupling, for the learned selections the sweep runs (the
-    # rover-local one since 2026-12-18): written on 2026-12-18 before any coupling-sweep run of
-    # egr_local_eq4; egr_sparse's coupling rows had been reported (the first host's)
+    # rover-local one since 2026-12-18, the team one since 2026-12-20): written on 2026-12-18
+    # before any coupling-sweep run of egr_local_eq4 (egr_sparse's coupling rows had been
+    # reported, the first host's); the team's rows are judged by the same bar, written before
+    # its first coupling-sweep run (2026-12-20)
     *_coupling_credit_claims("coupling_sweep"),
-    # the team selection's coupling sweep, its own sweep with its own D++ rows (the
-    # profile's coupling_sweep_team): the same calibration bar on those D++ rows and the same
-    # score bar; written on 2026-12-20 before any coupling-sweep run of egr_team_botorch
-    Claim(
-        "coupling_sweep_team",
-        f"coupling sweep (team GP's sweep) calibration: D++ observes at least "
-        f"{MIN_FINAL_POIS:g} POI per episode at every coupling (the lower end of the 95 % "
-        "interval)",
-        ColumnPerFacet("dpp", M.POIS_OBSERVED),
-        EveryFacet(at_least=MIN_FINAL_POIS, key="lo", labels=CHECK, expected=COUPLINGS),
-    ),
-    *_coupling_credit_claims("coupling_sweep_team"),
 ]
 
 CLAIM_FIELDS = ["sweep", "claim", "statistic", "value", "verdict", "criterion"]

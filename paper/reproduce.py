@@ -347,6 +347,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run_sweeps(args, profile, root: Path, names: list[str], label: str, n_jobs: int) -> int:
     """Run the sweeps ``names`` into ``root`` one after the other, then the report."""
+    began = time.perf_counter()
     timing_path = root / "timings.json"
     timings = json.loads(timing_path.read_text()) if timing_path.exists() else {}
     totals = {name: sweep_size(profile["sweeps"][name]) for name in names}
@@ -379,11 +380,34 @@ def _run_sweeps(args, profile, root: Path, names: list[str], label: str, n_jobs:
             print(f"reproduce: error: sweep {name} failed; see {log}", file=sys.stderr)
             return 1
     overall.close()
-    if args.dry_run or args.no_report:
+    if args.dry_run:
         return 0
-    from paper import report
+    rc = 0
+    results = Path(args.results or default_results(label))
+    if not args.no_report:
+        from paper import report
 
-    return report.main([str(root), "--out", args.results or default_results(label)])
+        rc = report.main([str(root), "--out", str(results)])
+    # the invocation's own wall time, sweeps and report, beside the parts' (the runs it found
+    # finished were not rerun: a full run of the profile has none)
+    command = ["python -m paper.reproduce", f"--profile {args.profile}"]
+    if args.only is not None:
+        command.append(f"--only {','.join(names)}")
+    command += [f"--n-jobs {n_jobs}", *(["--no-report"] if args.no_report else [])]
+    timings["_total"] = {
+        "wall_s": round(time.perf_counter() - began, 1),
+        "command": " ".join(command),
+        "date": time.strftime("%Y-%m-%d"),
+        "workers": n_jobs if args.launcher == "local" else None,
+        "sweeps": names,
+        "runs": sum(totals.values()),
+        "runs_already_finished": already,
+        "report_returncode": None if args.no_report else rc,
+    }
+    timing_path.write_text(json.dumps(timings, indent=2))
+    if not args.no_report and results.is_dir():
+        (results / "timings.json").write_text(json.dumps(timings, indent=2))
+    return rc
 
 
 def default_results(label: str) -> str:

@@ -26,14 +26,16 @@ sweeps:
   uniform_tight:
     overrides: [experiment=uniform_tight,
                 "method=egr_team_botorch,egr_sparse,egr_local_eq4,nn,dpp,d,g"]
-  # Fig. 8's upper bound: D++ (and D, the margin's other side) at couplings 2 .. 9 on each
-  # coupling's calibrated world (conf/experiment/coupling_sweep.yaml); no diagnostics (no row
-  # reads them here). The report's final_pois.csv says where D++ learns.
+  # Fig. 8's upper bound: D++ (and D, the margin's other side, and G, the team rows' other
+  # reference) at couplings 2 .. 9 on each coupling's calibrated world
+  # (conf/experiment/coupling_sweep.yaml); no diagnostics (no row reads them here). Every learned
+  # row of the sweep is a part of this grid (group: coupling_sweep), so one D++ per coupling is
+  # the reference of all of them. The report's final_pois.csv says where D++ learns.
   coupling_sweep:
     overrides:
       - experiment=coupling_sweep
       - env.layout.coupling=2,3,4,5,6,7,8,9
-      - method=dpp,d
+      - method=dpp,d,g
       - trainer.diagnostics=false
   # Figs. 3 and 4: EGR vs the neural baseline, D++, D and G on 18 uniform POIs, coupling 3.
   uniform:
@@ -70,7 +72,6 @@ sweeps:
       - reward.plus_queries=needed
   # The search's rover-local selection at couplings 2 .. 9 (added 2026-12-18),
   # a part of the same grid with its own sweep directory, so that it can run beside the rest.
-  # The team selection runs in coupling_sweep_team (below).
   coupling_sweep_local:
     group: coupling_sweep
     overrides:
@@ -79,22 +80,13 @@ sweeps:
       - method=egr_local_eq4
       - trainer.diagnostics=false
       - reward.plus_queries=needed
-  # The team selection at couplings 2 .. 9 (added 2026-12-20), reported as its
-  # own sweep with its own D++ rows: the claims' ratio needs D++'s per-seed scores in the same
-  # report, and coupling_sweep's run directories (2026-12-18) were not kept. The D++ rows are
-  # the same seeds and code as coupling_sweep's (equal to them: paper/README.md). G, which no
-  # other part runs on this sweep, is its other reference row. The team GP
-  # estimates only the z_{+n} Algorithm 1 reads (reward.plus_queries=needed: the same rewards,
-  # about 4.6x faster at coupling 9, where K = 8); its cost still grows with N^2 (22 rovers at
-  # coupling 9). Stones anywhere, the sweep's setting, as for egr_sparse and egr_local_eq4.
+  # The team selection at couplings 2 .. 9 (added 2026-12-20), a part of the same grid. The team
+  # GP estimates only the z_{+n} Algorithm 1 reads (reward.plus_queries=needed: the same
+  # rewards, about 4.6x faster at coupling 9, where K = 8); its cost still grows with N^2 (22
+  # rovers at coupling 9). Stones anywhere, the sweep's setting, as for egr_sparse and
+  # egr_local_eq4.
   coupling_sweep_team:
-    overrides:
-      - experiment=coupling_sweep
-      - env.layout.coupling=2,3,4,5,6,7,8,9
-      - method=dpp,g
-      - trainer.diagnostics=false
-  coupling_sweep_team_gp:
-    group: coupling_sweep_team
+    group: coupling_sweep
     overrides:
       - experiment=coupling_sweep
       - env.layout.coupling=2,3,4,5,6,7,8,9

@@ -10,4 +10,3 @@ sweep_overrides:
   coupling_sweep_learned: ["env.layout.coupling=2,9"]
   coupling_sweep_local: ["env.layout.coupling=2,9"]
   coupling_sweep_team: ["env.layout.coupling=2,9"]
-  coupling_sweep_team_gp: ["env.layout.coupling=2,9"]

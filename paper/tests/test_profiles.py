@@ -64,8 +64,7 @@ def test_profiles_merge_overrides_and_have_enough_seeds():
         if "coupling_sweep" in (name, sweep.get("group")):
             assert "env.layout.coupling=2,9" in sweep["overrides"], name
     # EGR as the paper writes it, the search's two selections, the NN baseline,
-    # D++, D and G on the question's world, on uniform and on the rings (the team GP's cost keeps
-    # it off the coupling sweep)
+    # D++, D and G on the question's world, on uniform, on the rings and on the coupling sweep
     table = RESULTS / "search" / f"{credit_search.WORLD}.csv"
     selected = credit_search.select(credit_search.read_table(table))
     rows = {"egr_sparse", "nn", "dpp", "d", "g", selected["rover_local"], selected["team"]}
@@ -75,11 +74,15 @@ def test_profiles_merge_overrides_and_have_enough_seeds():
         parts = [s for n, s in paper["sweeps"].items() if n == world or s.get("group") == world]
         over = [o for s in parts for o in s["overrides"] if o.startswith("method=")]
         assert {m for o in over for m in o[7:].split(",")} == rows, world
-    # the coupling sweep: the rover-local selection, not the team's (its cost; paper.yaml)
+    # the coupling sweep: every row, each method in one part only (one D++ per coupling, the
+    # reference of every learned row), every part at the same couplings
     parts = [s for n, s in paper["sweeps"].items() if "coupling_sweep" in (n, s.get("group"))]
     over = [o for s in parts for o in s["overrides"] if o.startswith("method=")]
-    methods = {m for o in over for m in o[7:].split(",")}
-    assert methods == rows - {selected["team"], "g"}
+    methods = [m for o in over for m in o[7:].split(",")]
+    assert sorted(methods) == sorted(rows)
+    assert all("env.layout.coupling=2,3,4,5,6,7,8,9" in s["overrides"] for s in parts)
+    others = [n for n, s in paper["sweeps"].items() if n.startswith("coupling_sweep")]
+    assert all(paper["sweeps"][n].get("group") in (None, "coupling_sweep") for n in others)
 
 
 def test_merge_overrides_later_wins_and_bad_items_are_named():
