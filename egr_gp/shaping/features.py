@@ -110,6 +110,55 @@ class TeamStates(NamedTuple):
     plus_weight: Tensor
 
 
+class TeamCounts(NamedTuple):
+    """A count map's team states before they are spelled out (:meth:`CountFeatureMap.
+    team_counts`): the states of any rover's ``z_{+n}`` on demand, the same numbers as
+    :class:`TeamStates`' ``plus`` at those entries (for a caller that reads a few of them).
+
+    Attributes:
+        count: ``[..., N]`` every rover's count in ``z``; by_i: ``[..., N, N]``, ``[..., i, j]``
+            whether rover ``i`` counts in rover ``j``'s count; ctx: the map's per-rover context.
+        fmap: the map (its ``_encode``).
+    """
+
+    count: Tensor
+    by_i: Tensor
+    ctx: tuple[Any, ...]
+    fmap: Any
+
+    def z(self) -> Tensor:
+        """``[..., N, D]`` every rover's state in ``z`` (:class:`TeamStates`' ``z``)."""
+        return self.fmap._encode(self.ctx, self.count)
+
+    def minus(self) -> Tensor:
+        """``[..., N, N, D]`` every rover's state in each ``z_{-i}`` (``TeamStates.minus``)."""
+        return self.fmap._encode(self.ctx, self.count.unsqueeze(-2) - self.by_i)
+
+    def weights(self, max_partners: int) -> tuple[Tensor, Tensor]:
+        """``(minus_weight [N, N], plus_weight [N, K, N])``: :class:`TeamStates`' multiplicities."""
+        count = self.count
+        n = torch.arange(1, max_partners + 1, dtype=count.dtype, device=count.device)
+        eye = torch.eye(count.shape[-1], dtype=count.dtype, device=count.device)
+        return 1 - eye, 1 + n[None, :, None] * eye[:, None, :]
+
+    def plus(self, n: int) -> Tensor:
+        """``[..., N, N, D]`` every rover's ``z_{+n}`` (``[..., i, j]``: rover ``j``'s state)."""
+        shift = torch.tensor(float(n), dtype=self.count.dtype, device=self.count.device)
+        return self.fmap._encode(self.ctx, self.count.unsqueeze(-2) + shift * self.by_i)
+
+    def plus_at(self, n: int, rows: Tensor, agents: Tensor) -> Tensor:
+        """``[Q, N, D]`` the ``z_{+n}`` of rover ``agents[q]`` at batch row ``rows[q]`` (the
+        batch dimensions flattened)."""
+        count = self.count.reshape(-1, self.count.shape[-1])
+        by_i = self.by_i.reshape(-1, *self.by_i.shape[-2:])
+        shift = torch.tensor(float(n), dtype=count.dtype, device=count.device)
+        ctx = tuple(
+            x.reshape(-1, *x.shape[-2:])[rows] if isinstance(x, Tensor) and x.ndim >= 2 else x
+            for x in self.ctx
+        )
+        return self.fmap._encode(ctx, count[rows] + shift * by_i[rows, agents])
+
+
 class FeatureMap(ABC):
     """A map from the joint state to every rover's model input and its counterfactuals.
 
@@ -219,22 +268,19 @@ class CountFeatureMap(FeatureMap):
         feats = self._encode(ctx, counts).movedim(-3, -2)  # [..., N, K + 2, D]
         return feats[..., 1, :], feats[..., 0, :], feats[..., 2:, :]
 
-    def team_states(self, positions, obs, max_partners, *, layout=None):
+    def team_counts(self, positions, obs, max_partners, *, layout=None) -> TeamCounts:
+        """The counts the team states are made of (:class:`TeamCounts`; arguments as in
+        :meth:`team_states`)."""
         member, ctx = self._parts(positions, self._inputs(obs, layout), max_partners)
-        count = member.sum(-1)  # [..., N]
-        n_rovers = count.shape[-1]
-        by_i = member.transpose(-1, -2)  # [..., i, j] = member[j, i]
+        return TeamCounts(member.sum(-1), member.transpose(-1, -2), ctx, self)
+
+    def team_states(self, positions, obs, max_partners, *, layout=None):
+        tc = self.team_counts(positions, obs, max_partners, layout=layout)
+        count, by_i, ctx = tc.count, tc.by_i, tc.ctx  # by_i[..., i, j] = member[j, i]
         n = torch.arange(1, max_partners + 1, dtype=count.dtype, device=count.device)
-        minus = self._encode(ctx, count.unsqueeze(-2) - by_i)  # [..., N, N, D]
         plus = count[..., None, None, :] + n[:, None] * by_i.unsqueeze(-2)  # [..., N, K, N]
-        eye = torch.eye(n_rovers, dtype=count.dtype, device=count.device)
-        return TeamStates(
-            self._encode(ctx, count),
-            minus,
-            1 - eye,
-            self._encode(ctx, plus),
-            1 + n[None, :, None] * eye[:, None, :],
-        )
+        minus_weight, plus_weight = tc.weights(max_partners)
+        return TeamStates(tc.z(), tc.minus(), minus_weight, self._encode(ctx, plus), plus_weight)
 
 
 class PositionCount(CountFeatureMap):

@@ -266,18 +266,35 @@ class TeamCounterfactuals:
         R = G c rover-steps' rows (group-major), each ``z_{+n}`` a sum around its world-step's."""
         g, c, n = positions.shape[:3]
         k = self.max_partners
-        ts, z, g_hat = self._team_states(positions, obs, sites)
+        tc = None
+        if hasattr(self.fmap, "team_counts"):  # a count map: z_{+n} states only where read
+            tc = self.fmap.team_counts(
+                positions.flatten(0, 1),
+                obs.flatten(0, 1),
+                k,
+                layout=None if sites is None else PoiSites(*(s.flatten(0, 1) for s in sites)),
+            )
+            minus_weight, plus_weight = tc.weights(k)
+            ts = TeamStates(tc.z(), tc.minus(), minus_weight, None, plus_weight)
+            z = ts.z.reshape(g, c, n, ts.z.shape[-1]).double()
+            g_hat, _ = self.model.predict(z, z.new_ones(g, c, n))
+        else:
+            ts, z, g_hat = self._team_states(positions, obs, sites)
         d = z.shape[-1]
         ones = z.new_ones(g, c, n)
         # every query of the block is a sum around its world-step's z: z's kernel features once
         # for z_{-i} and z_{+K} (N queries per base each) and once for the pending z_{+n}
         around = self.model.around_sums(z, ones, n)
         est = self._minus(ts, z, around)
-        plus = ts.plus.reshape(g, c, n, k, n, d)
         plus_w = ts.plus_weight.expand(g, c, n, k, n)
 
         # z_{+K} of every rover-step
-        last_s, last_w = plus[:, :, :, -1].double(), plus_w[:, :, :, -1].double()
+        if tc is None:
+            plus = ts.plus.reshape(g, c, n, k, n, d)
+            last_s = plus[:, :, :, -1].double()
+        else:
+            last_s = tc.plus(k).reshape(g, c, n, n, d).double()
+        last_w = plus_w[:, :, :, -1].double()
         mean, std = self.model.predict_around(z, ones, last_s, last_w, around)
         bases = self.model.base_sums(z, ones)
         opt = self._optimistic(mean, std, last_s, last_w)
@@ -296,7 +313,12 @@ class TeamCounterfactuals:
             at_agent = torch.zeros_like(at_step)
             at_step[group, pos], at_agent[group, pos] = step, flat_agents
             gi = torch.arange(g, device=rows.device)[:, None]
-            s_q = plus[gi, at_step, at_agent, j].double()  # [G, P, N, D]
+            if tc is None:
+                s_q = plus[gi, at_step, at_agent, j].double()  # [G, P, N, D]
+            else:
+                at_row = (gi * c + at_step).reshape(-1)
+                s_q = tc.plus_at(j + 1, at_row, at_agent.reshape(-1))
+                s_q = s_q.reshape(g, -1, n, d).double()
             w_q = plus_w[gi, at_step, at_agent, j].double()  # [G, P, N]
             # the block's world-step sums are the bases (their features once per call)
             m, sd = self.model.predict_at(z, ones, s_q, w_q, at_step, bases)

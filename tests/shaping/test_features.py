@@ -211,6 +211,31 @@ def test_team_states_agree_with_the_rover_local_counterfactuals(cfg):
         torch.testing.assert_close(ts.minus[:, 1][:, keep], xk)
 
 
+@pytest.mark.parametrize(
+    "cfg", [FeatureConfig(count_radius=4.0), FeatureConfig(kind="poi_relative", coupling_cap=3.0)]
+)
+def test_team_counts_give_the_team_states_entries_to_the_bit(cfg):
+    """TeamCounts spells out z, z_-i and any z_+n on demand: the same numbers as team_states."""
+    gen = torch.Generator().manual_seed(1)
+    positions = (torch.rand(2, 5, 4, 2, generator=gen) * 12).flatten(0, 1)  # [10, N, 2]
+    sites = PoiSites(
+        torch.rand(10, 3, 2, generator=gen) * 12,
+        torch.full((10, 3), 3.0),
+        torch.tensor([[2, 1, 3]]).expand(10, 3),
+    )
+    fmap = make_feature_map(cfg, world=(12.0, 12.0))
+    ts = fmap.team_states(positions, None, 3, layout=sites)
+    tc = fmap.team_counts(positions, None, 3, layout=sites)
+    assert torch.equal(tc.z(), ts.z) and torch.equal(tc.minus(), ts.minus)
+    minus_weight, plus_weight = tc.weights(3)
+    assert torch.equal(minus_weight, ts.minus_weight)
+    assert torch.equal(plus_weight, ts.plus_weight)
+    for n in (1, 2, 3):
+        assert torch.equal(tc.plus(n), ts.plus[:, :, n - 1])
+        rows, agents = torch.tensor([7, 0, 7, 3]), torch.tensor([1, 3, 2, 1])
+        assert torch.equal(tc.plus_at(n, rows, agents), ts.plus[rows, agents, n - 1])
+
+
 def test_sensors_have_no_team_states():
     fmap = make_feature_map(FeatureConfig(kind="sensors"), world=(9.0, 9.0))
     with pytest.raises(ValueError, match=r"gives no team states.*'position_count', 'poi_relative'"):
