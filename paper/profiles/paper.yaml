@@ -37,59 +37,33 @@ sweeps:
       - env.layout.coupling=2,3,4,5,6,7,8,9
       - method=dpp,d,g
       - trainer.diagnostics=false
-  # Figs. 3 and 4: EGR vs the neural baseline, D++, D and G on 18 uniform POIs, coupling 3.
+  # Figs. 3 and 4: EGR vs the neural baseline, D++, D and G on 18 uniform POIs, coupling 3, and
+  # the search's two selections (the team one added 2026-12-18). The team GP's job is the
+  # longest: first, so that the other worker runs the rest beside it.
   uniform:
-    overrides: [experiment=uniform, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g"]
-  # The team selection on uniform (added 2026-12-18), a part of uniform's grid reported with it
-  # (its own sweep directory, so that it can run beside the rest): the profile's longest job.
-  uniform_team:
-    group: uniform
-    overrides: [experiment=uniform, method=egr_team_botorch]
+    overrides: [experiment=uniform, "method=egr_team_botorch,egr_sparse,egr_local_eq4,nn,dpp,d,g"]
   # Figs. 5 and 7: outer ring worth 15, inner ring worth 5.
   concentric:
-    overrides: [experiment=concentric, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g"]
-  # The team selection on the rings (added 2026-12-18), a part of concentric's
-  # grid reported with it, for the same reason as uniform_team.
-  concentric_team:
-    group: concentric
-    overrides: [experiment=concentric, method=egr_team_botorch]
+    overrides:
+      [experiment=concentric, "method=egr_team_botorch,egr_sparse,egr_local_eq4,nn,dpp,d,g"]
   # Fig. 6: the values reversed.
   concentric_reversed:
-    overrides: [experiment=concentric_reversed, "method=egr_sparse,egr_local_eq4,nn,dpp,d,g"]
-  concentric_reversed_team:
-    group: concentric_reversed
-    overrides: [experiment=concentric_reversed, method=egr_team_botorch]
-  # Fig. 8's claims: EGR and the NN baseline at couplings 2 .. 9, reported with coupling_sweep.
-  # No row reads the diagnostics here, so the models answer only the z_{+n} Algorithm 1 reads
-  # (reward.plus_queries=needed: the same rewards, about a third of the cost at 20 rovers).
+    overrides:
+      [experiment=concentric_reversed,
+       "method=egr_team_botorch,egr_sparse,egr_local_eq4,nn,dpp,d,g"]
+  # Fig. 8's claims: EGR as written, the search's rover-local (added 2026-12-18) and team
+  # (2026-12-20) selections and the NN baseline at couplings 2 .. 9, a part of coupling_sweep's
+  # grid (one multirun, so that its jobs keep both workers busy: the highest couplings and the
+  # team GP, the longest jobs, first). No row reads the diagnostics here, so the models answer
+  # only the z_{+n} Algorithm 1 reads (reward.plus_queries=needed: the same rewards, a third of
+  # the per-rover models' cost at 20 rovers, a fifth of the team GP's at coupling 9); the team
+  # GP's cost still grows with N^2 (22 rovers at coupling 9). Stones anywhere, the sweep's
+  # setting.
   coupling_sweep_learned:
     group: coupling_sweep
     overrides:
       - experiment=coupling_sweep
-      - env.layout.coupling=2,3,4,5,6,7,8,9
-      - method=egr_sparse,nn
-      - trainer.diagnostics=false
-      - reward.plus_queries=needed
-  # The search's rover-local selection at couplings 2 .. 9 (added 2026-12-18),
-  # a part of the same grid with its own sweep directory, so that it can run beside the rest.
-  coupling_sweep_local:
-    group: coupling_sweep
-    overrides:
-      - experiment=coupling_sweep
-      - env.layout.coupling=2,3,4,5,6,7,8,9
-      - method=egr_local_eq4
-      - trainer.diagnostics=false
-      - reward.plus_queries=needed
-  # The team selection at couplings 2 .. 9 (added 2026-12-20), a part of the same grid. The team
-  # GP estimates only the z_{+n} Algorithm 1 reads (reward.plus_queries=needed: the same
-  # rewards, about 4.6x faster at coupling 9, where K = 8); its cost still grows with N^2 (22
-  # rovers at coupling 9). Stones anywhere, the sweep's setting, as for egr_sparse and
-  # egr_local_eq4.
-  coupling_sweep_team:
-    group: coupling_sweep
-    overrides:
-      - experiment=coupling_sweep
-      - env.layout.coupling=2,3,4,5,6,7,8,9
-      - method=egr_team_botorch
+      - env.layout.coupling=9,8,7,6,5,4,3,2
+      - method=egr_team_botorch,egr_local_eq4,egr_sparse,nn
       - trainer.diagnostics=false
       - reward.plus_queries=needed

@@ -7,6 +7,4 @@ overrides: [trainer.iterations=4, trainer.batch_size=4, trainer.map_resolution=8
             budget=quick]  # the GP methods' refits (paper/conf/budget/quick.yaml)
 sweep_overrides:
   coupling_sweep: ["env.layout.coupling=2,9"]
-  coupling_sweep_learned: ["env.layout.coupling=2,9"]
-  coupling_sweep_local: ["env.layout.coupling=2,9"]
-  coupling_sweep_team: ["env.layout.coupling=2,9"]
+  coupling_sweep_learned: ["env.layout.coupling=9,2"]

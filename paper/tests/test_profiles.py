@@ -62,7 +62,9 @@ def test_profiles_merge_overrides_and_have_enough_seeds():
         assert sweep["seeds"] == 2
     for name, sweep in quick["sweeps"].items():  # the sweep and its parts at couplings 2 and 9
         if "coupling_sweep" in (name, sweep.get("group")):
-            assert "env.layout.coupling=2,9" in sweep["overrides"], name
+            assert {"env.layout.coupling=2,9", "env.layout.coupling=9,2"} & set(
+                sweep["overrides"]
+            ), name
     # EGR as the paper writes it, the search's two selections, the NN baseline,
     # D++, D and G on the question's world, on uniform, on the rings and on the coupling sweep
     table = RESULTS / "search" / f"{credit_search.WORLD}.csv"
@@ -80,7 +82,13 @@ def test_profiles_merge_overrides_and_have_enough_seeds():
     over = [o for s in parts for o in s["overrides"] if o.startswith("method=")]
     methods = [m for o in over for m in o[7:].split(",")]
     assert sorted(methods) == sorted(rows)
-    assert all("env.layout.coupling=2,3,4,5,6,7,8,9" in s["overrides"] for s in parts)
+    couplings = [
+        sorted(int(c) for c in o.split("=")[1].split(","))
+        for s in parts
+        for o in s["overrides"]
+        if o.startswith("env.layout.coupling=")
+    ]
+    assert couplings == [list(range(2, 10))] * len(parts)
     others = [n for n, s in paper["sweeps"].items() if n.startswith("coupling_sweep")]
     assert all(paper["sweeps"][n].get("group") in (None, "coupling_sweep") for n in others)
 
@@ -192,3 +200,19 @@ def test_first_seed_shifts_the_seeds_into_their_own_directory(capsys, tmp_path, 
     assert "multirun/reproduce/quick/" not in out
     assert reproduce.main([*argv[:-1], "-3"]) == 2
     assert "--first-seed must be >= 0" in capsys.readouterr().err
+
+
+def test_the_longest_jobs_of_each_sweep_start_first():
+    """Two workers stay busy when a multirun's longest jobs come first (Hydra runs the grid in
+    order, the first override slowest): the team GP first among the methods, the highest
+    coupling first, and no sweep of the team GP alone beside its world's other methods."""
+    paper = reproduce.load_profile("paper")
+    for name, sweep in paper["sweeps"].items():
+        methods = [o[7:].split(",") for o in sweep["overrides"] if o.startswith("method=")]
+        if methods and "egr_team_botorch" in methods[0]:
+            assert methods[0][0] == "egr_team_botorch", name
+            assert len(methods[0]) > 1, name
+        for o in sweep["overrides"]:
+            if o.startswith("env.layout.coupling=") and "egr_team_botorch" in str(methods):
+                values = [int(c) for c in o.split("=")[1].split(",")]
+                assert values == sorted(values, reverse=True), name

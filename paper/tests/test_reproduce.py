@@ -18,7 +18,7 @@ def test_sweep_size_counts_the_multirun_grid():
     assert reproduce.sweep_size(sweep) == 3 * 2 * 3  # the bracketed list is one value
     paper = reproduce.load_profile("paper")
     assert reproduce.sweep_size(paper["sweeps"]["coupling_sweep"]) == 8 * 3 * 10
-    assert reproduce.sweep_size(paper["sweeps"]["coupling_sweep_learned"]) == 8 * 2 * 10
+    assert reproduce.sweep_size(paper["sweeps"]["coupling_sweep_learned"]) == 8 * 4 * 10
     ablations = reproduce.load_profile("ablations")
     assert reproduce.sweep_size(ablations["sweeps"]["variants_tight"]) == 6 * 5
 
@@ -101,7 +101,9 @@ def test_progress_is_shown_while_the_sweep_logs_to_a_file(tmp_path):
     assert total["wall_s"] >= timing["wall_s"] and total["sweeps"] == ["s"]
     assert total["runs"] == 4 and total["runs_already_finished"] == 0
     assert total["command"].startswith("python -m paper.reproduce --profile ")
-    assert total["command"].endswith("--n-jobs 1 --no-report") and total["report_returncode"] is None
+    assert (
+        total["command"].endswith("--n-jobs 1 --no-report") and total["report_returncode"] is None
+    )
 
 
 @pytest.mark.parametrize("group", ["a/b", "", 3])
