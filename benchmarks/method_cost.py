@@ -92,7 +92,8 @@ def method_times(overrides: list[str], iterations: int) -> dict[str, float]:
     extra = statistics.fmean(refit) - base if refit else 0.0
     return {
         "steady": base,
-        "mean": base + refits_per_iteration(config) * extra,
+        # a refit cheaper than the iterations' noise (a negative extra) adds nothing
+        "mean": base + refits_per_iteration(config) * max(extra, 0.0),
         "refit_extra": extra,
         "refits": len(refit),
     }

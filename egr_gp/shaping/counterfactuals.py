@@ -13,7 +13,9 @@ rule (:mod:`egr_gp.shaping.rules`) then turns these into per-step rewards, whate
   (Algorithm 1's "update the posterior").
 
 Both have ``observe(rollout) -> stats`` (a no-op for the true source) and
-``__call__(rollout, minus=..., plus=...) -> Counterfactuals``.
+``__call__(rollout, minus=..., plus=..., every=False) -> Counterfactuals`` (``every``: every
+``z_{+n}`` estimated even under ``reward.plus_queries=needed``, for the diagnostics; the functional
+form computes every one anyway).
 
 Shapes: B worlds, T steps, N = A rovers, P POIs, K partners, D features.
 """
@@ -132,7 +134,9 @@ class CounterfactualSource(Protocol):
 
     def observe(self, rollout: Rollout) -> dict[str, float]: ...
 
-    def __call__(self, rollout: Rollout, *, minus: bool, plus: bool) -> Counterfactuals: ...
+    def __call__(
+        self, rollout: Rollout, *, minus: bool, plus: bool, every: bool = False
+    ) -> Counterfactuals: ...
 
 
 class TrueCounterfactuals:
@@ -179,7 +183,7 @@ class TrueCounterfactuals:
         return {}
 
     def __call__(
-        self, rollout: Rollout, *, minus: bool = True, plus: bool = True
+        self, rollout: Rollout, *, minus: bool = True, plus: bool = True, every: bool = False
     ) -> Counterfactuals:
         if rollout.layout is None:
             raise ValueError("the functional form needs the rollout's layout (Rollout.layout)")
@@ -229,11 +233,13 @@ class GroupedCounterfactuals:
         groups = len(self.sources)
         return [src.observe(rollout.group(s, groups)) for s, src in enumerate(self.sources)]
 
-    def __call__(self, rollout: Rollout, *, minus: bool = True, plus: bool = True):
+    def __call__(
+        self, rollout: Rollout, *, minus: bool = True, plus: bool = True, every: bool = False
+    ):
         groups = len(self.sources)
         return Counterfactuals.cat(
             [
-                src(rollout.group(s, groups), minus=minus, plus=plus)
+                src(rollout.group(s, groups), minus=minus, plus=plus, every=every)
                 for s, src in enumerate(self.sources)  # a loop over seeds: one model each
             ]
         )

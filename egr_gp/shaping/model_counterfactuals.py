@@ -228,12 +228,14 @@ class ModelCounterfactuals:
         return {f"model_{k}": v for k, v in self.model.stats().items()}
 
     def __call__(
-        self, rollout: Rollout, *, minus: bool = True, plus: bool = True
+        self, rollout: Rollout, *, minus: bool = True, plus: bool = True, every: bool = False
     ) -> Counterfactuals:
+        """The counterfactuals of every rover-step (``every``: all ``z_{+n}`` estimated even
+        under ``plus_queries=needed``, as the diagnostics need them)."""
         b, steps = rollout.g.shape
         n = rollout.positions.shape[-2]
         obs = rollout.obs.reshape(b * steps, n, -1)
-        if plus and self.plus_queries == "needed":
+        if plus and self.plus_queries == "needed" and not every:
             return self._needed(rollout, obs)
         est = model_posterior(
             self.model,

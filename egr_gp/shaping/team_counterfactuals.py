@@ -111,7 +111,8 @@ class TeamCounterfactuals:
         self.anchored, self.chunk = anchored, chunk
         self.needed = plus_queries == "needed"
         # where the stones are off everywhere but near POIs, estimate z_{+n} only there
-        self.stones_only = plus_queries == "stones" and shaping.stones_near_pois > 0
+        # (also for the diagnostics' full queries under needed: ``every``)
+        self.stones_only = plus_queries in ("stones", "needed") and shaping.stones_near_pois > 0
 
     def _steps(self, rollout: Rollout) -> tuple[Tensor, Tensor, PoiSites | None]:
         """``(positions [G, S, N, 2], obs [G, S, N, 8], sites [G, S, P, ...] or None)`` with S =
@@ -373,13 +374,14 @@ class TeamCounterfactuals:
         )
 
     def __call__(
-        self, rollout: Rollout, *, minus: bool = True, plus: bool = True
+        self, rollout: Rollout, *, minus: bool = True, plus: bool = True, every: bool = False
     ) -> Counterfactuals:
         """``Counterfactuals(g [B, T], g_minus [B, T, N] or None, g_plus [B, T, N, K] or None,
-        std [B, T, N, K] or None, estimated=True, g_plus_mean)`` (module docstring)."""
+        std [B, T, N, K] or None, estimated=True, g_plus_mean)`` (module docstring; ``every``:
+        the ``z_{+n}`` of ``plus_queries=stones`` even under ``needed``, for the diagnostics)."""
         b, steps = rollout.g.shape
         positions, obs, sites = self._steps(rollout)
-        if self.needed and minus and plus:
+        if self.needed and minus and plus and not every:
             return self._needed(rollout, positions, obs, sites)
         n, per = positions.shape[2], positions.shape[1]
         blocks = []

@@ -30,6 +30,7 @@ RESUMABLE_FIELDS = {
         "posterior_maps",
         "map_resolution",
         "diagnostics",
+        "diagnostics_every",
     },
     "model": {"fit_threads"},  # like trainer.threads: how many threads, not what is computed
 }

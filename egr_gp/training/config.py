@@ -142,9 +142,14 @@ class TrainerConfig:
         map_resolution: grid points per axis of those maps.
         device: where the worlds, policies and reward models live: ``cpu`` (default), ``cuda``,
             ``cuda:1``, ...; a device this machine lacks stops the run before training.
-        diagnostics: every iteration, compare the run's counterfactual estimates, shaped
-            rewards and policy gradient with the functional form's on the same rollouts (the
-            ``diag_*`` metrics, :mod:`egr_gp.training.diagnostics`).
+        diagnostics: compare the run's counterfactual estimates, shaped rewards and policy
+            gradient with the functional form's on the same rollouts (the ``diag_*`` metrics,
+            :mod:`egr_gp.training.diagnostics`), at every ``diagnostics_every``-th iteration.
+        diagnostics_every: the diagnostics at iterations 0, k, 2k, ... (blank ``diag_*`` cells
+            between them). With ``reward.plus_queries=needed`` (only what Algorithm 1 reads) k
+            must be > 1: at those iterations the model is asked every ``z_{+n}`` for the
+            diagnostics besides the needed ones for training, so the training is the same as
+            without the diagnostics and the cost is one full query every k iterations.
     """
 
     iterations: int = 200
@@ -165,6 +170,11 @@ class TrainerConfig:
     map_resolution: int = 31
     device: str = "cpu"
     diagnostics: bool = False
+    diagnostics_every: int = 1
+
+    def diagnostics_at(self, iteration: int) -> bool:
+        """Whether the diagnostics run at (0-based) ``iteration``."""
+        return self.diagnostics and iteration % self.diagnostics_every == 0
 
     def map_iterations(self) -> list[int]:
         """The 1-based iterations after which posterior maps are saved."""
@@ -275,7 +285,8 @@ def validate_config(cfg: Config) -> None:
         validate_feature_config(r.features)
     except ValueError as e:  # the features module names features.<field>
         raise ValueError(f"reward.{e}") from None
-    check_reward_model(r, cfg.model, diagnostics=cfg.trainer.diagnostics)
+    every_iteration = cfg.trainer.diagnostics and cfg.trainer.diagnostics_every == 1
+    check_reward_model(r, cfg.model, diagnostics=every_iteration)
     t = cfg.trainer
     for name in ("iterations", "batch_size", "hidden", "layers", "checkpoint_every", "seed_batch"):
         if getattr(t, name) < 1:
@@ -300,6 +311,9 @@ def validate_config(cfg: Config) -> None:
         raise ValueError(f"trainer.entropy_coef must be >= 0, got {t.entropy_coef!r}")
     if t.threads is not None and t.threads < 1:
         raise ValueError(f"trainer.threads must be >= 1 or null, got {t.threads!r}")
+    every = t.diagnostics_every
+    if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+        raise ValueError(f"trainer.diagnostics_every must be an integer >= 1, got {every!r}")
     if not 0 <= t.seed <= MAX_SEED:
         raise ValueError(
             f"trainer.seed must be an integer in [0, 2^63 - 3] (its generators are seeded with "

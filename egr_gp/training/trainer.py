@@ -111,7 +111,8 @@ class Trainer:
         self.cfg = cfg
         t = cfg.trainer
         # the config checks' reward/model pairing, also for a Trainer built without them
-        check_reward_model(cfg.reward, cfg.model, diagnostics=t.diagnostics)
+        every_iteration = t.diagnostics and t.diagnostics_every == 1
+        check_reward_model(cfg.reward, cfg.model, diagnostics=every_iteration)
         # the seed axis: seed_batch consecutive seeds (or the given ones), each its own directory
         self.seeds = list(seeds) if seeds is not None else [t.seed + k for k in range(t.seed_batch)]
         self.n_seeds = s = len(self.seeds)
@@ -294,7 +295,14 @@ class Trainer:
         cf = self.source(batch.rollout, minus=self.rule.minus, plus=self.rule.plus)
         shaped = self.rule.shape(cf, self.n, self.cfg.reward.threshold)
         true = reference = None
-        if self.cfg.trainer.diagnostics:  # the functional form's view of the same rollouts
+        diag_cf = cf
+        if self.cfg.trainer.diagnostics_at(self.iteration_index):
+            if self.cfg.reward.plus_queries == "needed" and self.rule.source != "true":
+                # every z_{+n} for the diagnostics; the training keeps the needed ones' rewards
+                diag_cf = self.source(
+                    batch.rollout, minus=self.rule.minus, plus=self.rule.plus, every=True
+                )
+            # the functional form's view of the same rollouts
             true = cf if self._diag_reuses_cf else self._diag_source(batch.rollout)
             reference = REWARD_RULES["dpp"].shape(true, self.n, 0.0)
         losses, cosines = self.policy_gradient(
@@ -311,12 +319,14 @@ class Trainer:
             diag = {}
             if reference is not None:
                 diag = counterfactual_diagnostics(
-                    cf_k,
+                    diag_cf.group(k, groups),
                     shaped_k,
                     true.group(k, groups),
                     reference if groups == 1 else _group_shaped(reference, worlds),
                 )
                 diag[M.DIAG_GRAD_COSINE] = cosines[k]
+            elif self.cfg.trainer.diagnostics:  # between the diagnostics' iterations: blanks
+                diag = dict.fromkeys(M.DIAG_COLUMNS, float("nan"))
             rows.append(
                 {
                     M.OBJECTIVE: float(objective.mean()),

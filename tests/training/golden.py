@@ -63,15 +63,16 @@ CASES = {
 }
 
 
-def run_case(name: str) -> dict[str, list[dict[str, str]]]:
-    """Each seed's metric rows of case ``name`` (``seed<k>`` -> rows of strings, no wall time)."""
+def run_case(name: str, extra: list[str] = ()) -> dict[str, list[dict[str, str]]]:
+    """Each seed's metric rows of case ``name`` (``seed<k>`` -> rows of strings, no wall time),
+    with ``extra`` overrides after the case's."""
     import torch
 
     from egr_gp.training.api import compose_config
     from egr_gp.training.trainer import Trainer
 
     torch.set_num_threads(1)
-    config = compose_config([*WORLD, *CASES[name]])
+    config = compose_config([*WORLD, *CASES[name], *extra])
     with tempfile.TemporaryDirectory() as out:
         Trainer(config, out).run()
         return {

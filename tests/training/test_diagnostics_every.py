@@ -1,0 +1,67 @@
+"""``trainer.diagnostics_every``: the diagnostics at every k-th iteration, blanks between, the
+training untouched (to the bit), also beside ``reward.plus_queries=needed``."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from golden import run_case
+
+from egr_gp.training import metrics as M
+from egr_gp.training.api import compose_config
+
+TRAINING = ("objective_mean", "loss", "shaped_reward_mean", "partners_mean", "policy_std")
+
+
+def _is_blank(v: str) -> bool:
+    return v == "" or math.isnan(float(v))
+
+
+@pytest.mark.parametrize("name", ["egr_sparse_needed", "egr_team_botorch_near_needed"])
+def test_diagnostics_every_k_beside_needed_queries(name):
+    """With plus_queries=needed the diagnostics at iterations 0, 3 compare every z_{+n} with the
+    functional form; the training rows are those of the run without diagnostics, to the bit."""
+    plain = run_case(name)
+    diag = run_case(name, ["trainer.diagnostics=true", "trainer.diagnostics_every=3"])
+    for seed, rows in diag.items():
+        for row, base in zip(rows, plain[seed], strict=True):
+            assert {k: row[k] for k in TRAINING} == {k: base[k] for k in TRAINING}
+            at = int(row["iteration"]) % 3 == 0
+            for column in M.DIAG_COLUMNS:
+                assert _is_blank(row[column]) != at, (seed, row["iteration"], column)
+            if at:  # a real comparison: the estimates are not the functional form's
+                assert 0 < float(row[M.DIAG_GPLUS_RMSE]) < 100
+                assert -1 <= float(row[M.DIAG_GRAD_COSINE]) <= 1
+
+
+def test_diagnostics_every_k_are_those_of_every_iteration_at_those_iterations():
+    """Every k-th iteration's diagnostics are the every-iteration run's at the same iterations
+    (the same training, the same comparison), and the other iterations are blank."""
+    every = run_case("egr_local_eq4")  # diagnostics at every iteration
+    sparse = run_case("egr_local_eq4", ["trainer.diagnostics_every=2"])
+    for seed, rows in sparse.items():
+        for row, full in zip(rows, every[seed], strict=True):
+            if int(row["iteration"]) % 2 == 0:
+                assert row == full
+            else:
+                assert all(_is_blank(row[c]) for c in M.DIAG_COLUMNS)
+                assert {k: row[k] for k in TRAINING} == {k: full[k] for k in TRAINING}
+
+
+@pytest.mark.parametrize("value", [0, -2])
+def test_a_bad_diagnostics_every_is_refused_naming_the_field(value):
+    with pytest.raises(ValueError, match=r"^trainer.diagnostics_every must be an integer >= 1"):
+        compose_config(["experiment=none", f"trainer.diagnostics_every={value}"])
+
+
+def test_needed_queries_with_diagnostics_at_every_iteration_are_refused():
+    with pytest.raises(ValueError, match=r"or trainer.diagnostics_every > 1"):
+        compose_config(
+            [
+                "experiment=none",
+                "method=egr_sparse",
+                "reward.plus_queries=needed",
+                "trainer.diagnostics=true",
+            ]
+        )
