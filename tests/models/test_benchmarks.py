@@ -69,3 +69,27 @@ def test_the_team_counterfactual_benchmark_times_both_plus_queries(capsys):
     assert 1 / out["K"] < out["needed_share_of_plus_queries"] < 1
     assert out["reward_max_abs_diff"] < 1e-9 and out["partners_differ"] == 0
     assert 0 < out["g_positive_share"] < 1  # the rollouts have coordination events and misses
+
+
+@pytest.mark.slow
+def test_the_method_cost_benchmark_prints_every_ratio():
+    """benchmarks/method_cost.py --quick: one JSON line with each learned method's iteration over
+    D++'s and D++'s over its rollout, every figure a positive number measured in that run."""
+    out = subprocess.run(
+        [sys.executable, "benchmarks/method_cost.py", "--quick"],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=600,
+    )
+    lines = out.stdout.strip().splitlines()
+    assert len(lines) == 1
+    figures = json.loads(lines[0])
+    for method in ("egr_sparse", "egr_local_eq4", "egr_team_botorch", "nn"):
+        ratio = figures[f"{method}_over_dpp"]
+        assert ratio > 0
+        mean = figures[f"{method}_mean_s_per_it"]
+        assert ratio == pytest.approx(mean / figures["dpp_s_per_it"], rel=0.02, abs=0.01)
+    rollout = figures["dpp_s_per_it"] / figures["rollout_s"]
+    assert figures["dpp_over_rollout"] == pytest.approx(rollout, rel=0.02, abs=0.01)
+    assert figures["dpp_over_rollout"] > 1  # training does more than its rollout
