@@ -11,9 +11,11 @@ For every rover-step the model is queried at the rover's features with itself re
   ``D = G_hat(z) - G_hat(z_{-i})`` and ``D++(n) = (G_hat'(z_{+n}) - G_hat(z)) / n``; returned as
   the estimates these imply anchored at the broadcast ``G(z)`` (``g_minus = G - D``,
   ``g_plus = G + n D++``), so that Algorithm 1 and the diagnostics read them like any other;
-* stepping stones only near POIs (``reward.stones_near_pois`` > 0, sec. 4.2: "agents add
-  counterfactual partners near POIs"): where the rover's largest POI-quadrant sensor density is
-  below it, ``g_plus`` is ``-inf``, so Algorithm 1 returns the difference reward there.
+* stepping stones only near POIs (sec. 4.2: "agents add counterfactual partners near POIs"),
+  by a sensor density (``reward.stones_near_pois`` > 0: where the rover's largest POI-quadrant
+  density is below it) or by distance (``reward.stones_within_radii`` > 0: where the rover is
+  farther than that many radii from every POI): there ``g_plus`` is ``-inf``, so Algorithm 1
+  returns the difference reward.
 
 ``g_plus_mean`` is the estimate of ``G(z_{+n})`` without optimism, for the diagnostics.
 
@@ -37,7 +39,7 @@ from egr_gp.shaping.features import (
     feature_map_class,
 )
 from egr_gp.shaping.needed_queries import PLUS_QUERIES, Estimator, needed_plus_estimates
-from egr_gp.shaping.stepping_stones import ShapingConfig
+from egr_gp.shaping.stepping_stones import ShapingConfig, stones_on
 
 
 class ModelEstimates(NamedTuple):
@@ -198,14 +200,19 @@ class ModelCounterfactuals:
         self.max_partners, self.world, self.min_dist = max_partners, world, min_dist
         self.plus_queries = plus_queries
 
-    def _sites(self, rollout: Rollout) -> PoiSites | None:
-        """The rollout's POIs per world-step (``[B T, P, ...]``), for maps that read them."""
-        if not feature_map_class(self.features.kind).needs_layout:
+    def _sites(self, rollout: Rollout, for_stones: bool = False) -> PoiSites | None:
+        """The rollout's POIs per world-step (``[B T, P, ...]``), for maps that read them (or,
+        ``for_stones``, for ``reward.stones_within_radii``)."""
+        needs = for_stones or feature_map_class(self.features.kind).needs_layout
+        if not needs:
             return None
         if rollout.layout is None:
-            raise ValueError(
-                f"features.kind={self.features.kind!r} needs the rollout's layout (Rollout.layout)"
+            what = (
+                "reward.stones_within_radii"
+                if for_stones
+                else f"features.kind={self.features.kind!r}"
             )
+            raise ValueError(f"{what} needs the rollout's layout (Rollout.layout)")
         return PoiSites.from_layout(rollout.layout, rollout.g.shape[1])
 
     def observe(self, rollout: Rollout) -> dict[str, float]:
@@ -255,7 +262,7 @@ class ModelCounterfactuals:
             g_minus = g - (est.g_hat - g_minus)
             g_plus = g.unsqueeze(-1) + (g_plus - est.g_hat.unsqueeze(-1))
             g_plus_mean = g.unsqueeze(-1) + (g_plus_mean - est.g_hat.unsqueeze(-1))
-        near = self._stones(obs)
+        near = self._stones(rollout, obs)
         if near is not None:
             g_plus = torch.where(near.unsqueeze(-1), g_plus, float("-inf"))
         k = g_plus.shape[-1]
@@ -268,12 +275,18 @@ class ModelCounterfactuals:
             g_plus_mean=g_plus_mean.reshape(b, steps, n, k),
         )
 
-    def _stones(self, obs: Tensor) -> Tensor | None:
+    def _stones(self, rollout: Rollout, obs: Tensor) -> Tensor | None:
         """``[B T, N]`` where stepping stones are on (``reward.stones_near_pois``: the rover's
-        largest POI-quadrant density reaches it), None for everywhere."""
-        if self.shaping.stones_near_pois <= 0:
+        largest POI-quadrant density reaches it; ``reward.stones_within_radii``: it stands
+        within that many radii of a POI), None for everywhere
+        (:func:`~egr_gp.shaping.stepping_stones.stones_on`)."""
+        if not self.shaping.stones_somewhere:
             return None
-        return obs[..., :4].amax(-1) >= self.shaping.stones_near_pois
+        b, steps = rollout.g.shape
+        n = rollout.positions.shape[-2]
+        sites = self._sites(rollout, for_stones=self.shaping.stones_within_radii > 0)
+        positions = rollout.positions[:, 1:].reshape(b * steps, n, 2)
+        return stones_on(self.shaping, positions, obs, sites)
 
     def _needed(self, rollout: Rollout, obs: Tensor) -> Counterfactuals:
         """``plus_queries=needed``: the counterfactuals with only what Algorithm 1 reads."""
@@ -295,7 +308,7 @@ class ModelCounterfactuals:
             x_minus,
             x_plus,
             estimated_g=self.shaping.estimated_g,
-            stones=self._stones(obs),
+            stones=self._stones(rollout, obs),
             threshold=self.shaping.threshold,
         )
         k = x_plus.shape[-2]

@@ -20,11 +20,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import torch
 from torch import Tensor
 
+from egr_gp.domain.scoring import rover_poi_distances
 from egr_gp.shaping.acquisition import STD_TRANSFORMS
 
 
@@ -48,7 +49,13 @@ class ShapingConfig:
             broadcast ``G(z)`` of eqs. 11-12.
         stones_near_pois: learned models only: stepping stones only where the rover's largest
             POI-quadrant sensor density (sum of V / d in a quadrant) is at least this (sec. 4.2,
-            "near POIs"); 0 everywhere.
+            "near POIs"); 0 everywhere. A density: its meaning moves with the world's number of
+            POIs, their values and the world's size (the other POIs' background).
+        stones_within_radii: learned models only: stepping stones only where the rover is within
+            this many observation radii of some POI (``min_p d_p / r_p <= k``, the same
+            distance as the ``poi_relative`` features'); 0 everywhere. Stated in each POI's own
+            radius, so one value means the same on every world (the rule a coupling sweep can
+            share without tuning per coupling). Not with ``stones_near_pois``.
     """
 
     alpha: float = 1.0
@@ -59,6 +66,34 @@ class ShapingConfig:
     std_units: str = "absolute"
     estimated_g: bool = False
     stones_near_pois: float = 0.0
+    stones_within_radii: float = 0.0
+
+    @property
+    def stones_somewhere(self) -> bool:
+        """Whether a rule limits the stepping stones to some rover-steps."""
+        return self.stones_near_pois > 0 or self.stones_within_radii > 0
+
+
+def stones_on(
+    shaping: ShapingConfig, positions: Tensor, obs: Tensor | None, sites: Any = None
+) -> Tensor | None:
+    """``[..., N]`` bool, the rover-steps where stepping stones are on, or None (everywhere).
+
+    Args:
+        positions: ``[..., N, 2]`` (read by ``stones_within_radii``); obs: ``[..., N, 8]`` the
+            sensors (read by ``stones_near_pois``).
+        sites: the POIs (``pois [..., P, 2]``, ``radius [..., P]``; a
+            :class:`~egr_gp.shaping.features.PoiSites`), for ``stones_within_radii``.
+    """
+    if shaping.stones_near_pois > 0:
+        return obs[..., :4].amax(-1) >= shaping.stones_near_pois
+    if shaping.stones_within_radii > 0:
+        if sites is None:
+            raise ValueError("reward.stones_within_radii needs the POIs (the rollout's layout)")
+        d = rover_poi_distances(positions, sites.pois.to(positions))  # [..., P, N]
+        radius = sites.radius.to(positions).unsqueeze(-1)  # [..., P, 1]
+        return (d / radius).amin(-2) <= shaping.stones_within_radii
+    return None
 
 
 def validate_shaping_config(cfg: ShapingConfig) -> None:
@@ -83,6 +118,16 @@ def validate_shaping_config(cfg: ShapingConfig) -> None:
         raise ValueError(f"reward.threshold must be >= 0, got {cfg.threshold!r}")
     if not cfg.stones_near_pois >= 0:
         raise ValueError(f"reward.stones_near_pois must be >= 0, got {cfg.stones_near_pois!r}")
+    if not cfg.stones_within_radii >= 0:
+        raise ValueError(
+            f"reward.stones_within_radii must be >= 0, got {cfg.stones_within_radii!r}"
+        )
+    if cfg.stones_near_pois > 0 and cfg.stones_within_radii > 0:
+        raise ValueError(
+            "reward.stones_near_pois and reward.stones_within_radii are two rules for where the "
+            "stepping stones stand: set one of them (the other 0), got "
+            f"{cfg.stones_near_pois!r} and {cfg.stones_within_radii!r}"
+        )
     if cfg.max_partners is not None and cfg.max_partners < 1:
         raise ValueError(f"reward.max_partners must be >= 1 or null, got {cfg.max_partners!r}")
 

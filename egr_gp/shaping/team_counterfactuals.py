@@ -16,15 +16,15 @@ local states (a feature map's team states, :meth:`~egr_gp.shaping.features.Featu
 ``g_minus = G(z) - (G_hat(z) - G_hat(z_{-i}))``, ``g_plus = G(z) + (G_hat'(z_{+n}) - G_hat(z))``
 (and ``g_plus_mean`` likewise without optimism); with no data the means are 0 and these are
 exactly ``G(z)`` (plus the optimism). Unanchored, they are the model's own values. Stepping
-stones only near POIs (``reward.stones_near_pois``) as in
+stones only near POIs (``reward.stones_near_pois`` or ``reward.stones_within_radii``) as in
 :class:`~egr_gp.shaping.model_counterfactuals.ModelCounterfactuals`.
 
 ``plus_queries="stones"`` (default) estimates ``z_{+n}`` only at the rover-steps where stepping
-stones are on (``reward.stones_near_pois``): elsewhere Algorithm 1 returns D whatever the
-estimates, and these are most of the team model's queries (K of every K + 1 counterfactual sums;
-about 5 rover-steps in 6 have no stones on uniform_tight). The shaped rewards are those of
-``"all"`` up to floating-point order; ``Counterfactuals.plus_at`` marks the estimated rover-steps
-(elsewhere ``std`` is 0 and ``g_plus_mean`` NaN), and ``posterior_std_mean`` and
+stones are on (``reward.stones_near_pois`` / ``stones_within_radii``): elsewhere Algorithm 1
+returns D whatever the estimates, and these are most of the team model's queries (K of every K + 1
+counterfactual sums; about 5 rover-steps in 6 have no stones on uniform_tight). The shaped rewards
+are those of ``"all"`` up to floating-point order; ``Counterfactuals.plus_at`` marks the estimated
+rover-steps (elsewhere ``std`` is 0 and ``g_plus_mean`` NaN), and ``posterior_std_mean`` and
 ``diag_gplus_rmse`` average over them only. ``"all"`` estimates every rover-step (the search's
 team rows before this option were so measured).
 
@@ -46,7 +46,7 @@ from egr_gp.shaping.acquisition import optimistic_value
 from egr_gp.shaping.counterfactuals import Counterfactuals, Rollout
 from egr_gp.shaping.features import FeatureConfig, PoiSites, TeamStates, make_feature_map
 from egr_gp.shaping.needed_queries import NeededEstimates, algorithm1_queries
-from egr_gp.shaping.stepping_stones import ShapingConfig
+from egr_gp.shaping.stepping_stones import ShapingConfig, stones_on
 
 TEAM_PLUS_QUERIES = ("stones", "all", "needed")
 
@@ -112,7 +112,7 @@ class TeamCounterfactuals:
         self.needed = plus_queries == "needed"
         # where the stones are off everywhere but near POIs, estimate z_{+n} only there
         # (also for the diagnostics' full queries under needed: ``every``)
-        self.stones_only = plus_queries in ("stones", "needed") and shaping.stones_near_pois > 0
+        self.stones_only = plus_queries in ("stones", "needed") and shaping.stones_somewhere
 
     def _steps(self, rollout: Rollout) -> tuple[Tensor, Tensor, PoiSites | None]:
         """``(positions [G, S, N, 2], obs [G, S, N, 8], sites [G, S, P, ...] or None)`` with S =
@@ -125,7 +125,7 @@ class TeamCounterfactuals:
         positions = rollout.positions[:, 1:].reshape(*shape, n, 2)
         obs = rollout.obs.reshape(*shape, n, -1)
         sites = None
-        if self.fmap.needs_layout:
+        if self.fmap.needs_layout or self.shaping.stones_within_radii > 0:
             if rollout.layout is None:
                 raise ValueError(
                     f"features.kind={self.features.kind!r} needs the rollout's layout "
@@ -194,7 +194,8 @@ class TeamCounterfactuals:
             states = ts.plus.reshape(g, c, n, k, n, d)
             weights = ts.plus_weight.expand(g, c, n, k, n)
             if self.stones_only:
-                plus_out = self._plus_where_stones(z, states, weights, obs)
+                near = self._near(positions, obs, sites)
+                plus_out = self._plus_where_stones(z, states, weights, near)
             else:
                 plus_out = self._plus(z, states.flatten(2, 3), weights.flatten(2, 3))
                 plus_out = tuple(None if x is None else x.reshape(g, c, n, k) for x in plus_out)
@@ -213,12 +214,16 @@ class TeamCounterfactuals:
             ).reshape(g, c, r)
         return mean, std, prior
 
-    def _plus_where_stones(self, z: Tensor, states: Tensor, weights: Tensor, obs: Tensor):
-        """:meth:`_plus` of the rover-steps where stepping stones are on only (``near``),
-        gathered into P = the most of any group, each with its world-step's sum as its base, and
-        scattered back ``[G, c, N, K]``: NaN means (0 std) elsewhere, and ``near [G, c, N]``."""
+    def _near(self, positions: Tensor, obs: Tensor, sites: PoiSites | None) -> Tensor | None:
+        """``[G, c, N]`` where stepping stones are on, or None (everywhere;
+        :func:`~egr_gp.shaping.stepping_stones.stones_on`)."""
+        return stones_on(self.shaping, positions, obs, sites)
+
+    def _plus_where_stones(self, z: Tensor, states: Tensor, weights: Tensor, near: Tensor):
+        """:meth:`_plus` of the rover-steps where stepping stones are on only (``near [G, c,
+        N]``), gathered into P = the most of any group, each with its world-step's sum as its
+        base, and scattered back ``[G, c, N, K]``: NaN means (0 std) elsewhere, and ``near``."""
         g, c, n, k, _, d = states.shape
-        near = obs[..., :4].amax(-1) >= self.shaping.stones_near_pois  # [G, c, N]
         flat = near.reshape(g, c * n)
         p = int(flat.sum(-1).max())
         mean = z.new_full((g, c * n, k), float("nan"), dtype=torch.float64)
@@ -331,8 +336,8 @@ class TeamCounterfactuals:
         g_hat_rows = flat(g_hat)[:, None].expand(g * c, n)
         g_minus = g_rows[:, None] - (g_hat_rows - flat(est)) if self.anchored else flat(est)
         stones = None
-        if self.shaping.stones_near_pois > 0:
-            stones = flat(obs[..., :4].amax(-1) >= self.shaping.stones_near_pois)
+        if self.shaping.stones_somewhere:
+            stones = flat(self._near(positions, obs, sites))
         return algorithm1_queries(
             g_rows,
             g_minus,
@@ -420,8 +425,8 @@ class TeamCounterfactuals:
             if self.anchored:  # G(z) + (G_hat'(z_{+n}) - G_hat(z))
                 g4, g_hat4 = g[..., None, None], g_hat[..., None, None]
                 opt, mean = g4 + (opt - g_hat4), g4 + (mean - g_hat4)
-            if s.stones_near_pois > 0:
-                near = obs[..., :4].amax(-1) >= s.stones_near_pois  # [G, S, N]
+            if s.stones_somewhere:
+                near = self._near(positions, obs, sites)  # [G, S, N]
                 opt = torch.where(near.unsqueeze(-1), opt, float("-inf"))
             k = self.max_partners
             g_plus, g_plus_mean, std = (x.reshape(b, steps, n, k) for x in (opt, mean, std))

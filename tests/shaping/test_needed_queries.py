@@ -261,3 +261,47 @@ def test_deep_searches_and_ties_query_exactly_what_algorithm1_reads(
     assert bool(read[..., -1].any()) or ties and threshold > 0
     assert bool((want.partners == K).any()) or threshold > 0  # ... and some return K (no break)
     assert bool((want.partners == 0).any())  # and some return D
+
+
+def test_stones_within_radii_for_a_per_rover_model():
+    """A per-rover model's stepping stones under reward.stones_within_radii: -inf exactly where
+    the rover is farther than k radii from every POI, through both plus_queries paths, which
+    give Algorithm 1 the same rewards."""
+    from egr_gp.domain.layouts import Layout
+    from egr_gp.shaping.features import FeatureConfig
+    from egr_gp.shaping.rules import stepping_stones
+
+    rollout = _rollout(seed=5)
+    b, n = rollout.positions.shape[0], rollout.positions.shape[2]
+    pois = torch.tensor([[4.5, 4.5], [5.5, 5.8]]).expand(b, 2, 2).clone()
+    radius = torch.tensor([[0.6, 0.9]]).expand(b, 2).clone()
+    rollout.layout = Layout(
+        pois, torch.ones(b, 2), radius, torch.full((b, 2), 2), rollout.positions[:, 0]
+    )
+    pos = rollout.positions[:, 1:]
+    d = (pos[:, :, None] - pois[:, None, :, None]).norm(dim=-1)  # [B, T, P, N]
+    near = (d / radius[:, None, :, None]).amin(2) <= 1.2
+    assert bool(near.any()) and bool((~near).any())
+    shaping = ShapingConfig(alpha=0.5, stones_within_radii=1.2)
+    features = FeatureConfig(count_radius=2.0)
+    full, lazy = (
+        _sparse_source("stones", shaping, features),
+        _sparse_source("needed", shaping, features),
+    )
+    full.observe(rollout)
+    lazy.model.load_state_dict(full.model.state_dict())
+    a, c = full(rollout), lazy(rollout)
+    assert bool(torch.isinf(a.g_plus[~near]).all()) and bool(torch.isfinite(a.g_plus[near]).all())
+    sa, sc = stepping_stones(a, n, 0.0), stepping_stones(c, n, 0.0)
+    torch.testing.assert_close(sc.reward, sa.reward, rtol=1e-6, atol=1e-9)
+    assert torch.equal(sc.partners, sa.partners)
+    assert bool((sa.partners[~near] == 0).all())  # no stone far from the POIs
+
+
+def test_the_two_stone_rules_are_exclusive_and_in_range():
+    from egr_gp.shaping.stepping_stones import validate_shaping_config
+
+    with pytest.raises(ValueError, match="stones_within_radii must be >= 0"):
+        validate_shaping_config(ShapingConfig(stones_within_radii=-1.0))
+    with pytest.raises(ValueError, match="set one of them"):
+        validate_shaping_config(ShapingConfig(stones_near_pois=1.0, stones_within_radii=1.0))

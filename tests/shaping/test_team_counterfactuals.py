@@ -343,3 +343,27 @@ def test_std_in_reward_scale_units_uses_each_groups_scale():
     cf = _source(features, model, shaping=shaping)(_rollout())
     # the prior std is far above 0.01 reward scales: the optimism is the clip's top, 0.04
     torch.testing.assert_close(cf.g_plus - cf.g_plus_mean, torch.full((B, T, N, K), 0.04).double())
+
+
+def _within(rollout, k):
+    """The rover-steps within k radii of a POI, from the positions and the layout directly."""
+    pos = rollout.positions[:, 1:]  # [B, T, N, 2]
+    pois = rollout.layout.pois[:, None, :, None, :]  # [B, 1, P, 1, 2]
+    d = (pos[:, :, None] - pois).norm(dim=-1)  # [B, T, P, N]
+    return (d / rollout.layout.radius[:, None, :, None]).amin(2) <= k
+
+
+@pytest.mark.parametrize("plus_queries", ["stones", "needed"])
+def test_stones_within_radii_are_on_exactly_near_a_poi(plus_queries):
+    """reward.stones_within_radii: g_plus is -inf exactly at the rover-steps farther than k
+    radii from every POI (a loop-free reference from the positions), for the team GP's full and
+    needed paths."""
+    features = FEATURES[0]
+    model = _trained(features)
+    rollout = _rollout(seed=4)
+    near = _within(rollout, 0.8)
+    assert bool(near.any()) and bool((~near).any())
+    shaping = ShapingConfig(alpha=0.7, stones_within_radii=0.8)
+    cf = _source(features, model, shaping=shaping, plus_queries=plus_queries)(rollout)
+    assert bool(torch.isinf(cf.g_plus[~near]).all())
+    assert bool(torch.isfinite(cf.g_plus[near].amax(-1)).all())  # at least z_{+K} there
