@@ -52,6 +52,8 @@ REFERENCE = "dpp"  # D++ with the functional form: the score ratio's denominator
 # The three rover-local prior and eq. 4 candidates were added on 2026-12-15 after the first rows
 # (egr_paper, egr_local, egr_team) had been seen, when SparseGPConfig gained model.priors; the
 # selection rule below did not change (paper/README.md, the search protocol).
+_TEAM_BOTORCH = ("method=egr_team", "model.priors=botorch")  # the team selection's model
+_RADII = ("reward.stones_near_pois=0",)  # the sensor rule off, for the radii rule
 CANDIDATES: dict[str, tuple[str, tuple[str, ...]]] = {
     "egr_paper": ("reference", ("method=egr_sparse",)),  # EGR as the paper writes it
     "egr_local": ("rover_local", ("method=egr_local",)),  # poi_relative features
@@ -64,6 +66,21 @@ CANDIDATES: dict[str, tuple[str, tuple[str, ...]]] = {
     "egr_team_botorch": ("team", ("method=egr_team", "model.priors=botorch")),
     "egr_team_gamma": ("team", ("method=egr_team", "model.priors=gamma")),
     "nn": ("baseline", ("method=nn",)),  # the NN baseline
+    # The partner side of the credit (added 2026-12-20, before any run of them; the selection
+    # rule did not change): the team GP's G_hat(z_-i) alone as D's counterfactual, no stones
+    # ("team D"); optimism in units of the prior std (it follows the posterior as it contracts);
+    # stepping stones within k radii of a POI (reward.stones_within_radii, a rule in each POI's
+    # own radius, for the coupling sweep to share) for both families. The k the coupling sweep
+    # takes is that of the radii candidate select()'s key ranks first in the team family (k = 1
+    # on a tie); paper/README.md, "The partner side".
+    "egr_team_botorch_d": ("team", (*_TEAM_BOTORCH, "reward.kind=d_team")),
+    "egr_team_botorch_normalize": ("team", (*_TEAM_BOTORCH, "reward.std_transform=normalize")),
+    "egr_team_botorch_radii1": ("team", (*_TEAM_BOTORCH, *_RADII, "reward.stones_within_radii=1")),
+    "egr_team_botorch_radii2": ("team", (*_TEAM_BOTORCH, *_RADII, "reward.stones_within_radii=2")),
+    "egr_local_eq4_radii1": (
+        "rover_local",
+        ("method=egr_local", "variant=eq4", *_RADII, "reward.stones_within_radii=1"),
+    ),
 }
 FAMILIES = ("reference", "rover_local", "team", "baseline")
 SELECTED = ("rover_local", "team")  # the families select() picks one model of

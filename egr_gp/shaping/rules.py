@@ -16,6 +16,9 @@ kind          source      shaped reward                                model
 ``egr_team``  team        Algorithm 1 with optimism, counterfactuals   ``model=team``: one
                           from one additive team GP (fitted            additive GP of G over
                           centrally, used by every rover)              the joint state
+``d_team``    team        ``G(z) - G_hat(z_{-i})`` anchored (eq. 1     ``model=team``
+                          with the team GP's counterfactual), no
+                          stepping stones
 ============  ==========  ===========================================  =====================
 
 A new reward kind is one more :func:`register_reward_rule` call (from any module); the trainer,
@@ -182,6 +185,11 @@ register_reward_rule(
 register_reward_rule(
     "egr_team",
     RewardRule("team", True, True, stepping_stones, model="team", timings=_MODEL_TIMINGS),
+)
+# D with the team GP's G_hat(z_{-i}) as the counterfactual (anchored: G(z) - (G_hat(z) -
+# G_hat(z_{-i}))), no stepping stones: the team model's credit without its partner side
+register_reward_rule(
+    "d_team", RewardRule("team", True, False, difference, model="team", timings=_MODEL_TIMINGS)
 )
 
 

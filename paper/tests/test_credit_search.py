@@ -90,6 +90,13 @@ def test_the_protocol_is_the_issues():
         "method=egr_team reward.anchored=false",
         "method=egr_team model.priors=botorch",
         "method=egr_team model.priors=gamma",
+        # the partner side (2026-12-20)
+        "method=egr_team model.priors=botorch reward.kind=d_team",
+        "method=egr_team model.priors=botorch reward.std_transform=normalize",
+        "method=egr_team model.priors=botorch reward.stones_near_pois=0 "
+        "reward.stones_within_radii=1",
+        "method=egr_team model.priors=botorch reward.stones_near_pois=0 "
+        "reward.stones_within_radii=2",
     }
     assert set(families.values()) <= set(S.FAMILIES)
     assert "lower end" in S.CRITERIA and "upper end" in S.CRITERIA

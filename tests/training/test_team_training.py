@@ -231,6 +231,23 @@ def test_a_team_run_writes_every_column_and_fits_on_its_data(tmp_path):
     assert (tmp_path / "eval_trajectory.pt").is_file()
 
 
+def test_team_d_is_g_less_the_team_models_anchored_counterfactual(tmp_path):
+    """reward.kind=d_team: D with the team GP's G_hat(z_-i) (anchored), no stepping stones; the
+    trainer's rewards are G(z) - g_minus of the team source on the same rollouts."""
+    config = _config([*TEAM, "reward.kind=d_team"])
+    trainer = Trainer(config, tmp_path)
+    rows = trainer.run()
+    assert all(M.PARTNERS not in r for r in rows)  # no Algorithm 1
+    assert all(math.isfinite(r[M.DIAG_GMINUS_RMSE]) for r in rows)
+    batch = trainer.rollout()
+    cf = trainer.source(batch.rollout, minus=True, plus=False)
+    assert cf.g_plus is None
+    shaped = trainer.rule.shape(cf, trainer.n, 0.0)
+    expected = (batch.rollout.g.double().unsqueeze(-1) - cf.g_minus).float()
+    assert torch.equal(shaped.reward, expected)
+    assert not torch.equal(cf.g_minus, batch.rollout.g.double().unsqueeze(-1).expand_as(cf.g_minus))
+
+
 def test_a_team_run_resumes_to_the_bit(tmp_path):
     args = [*TEAM, "trainer.checkpoint_every=1"]
     cli.run(_compose(args), tmp_path / "whole")
