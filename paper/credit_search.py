@@ -77,6 +77,12 @@ CANDIDATES: dict[str, tuple[str, tuple[str, ...]]] = {
     "egr_team_botorch_normalize": ("team", (*_TEAM_BOTORCH, "reward.std_transform=normalize")),
     "egr_team_botorch_radii1": ("team", (*_TEAM_BOTORCH, *_RADII, "reward.stones_within_radii=1")),
     "egr_team_botorch_radii2": ("team", (*_TEAM_BOTORCH, *_RADII, "reward.stones_within_radii=2")),
+    # added 2026-12-20 with the features it needs, while the five above ran, before it ran: the
+    # team GP over states that see whether the nearest POI's coupling is met (a step feature)
+    "egr_team_botorch_occupancy": (
+        "team",
+        (*_TEAM_BOTORCH, "reward.features.kind=poi_occupancy"),
+    ),
     "egr_local_eq4_radii1": (
         "rover_local",
         ("method=egr_local", "variant=eq4", *_RADII, "reward.stones_within_radii=1"),

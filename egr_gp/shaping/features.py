@@ -26,6 +26,9 @@ scaled into [0, 1] with fixed bounds (so kernels and inducing points live in the
   the count goes: ``k - inside``; ``z_{+n}``: ``k + n * inside`` (partners at its place count
   only where it is inside). It reads the layout (POI positions, radii, couplings: ``layout=``).
 
+* ``poi_occupancy`` (D = 4): ``poi_relative`` and ``1{k >= c_p}``, whether the nearest POI's
+  coupling is met (a step the kernel sees as such).
+
 Team states (:meth:`FeatureMap.team_states`, for a model over the joint state such as
 :class:`~egr_gp.models.team.TeamGPRewardModel`): every rover's local state in ``z``, in each
 ``z_{-i}`` (rover ``i``'s term dropped, every other rover's count recomputed without it) and in
@@ -335,6 +338,21 @@ class PoiRelative(CountFeatureMap):
         return torch.cat([fixed[..., :1], k, fixed[..., 1:]], dim=-1)
 
 
+class PoiOccupancy(PoiRelative):
+    """``poi_occupancy`` (D = 4): ``poi_relative``'s three features and whether the nearest
+    POI's coupling is met, ``1{k >= c_p}``, as a fourth: a step the kernel sees as such, so that
+    a ``z_{+n}`` that completes the coupling moves the state across it rather than along the
+    count's trend (the count feature itself is smooth in the kernel)."""
+
+    kind, dim = "poi_occupancy", 4
+
+    def _encode(self, ctx, count):
+        states = super()._encode(ctx, count)  # [..., 3]: distance, count, inside
+        coupling = self._over(ctx[1], count)
+        met = (count.unsqueeze(-1) >= coupling).to(states.dtype)
+        return torch.cat([states, met], dim=-1)
+
+
 class Sensors(FeatureMap):
     """``sensors`` (see the module docstring)."""
 
@@ -383,7 +401,7 @@ def register_feature_map(kind: str, cls: type[FeatureMap] | None = None, *, repl
     return cls
 
 
-for _cls in (PositionCount, Sensors, PoiRelative):
+for _cls in (PositionCount, Sensors, PoiRelative, PoiOccupancy):
     register_feature_map(_cls.kind, _cls)
 
 

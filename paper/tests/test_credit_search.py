@@ -97,6 +97,7 @@ def test_the_protocol_is_the_issues():
         "reward.stones_within_radii=1",
         "method=egr_team model.priors=botorch reward.stones_near_pois=0 "
         "reward.stones_within_radii=2",
+        "method=egr_team model.priors=botorch reward.features.kind=poi_occupancy",
     }
     assert set(families.values()) <= set(S.FAMILIES)
     assert "lower end" in S.CRITERIA and "upper end" in S.CRITERIA

@@ -94,7 +94,7 @@ def test_the_map_classes_give_the_former_features_bit_for_bit(cfg, dtype):
 
 
 def test_the_registry_is_built_from_the_classes_and_names_the_kinds():
-    assert set(FEATURE_MAPS) == {"position_count", "sensors", "poi_relative"}
+    assert set(FEATURE_MAPS) == {"position_count", "sensors", "poi_relative", "poi_occupancy"}
     assert all(issubclass(c, FeatureMap) and c.kind == k for k, c in FEATURE_MAPS.items())
     with pytest.raises(ValueError, match=r"features.kind must be one of \('position_count'"):
         feature_dim("nope")
@@ -211,8 +211,40 @@ def test_team_states_agree_with_the_rover_local_counterfactuals(cfg):
         torch.testing.assert_close(ts.minus[:, 1][:, keep], xk)
 
 
+def test_poi_occupancy_is_poi_relative_and_whether_the_coupling_is_met():
+    """poi_occupancy: the three poi_relative features, then 1{k >= c_p} of every state, z_-i
+    and z_+n included (a rover alone at a coupling-2 POI meets it only with a partner)."""
+    gen = torch.Generator().manual_seed(2)
+    positions = torch.rand(5, 4, 2, generator=gen) * 8
+    sites = PoiSites(
+        torch.rand(5, 2, 2, generator=gen) * 8,
+        torch.full((5, 2), 3.0),
+        torch.tensor([[2, 3]]).expand(5, 2),
+    )
+    rel = make_feature_map(FeatureConfig(kind="poi_relative"), world=(8.0, 8.0))
+    occ = make_feature_map(FeatureConfig(kind="poi_occupancy"), world=(8.0, 8.0))
+    cap = FeatureConfig().coupling_cap
+    both = zip(
+        rel(positions, None, 2, layout=sites), occ(positions, None, 2, layout=sites), strict=True
+    )
+    for a, b in both:
+        assert torch.equal(b[..., :3], a)
+        met = (a[..., 1] * cap >= 1 - 1e-6).float()  # k / c_p >= 1 (below the cap of 2)
+        assert torch.equal(b[..., 3], met)
+    alone = make_feature_map(FeatureConfig(kind="poi_occupancy"), world=(8.0, 8.0))
+    one = torch.tensor([[[1.0, 1.0]]])
+    site = PoiSites(torch.tensor([[[1.0, 1.0]]]), torch.tensor([[2.0]]), torch.tensor([[2]]))
+    x, x_minus, x_plus = alone(one, None, 2, layout=site)
+    assert x[0, 0, 3] == 0 and x_minus[0, 0, 3] == 0 and x_plus[0, 0, :, 3].tolist() == [1, 1]
+
+
 @pytest.mark.parametrize(
-    "cfg", [FeatureConfig(count_radius=4.0), FeatureConfig(kind="poi_relative", coupling_cap=3.0)]
+    "cfg",
+    [
+        FeatureConfig(count_radius=4.0),
+        FeatureConfig(kind="poi_relative", coupling_cap=3.0),
+        FeatureConfig(kind="poi_occupancy"),
+    ],
 )
 def test_team_counts_give_the_team_states_entries_to_the_bit(cfg):
     """TeamCounts spells out z, z_-i and any z_+n on demand: the same numbers as team_states."""

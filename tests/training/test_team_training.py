@@ -133,8 +133,8 @@ def test_the_rover_local_method_is_the_sparse_gp_over_poi_relative_features():
         ),
         (
             ["method=egr_team_botorch", "reward.features.kind=sensors"],
-            r"^reward.features.kind must be one of \('position_count', 'poi_relative'\) for "
-            r"reward.kind=egr_team",
+            r"^reward.features.kind must be one of \('position_count', 'poi_relative', "
+            r"'poi_occupancy'\) for reward.kind=egr_team",
         ),
         (
             ["method=egr_team_botorch", "reward.estimated_g=true"],
@@ -148,7 +148,7 @@ def test_the_rover_local_method_is_the_sparse_gp_over_poi_relative_features():
         (
             ["method=dpp", "reward.plus_queries=needed"],
             r"^reward.plus_queries=needed is read only by the learned models "
-            r"\(reward.kind=nn\|egr\|egr_team\), not by reward.kind=dpp",
+            r"\(reward.kind=nn\|egr\|egr_team\|d_team\), not by reward.kind=dpp",
         ),
         (
             ["method=egr_sparse", "reward.plus_queries=needed"],  # TINY has the diagnostics
