@@ -21,7 +21,12 @@ iterations on both worlds). ``<method>_over_dpp`` is that mean over D++'s mean
 (``Trainer.rollout`` under ``torch.no_grad``: env steps and the policies' sampling, no graph),
 on the tight world.
 
-Usage: ``python benchmarks/method_cost.py`` (about 4 minutes on 2 cores; ``--iterations``, the
+``--diagnostics K``: also ``c9_<method>_diag<K>_over_plain``, each learned method's mean
+iteration at coupling 9 with ``trainer.diagnostics=true trainer.diagnostics_every=K`` (every
+``z_{+n}`` asked at those iterations beside the needed ones) over its mean without, over ``2 K``
+timed iterations (the runs' diagnostics cost; a few minutes more).
+
+Usage: ``python benchmarks/method_cost.py`` (about 2.5 minutes on 2 cores; ``--iterations``, the
 timed iterations per method, default 6, at least 6 so that the first refit at iteration 5 is
 measured; ``--quick``: one world, two iterations, for the smoke test).
 """
@@ -74,16 +79,18 @@ def refits_per_iteration(config) -> float:
 
 def method_times(overrides: list[str], iterations: int) -> dict[str, float]:
     """Steady and refits-included mean seconds per iteration of one configured method."""
-    _, config = compose([*overrides, *COMMON])
+    _, config = compose([*COMMON, *overrides])
     with tempfile.TemporaryDirectory() as out:
         trainer = Trainer(config, out)
         trainer.iteration()  # warm-up
+        trainer.iteration_index += 1
         steady, refit = [], []
         for _ in range(iterations):
             fits = [m.n_fits if m is not None else 0 for m in trainer.models]
             start = time.perf_counter()
             trainer.iteration()
             took = time.perf_counter() - start
+            trainer.iteration_index += 1  # as run() counts (the diagnostics' schedule reads it)
             refitted = any(
                 m is not None and m.n_fits > f for m, f in zip(trainer.models, fits, strict=True)
             )
@@ -91,6 +98,7 @@ def method_times(overrides: list[str], iterations: int) -> dict[str, float]:
     base = statistics.fmean(steady)
     extra = statistics.fmean(refit) - base if refit else 0.0
     return {
+        "all": statistics.fmean(steady + refit),  # every timed iteration
         "steady": base,
         # a refit cheaper than the iterations' noise (a negative extra) adds nothing
         "mean": base + refits_per_iteration(config) * max(extra, 0.0),
@@ -117,9 +125,12 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--iterations", type=int, default=6, help="timed iterations per method")
     p.add_argument("--quick", action="store_true", help="the tight world, 2 iterations")
+    p.add_argument("--diagnostics", type=int, metavar="K", help="also the diagnostics' cost")
     args = p.parse_args()
     if args.iterations < 1:
         p.error(f"--iterations must be >= 1, got {args.iterations}")
+    if args.diagnostics is not None and args.diagnostics < 2:
+        p.error(f"--diagnostics must be >= 2 (beside needed queries), got {args.diagnostics}")
     iterations = 2 if args.quick else args.iterations
     worlds = {"": WORLDS[""]} if args.quick else WORLDS
     torch.set_num_threads(1)
@@ -144,6 +155,17 @@ def main() -> None:
             out[f"{prefix}{method}_mean_s_per_it"] = round(t["mean"], 4)
             out[f"{prefix}{method}_refit_s"] = round(t["refit_extra"], 3)
             out[f"{prefix}{method}_over_dpp"] = round(t["mean"] / dpp["mean"], 2)
+    if args.diagnostics:
+        k = args.diagnostics
+        world, learned = WORLDS["c9_"]
+        for method in LEARNED:
+            base = [*world, f"method={method}", *learned]
+            # the same 2 K iterations (refits included) with and without the diagnostics
+            plain = method_times(base, 2 * k)["all"]
+            diag = [*base, "trainer.diagnostics=true", f"trainer.diagnostics_every={k}"]
+            out[f"c9_{method}_diag{k}_over_plain"] = round(
+                method_times(diag, 2 * k)["all"] / plain, 2
+            )
     out["wall_s"] = round(time.perf_counter() - start, 1)
     print(json.dumps(out))
 
