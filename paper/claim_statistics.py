@@ -227,17 +227,24 @@ class RatioPerFacet:
 
 @dataclass(frozen=True)
 class ColumnPerFacet:
-    """Method ``a``'s ``column`` per value of the facet ``key``: one number per seed (its final
-    value, last 10 %), mean and 95 % t interval (numbers ``ratios``: the means, ``lo``: the lower
-    ends, by facet value, as :class:`RatioPerFacet`'s)."""
+    """Method ``a``'s ``column`` (minus ``minus``, paired per run) per value of the facet
+    ``key``: one number per seed (its final value, last 10 %, or with ``overall`` its mean over
+    every iteration, blanks skipped), mean and 95 % t interval (numbers ``ratios``: the means,
+    ``lo``: the lower ends, ``hi`` the upper, by facet value, as :class:`RatioPerFacet`'s)."""
 
     a: Methods
     column: str = M.POIS_OBSERVED
     key: str = "env.layout.coupling"
-    description: str = "{column}, final (last 10 %), per seed: mean [95 % t CI] per coupling"
+    description: str = ""
+    minus: str | None = None
+    overall: bool = False
 
     def __post_init__(self):
-        object.__setattr__(self, "description", self.description.format(column=self.column))
+        if not self.description:
+            what = self.column + (f" - {self.minus}" if self.minus else "")
+            when = "mean over training" if self.overall else "final (last 10 %)"
+            text = f"{what}, {when}, per seed: mean [95 % t CI] per coupling"
+            object.__setattr__(self, "description", text)
 
     def measure(self, grouped: Grouped) -> list[Measurement]:
         rows, methods = [], {}
@@ -245,7 +252,9 @@ class ColumnPerFacet:
             pa = _pick(groups, self.a)
             if pa is None:
                 continue
-            x = per_seed(pa[1], self.column)
+            x = per_seed(pa[1], self.column, self.overall)
+            if self.minus is not None:
+                x = x - per_seed(pa[1], self.minus, self.overall)
             x = x[~np.isnan(x)]
             if x.size:
                 rows.append((_facet_value(facet, self.key), mean_ci(x)))
@@ -255,12 +264,16 @@ class ColumnPerFacet:
 
 def _per_facet(rows: list[tuple[float, tuple[float, float, float]]], methods) -> list:
     """One measurement of ``(facet value, (value, lo, hi))`` rows, by facet value: numbers
-    ``ratios`` (the values) and ``lo`` (the lower ends); none without rows."""
+    ``ratios`` (the values), ``lo`` and ``hi`` (the interval's ends); none without rows."""
     if not rows:
         return []
     rows = sorted(rows)
     text = ", ".join(f"c{c:g}: {v:.2f} [{lo:.2f}, {hi:.2f}]" for c, (v, lo, hi) in rows)
-    numbers = {"ratios": {c: r[0] for c, r in rows}, "lo": {c: r[1] for c, r in rows}}
+    numbers = {
+        "ratios": {c: r[0] for c, r in rows},
+        "lo": {c: r[1] for c, r in rows},
+        "hi": {c: r[2] for c, r in rows},
+    }
     return [Measurement(numbers, text, methods)]
 
 

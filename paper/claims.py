@@ -243,6 +243,40 @@ def _credit_claims(sweep: str, where: str) -> list[Claim]:
     return out
 
 
+def _coupling_diagnostic_claims(sweep: str, methods: tuple[str, ...]) -> list[Claim]:
+    """The learned-credit goal's three diagnostic bars at every coupling (the coupling rows'
+    diagnostics, trainer.diagnostics_every), each on the conservative end of its interval:
+    written on 2026-12-20 before any coupling-sweep run with diagnostics."""
+    out = []
+    for m in methods:
+        out += [
+            Claim(
+                sweep,
+                "coupling sweep credit: {a}'s G_hat(z_-i) is closer to G(z_-i) than the trivial "
+                "G(z) at every coupling (the upper end of the difference's 95 % interval)",
+                ColumnPerFacet(
+                    m, M.DIAG_GMINUS_RMSE, minus=M.DIAG_GMINUS_RMSE_TRIVIAL, overall=True
+                ),
+                EveryFacet(at_most=0.0, key="hi", labels=CHECK, expected=COUPLINGS),
+            ),
+            Claim(
+                sweep,
+                f"coupling sweep credit: {{a}}'s reward ranks rover-steps as D++'s does at "
+                f"every coupling (Spearman's lower end >= {MIN_SPEARMAN:g})",
+                ColumnPerFacet(m, M.DIAG_REWARD_SPEARMAN, overall=True),
+                EveryFacet(at_least=MIN_SPEARMAN, key="lo", labels=CHECK, expected=COUPLINGS),
+            ),
+            Claim(
+                sweep,
+                f"coupling sweep credit: {{a}}'s policy gradient is D++'s at every coupling "
+                f"(the cosine's lower end >= {MIN_COSINE:g})",
+                ColumnPerFacet(m, M.DIAG_GRAD_COSINE, overall=True),
+                EveryFacet(at_least=MIN_COSINE, key="lo", labels=CHECK, expected=COUPLINGS),
+            ),
+        ]
+    return out
+
+
 def _coupling_credit_claims(sweep: str) -> list[Claim]:
     """The learned-credit score bar at every coupling of a sweep, a row per learned model."""
     return [

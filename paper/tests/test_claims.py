@@ -325,3 +325,28 @@ def test_update_keeps_the_other_sweeps_and_equals_a_report_of_all_runs(tmp_path)
     # without --update a rerun report drops the other sweeps
     assert report.main([str(tmp_path / "rerun"), "--out", str(out)]) == 0
     assert {r["sweep"] for r in csv.DictReader(open(out / "claims.csv"))} == {"concentric"}
+
+
+def test_the_coupling_diagnostic_claims_judge_every_coupling(tmp_path):
+    """The three diagnostic bars per coupling, on each interval's conservative end: a model
+    whose cosine falls short at coupling 9 only holds the other two and partly this one."""
+    from egr_gp.training import metrics as M
+
+    for c in range(2, 10):
+        cosine = 0.2 if c == 9 else 0.7
+        extra = {
+            "m": {
+                M.DIAG_GMINUS_RMSE: lambda v: 0.1,
+                M.DIAG_GMINUS_RMSE_TRIVIAL: lambda v: 0.5,
+                M.DIAG_REWARD_SPEARMAN: lambda v: 0.8 + 0.01 * v,
+                M.DIAG_GRAD_COSINE: lambda v, x=cosine: x + 0.01 * v,
+            }
+        }
+        facet = {"env.layout.coupling": c}
+        levels = {"m": 1.0, "dpp": 2.0}
+        _sweep(tmp_path, "coupling_sweep", levels, extra=extra, facet=facet, spread=1.0)
+    runs = _by_sweep(toolkit.find_runs(tmp_path))
+    grouped = {s: toolkit.group_runs(r) for s, r in runs.items()}
+    claims = paper_claims._coupling_diagnostic_claims("coupling_sweep", ("m",))
+    got = [row["verdict"] for row in paper_claims.judge_claims(grouped, claims)]
+    assert got == ["holds", "holds", "partly (7 of 8 couplings)"]
