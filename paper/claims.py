@@ -54,6 +54,11 @@ EGR = ("egr_exact", "egr_sparse")
 # egr_team_gamma once the search's late team rows were in (2026-12-16), egr_team_botorch once its
 # table was complete (2026-12-18), each added before its reporting run
 LEARNED = ("egr_sparse", "egr_local_eq4", "egr_team", "egr_team_gamma", "egr_team_botorch")
+# the selections with stepping stones within k radii of a POI on every world (the partner-side
+# search's rule), added on 2026-12-20 before any reporting run of them
+LEARNED += ("egr_local_eq4_near", "egr_team_near")
+# the coupling rows with diagnostics (trainer.diagnostics_every): every learned model of the sweep
+COUPLING_DIAGNOSED = ("egr_sparse", "egr_local_eq4_near", "egr_team_near", "nn")
 # the learned-credit goal, the search's own criteria (paper.credit_search),
 # each on the conservative end of its 95 % interval
 MIN_SPEARMAN, MIN_COSINE, MIN_SCORE_RATIO = 0.6, 0.5, 0.7
@@ -367,6 +372,7 @@ PAPER_CLAIMS: list[Claim] = [
     # reported, the first host's); the team's rows are judged by the same bar, written before
     # its first coupling-sweep run (2026-12-20)
     *_coupling_credit_claims("coupling_sweep"),
+    *_coupling_diagnostic_claims("coupling_sweep", COUPLING_DIAGNOSED),
 ]
 
 CLAIM_FIELDS = ["sweep", "claim", "statistic", "value", "verdict", "criterion"]

@@ -31,6 +31,9 @@ COLORS = {
     "egr_team": "tab:pink",
     "egr_team_gamma": "tab:olive",
     "egr_local": "gold",
+    "egr_local_eq4_near": "darkorange",
+    "egr_team_near": "saddlebrown",
+    "d_team": "orchid",
 }
 # for groups without a method colour (variants, other sweeps): colours no method has
 _OTHERS = ("black", "darkblue", "darkred", "darkgreen", "magenta", "teal", "lime", "salmon")

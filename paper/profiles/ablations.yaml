@@ -35,8 +35,9 @@ sweeps:
   ablation_alpha_concentric:
     seeds: 10
     overrides: [experiment=concentric, method=egr_sparse, "reward.alpha=0,1"]
-  # The variants the paper admits, one change each to EGR (sparse GP) on uniform_tight, 5 seeds
+  # The variants the paper admits, one change each to EGR (sparse GP) on uniform_tight with its
+  # sensor stone rule (uniform_tight_sensor), 5 seeds
   # (part of the paper profile until its cost moved it here).
   variants_tight:
-    overrides: [experiment=uniform_tight, method=egr_sparse, trainer.diagnostics=true,
+    overrides: [experiment=uniform_tight_sensor, method=egr_sparse, trainer.diagnostics=true,
                 "variant=none,stones_anywhere,eq4,sensors,alpha0,count_cap"]

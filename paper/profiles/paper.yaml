@@ -10,11 +10,13 @@
 # credit row reads them.
 #
 # Methods: egr_sparse is EGR as the paper writes it (a sparse GP per rover over its position and
-# neighbour count; the exact GP, 20x its cost, is `--profile ablations`); egr_local_eq4 the
-# learned-credit search's rover-local selection and egr_team_botorch its team selection (the
-# additive team GP with BoTorch's priors, fitted centrally; paper/results/search/uniform_tight.csv,
-# tuning seeds 1000-1009 on the round-3 tight world); nn the neural baseline; dpp (D++ with the
-# functional form, the upper bound), d and g. What each part costs: paper/results/timings.json.
+# neighbour count, stepping stones anywhere; the exact GP, 20x its cost, is `--profile
+# ablations`); egr_local_eq4_near the learned-credit search's rover-local selection and
+# egr_team_near its team selection (the additive team GP with BoTorch's priors, fitted
+# centrally; paper/results/search/uniform_tight.csv, tuning seeds 1000-1009 on the round-3 tight
+# world), both with stepping stones within k radii of a POI on every world (the partner-side
+# search's rule); nn the neural baseline; dpp (D++ with the functional form, the upper bound),
+# d and g. What each part costs: paper/results/timings.json.
 # The paper's variants on uniform_tight (variants_tight) are `--profile ablations`.
 seeds: 10
 n_jobs: 2
@@ -25,7 +27,7 @@ sweeps:
   # GP first: its job is the longest, and the other worker runs the rest beside it.
   uniform_tight:
     overrides: [experiment=uniform_tight,
-                "method=egr_team_botorch,egr_sparse,egr_local_eq4,nn,dpp,d,g"]
+                "method=egr_team_near,egr_sparse,egr_local_eq4_near,nn,dpp,d,g"]
   # Fig. 8's upper bound: D++ (and D, the margin's other side, and G, the team rows' other
   # reference) at couplings 2 .. 9 on each coupling's calibrated world
   # (conf/experiment/coupling_sweep.yaml); no diagnostics (no row reads them here). Every learned
@@ -41,29 +43,30 @@ sweeps:
   # the search's two selections (the team one added 2026-12-18). The team GP's job is the
   # longest: first, so that the other worker runs the rest beside it.
   uniform:
-    overrides: [experiment=uniform, "method=egr_team_botorch,egr_sparse,egr_local_eq4,nn,dpp,d,g"]
+    overrides: [experiment=uniform, "method=egr_team_near,egr_sparse,egr_local_eq4_near,nn,dpp,d,g"]
   # Figs. 5 and 7: outer ring worth 15, inner ring worth 5.
   concentric:
     overrides:
-      [experiment=concentric, "method=egr_team_botorch,egr_sparse,egr_local_eq4,nn,dpp,d,g"]
+      [experiment=concentric, "method=egr_team_near,egr_sparse,egr_local_eq4_near,nn,dpp,d,g"]
   # Fig. 6: the values reversed.
   concentric_reversed:
     overrides:
       [experiment=concentric_reversed,
-       "method=egr_team_botorch,egr_sparse,egr_local_eq4,nn,dpp,d,g"]
-  # Fig. 8's claims: EGR as written, the search's rover-local (added 2026-12-18) and team
-  # (2026-12-20) selections and the NN baseline at couplings 2 .. 9, a part of coupling_sweep's
-  # grid (one multirun, so that its jobs keep both workers busy: the highest couplings and the
-  # team GP, the longest jobs, first). No row reads the diagnostics here, so the models answer
-  # only the z_{+n} Algorithm 1 reads (reward.plus_queries=needed: the same rewards, a third of
-  # the per-rover models' cost at 20 rovers, a fifth of the team GP's at coupling 9); the team
-  # GP's cost still grows with N^2 (22 rovers at coupling 9). Stones anywhere, the sweep's
-  # setting.
+       "method=egr_team_near,egr_sparse,egr_local_eq4_near,nn,dpp,d,g"]
+  # Fig. 8's claims: EGR as written (stones anywhere), the search's rover-local and team
+  # selections with stepping stones within k radii of a POI (egr_*_near, 2026-12-20) and the NN
+  # baseline at couplings 2 .. 9, a part of coupling_sweep's grid (one multirun, so that its jobs
+  # keep both workers busy: the highest couplings and the team GP, the longest jobs, first). The
+  # models answer only the z_{+n} Algorithm 1 reads (reward.plus_queries=needed: the same
+  # rewards, a third of the per-rover models' cost at 20 rovers, a fifth of the team GP's at
+  # coupling 9), and every 10th iteration every z_{+n} for the diagnostics
+  # (trainer.diagnostics_every=10), which the coupling claims read; the team GP's cost still
+  # grows with N^2 (22 rovers at coupling 9).
   coupling_sweep_learned:
     group: coupling_sweep
     overrides:
       - experiment=coupling_sweep
       - env.layout.coupling=9,8,7,6,5,4,3,2
-      - method=egr_team_botorch,egr_local_eq4,egr_sparse,nn
-      - trainer.diagnostics=false
+      - method=egr_team_near,egr_local_eq4_near,egr_sparse,nn
+      - trainer.diagnostics_every=10
       - reward.plus_queries=needed

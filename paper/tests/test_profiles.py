@@ -4,6 +4,7 @@ line."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -67,10 +68,9 @@ def test_profiles_merge_overrides_and_have_enough_seeds():
             ), name
     # EGR as the paper writes it, the search's two selections, the NN baseline,
     # D++, D and G on the question's world, on uniform, on the rings and on the coupling sweep
-    table = RESULTS / "search" / f"{credit_search.WORLD}.csv"
-    selected = credit_search.select(credit_search.read_table(table))
-    rows = {"egr_sparse", "nn", "dpp", "d", "g", selected["rover_local"], selected["team"]}
-    assert rows == {"egr_sparse", "egr_local_eq4", "egr_team_botorch", "nn", "dpp", "d", "g"}
+    # (the selections with stepping stones within k radii of a POI on every world, the
+    # partner-side search's rule: test_the_near_methods_are_the_selections_with_the_radii_rule)
+    rows = {"egr_sparse", "nn", "dpp", "d", "g", "egr_local_eq4_near", "egr_team_near"}
     for world in ("uniform", "uniform_tight", "concentric", "concentric_reversed"):
         # a sweep and the parts of its grid
         parts = [s for n, s in paper["sweeps"].items() if n == world or s.get("group") == world]
@@ -216,3 +216,31 @@ def test_the_longest_jobs_of_each_sweep_start_first():
             if o.startswith("env.layout.coupling=") and "egr_team_botorch" in str(methods):
                 values = [int(c) for c in o.split("=")[1].split(",")]
                 assert values == sorted(values, reverse=True), name
+
+
+def test_the_near_methods_are_the_selections_with_the_radii_rule():
+    """egr_local_eq4_near and egr_team_near are the search's rover-local selection's and team
+    model's configs with the stone rule the partner-side search picked: the k of the radii
+    candidate select()'s key ranks first in the team family (paper/README.md)."""
+    rows = credit_search.read_table(RESULTS / "search" / f"{credit_search.WORLD}.csv")
+    team = [r for r in rows if r["family"] == "team" and "stones_within_radii" in r["overrides"]]
+    assert team, "the radii candidates' rows"
+
+    def key(r):
+        return (
+            credit_search.judge(r)["met"],
+            credit_search._rank(r["cosine_lo"]),
+            credit_search._rank(r["ratio_lo"]),
+        )
+
+    best = max(team, key=key)
+    k = float(best["overrides"].split("reward.stones_within_radii=")[1].split()[0])
+    for near, base in (
+        ("egr_team_near", "egr_team_botorch"),
+        ("egr_local_eq4_near", "egr_local_eq4"),
+    ):
+        _, a = compose(["experiment=uniform_tight", f"method={near}"])
+        _, b = compose(["experiment=uniform_tight", f"method={base}"])
+        assert a.reward.stones_within_radii == k and a.reward.stones_near_pois == 0
+        assert dataclasses.replace(a.reward, stones_within_radii=0.0) == b.reward
+        assert a.model == b.model

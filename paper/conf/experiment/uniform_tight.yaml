@@ -44,11 +44,11 @@ env:
     rover_start: perimeter
     margin: 5.0
     radius_range: [1.25, 3.0]
-reward:
-  # The learned models' stepping stones only near POIs (sec. 4.2: "agents add counterfactual
-  # partners near POIs"): where the rover's largest POI-quadrant sensor density is at least 1.3
-  # (about 1 in 6 rover-steps of the untrained policy; 1.65 is the median within 2 of a POI, 0.89
-  # beyond 8). Chosen on tuning seeds 1000-1002 (EGR sparse GP, final score): stones anywhere
-  # 0.00 (no POI ever observed), threshold 1.15 3.68, 1.3 4.19, 1.5 2.94 (paper/README.md lists
-  # every variant tried). variant=stones_anywhere turns it off.
-  stones_near_pois: 1.3
+# Stepping stones: the world sets none. The learned selections of the paper profile carry their
+# own rule (method=egr_local_eq4_near, egr_team_near: within k radii of a POI, the rule the
+# partner-side search picked for every world); EGR as the paper writes it (egr_sparse) and the NN
+# baseline put them anywhere. Until 2026-12-20 this world set reward.stones_near_pois: 1.3 for
+# every method (about 1 in 6 rover-steps of the untrained policy; 1.65 is the median within 2 of
+# a POI, 0.89 beyond 8; chosen on tuning seeds 1000-1002 with the EGR sparse GP: stones anywhere
+# 0.00, 1.15 3.68, 1.3 4.19, 1.5 2.94); the rounds 2 and 3 worlds, on which the learned-credit
+# search ran, keep it (uniform_tight_r2, uniform_tight_r3).

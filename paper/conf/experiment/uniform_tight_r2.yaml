@@ -9,3 +9,7 @@ defaults:
 env:
   layout:
     radius_range: [2.0, 5.0]
+# the learned models' stepping stones only near POIs, by the sensor threshold uniform_tight set
+# until 2026-12-20 (the search's rows ran with it)
+reward:
+  stones_near_pois: 1.3

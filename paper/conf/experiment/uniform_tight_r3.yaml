@@ -10,3 +10,7 @@ defaults:
 env:
   layout:
     radius_range: [1.5, 3.5]
+# the learned models' stepping stones only near POIs, by the sensor threshold uniform_tight set
+# until 2026-12-20 (the search's rows ran with it)
+reward:
+  stones_near_pois: 1.3
