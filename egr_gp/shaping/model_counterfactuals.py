@@ -179,8 +179,9 @@ class ModelCounterfactuals:
         world: ``(W, H)``; min_dist: the sensors' distance clamp.
         plus_queries: ``needed`` queries only the ``z_{+n}`` Algorithm 1 reads
             (:mod:`egr_gp.shaping.needed_queries`: the same rewards, far fewer queries; the
-            others are left unestimated, so not with the diagnostics); ``stones`` and ``all``
-            (a per-rover model's queries are cheap to mask afterwards) query every one.
+            others are left unestimated, and the diagnostics, every k-th iteration, ask again
+            with ``every``); ``stones`` and ``all`` query every one (masked afterwards where
+            the stones are off: most of an iteration's cost, docs/performance.md).
     """
 
     def __init__(
