@@ -252,34 +252,36 @@ def _coupling_diagnostic_claims(sweep: str, methods: tuple[str, ...]) -> list[Cl
     """The learned-credit goal's three diagnostic bars at every coupling (the coupling rows'
     diagnostics, trainer.diagnostics_every), each on the conservative end of its interval:
     written on 2026-12-20 before any coupling-sweep run with diagnostics."""
-    out = []
-    for m in methods:
-        out += [
-            Claim(
-                sweep,
-                "coupling sweep credit: {a}'s G_hat(z_-i) is closer to G(z_-i) than the trivial "
-                "G(z) at every coupling (the upper end of the difference's 95 % interval)",
-                ColumnPerFacet(
-                    m, M.DIAG_GMINUS_RMSE, minus=M.DIAG_GMINUS_RMSE_TRIVIAL, overall=True
-                ),
-                EveryFacet(at_most=0.0, key="hi", labels=CHECK, expected=COUPLINGS),
-            ),
-            Claim(
-                sweep,
-                f"coupling sweep credit: {{a}}'s reward ranks rover-steps as D++'s does at "
-                f"every coupling (Spearman's lower end >= {MIN_SPEARMAN:g})",
-                ColumnPerFacet(m, M.DIAG_REWARD_SPEARMAN, overall=True),
-                EveryFacet(at_least=MIN_SPEARMAN, key="lo", labels=CHECK, expected=COUPLINGS),
-            ),
-            Claim(
-                sweep,
-                f"coupling sweep credit: {{a}}'s policy gradient is D++'s at every coupling "
-                f"(the cosine's lower end >= {MIN_COSINE:g})",
-                ColumnPerFacet(m, M.DIAG_GRAD_COSINE, overall=True),
-                EveryFacet(at_least=MIN_COSINE, key="lo", labels=CHECK, expected=COUPLINGS),
-            ),
-        ]
-    return out
+    bars = (  # (what the claim says, the column and the one it is less, the bar)
+        (
+            "{a}'s G_hat(z_-i) is closer to G(z_-i) than the trivial G(z) at every coupling "
+            "(the upper end of the difference's 95 % interval)",
+            (M.DIAG_GMINUS_RMSE, M.DIAG_GMINUS_RMSE_TRIVIAL),
+            {"at_most": 0.0, "key": "hi"},
+        ),
+        (
+            "{a}'s reward ranks rover-steps as D++'s does at every coupling (Spearman's lower "
+            f"end >= {MIN_SPEARMAN:g})",
+            (M.DIAG_REWARD_SPEARMAN, None),
+            {"at_least": MIN_SPEARMAN, "key": "lo"},
+        ),
+        (
+            "{a}'s policy gradient is D++'s at every coupling (the cosine's lower end >= "
+            f"{MIN_COSINE:g})",
+            (M.DIAG_GRAD_COSINE, None),
+            {"at_least": MIN_COSINE, "key": "lo"},
+        ),
+    )
+    return [
+        Claim(
+            sweep,
+            f"coupling sweep credit: {text}",
+            ColumnPerFacet(m, column, minus=minus, overall=True),
+            EveryFacet(**bar, labels=CHECK, expected=COUPLINGS),
+        )
+        for m in methods
+        for text, (column, minus), bar in bars
+    ]
 
 
 def _coupling_credit_claims(sweep: str) -> list[Claim]:

@@ -73,7 +73,7 @@ def _bad(capsys, argv) -> str:
 # -- the protocol --------------------------------------------------------------------------------
 
 
-def test_the_protocol_is_the_issues():
+def test_the_protocol_is_the_one_written_before_the_runs():
     assert S.WORLD == "uniform_tight" and S.TUNING_SEEDS == range(1000, 1010)
     assert (S.MIN_SPEARMAN, S.MIN_COSINE, S.MIN_SCORE_RATIO) == (0.6, 0.5, 0.7)
     assert (S.MAX_GMINUS_EXCESS, S.STRETCH_COSINE, S.STRETCH_SCORE_RATIO) == (0.0, 0.8, 0.9)

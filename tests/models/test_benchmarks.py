@@ -9,18 +9,19 @@ import sys
 import pytest
 
 
-@pytest.mark.slow
-def test_reward_model_benchmark_compares_gpytorch_three_ways():
+def _one_json_line(script: str) -> dict:
+    """The figures ``script --quick`` prints: exactly one JSON line."""
     out = subprocess.run(
-        [sys.executable, "benchmarks/reward_model_cost.py", "--quick"],
-        capture_output=True,
-        text=True,
-        check=True,
-        timeout=600,
+        [sys.executable, script, "--quick"], capture_output=True, text=True, check=True, timeout=600
     )
     lines = out.stdout.strip().splitlines()
     assert len(lines) == 1
-    figures = json.loads(lines[0])
+    return json.loads(lines[0])
+
+
+@pytest.mark.slow
+def test_reward_model_benchmark_compares_gpytorch_three_ways():
+    figures = _one_json_line("benchmarks/reward_model_cost.py")
     for way in ("default", "chol", "love"):
         assert figures[f"{way}_first_over_ours"] > 0 and figures[f"{way}_cached_over_ours"] > 0
     assert figures["chol_std_err"] < 1e-6 and figures["love_std_err"] < 1e-6  # exact ways agree
@@ -75,16 +76,7 @@ def test_the_team_counterfactual_benchmark_times_both_plus_queries(capsys):
 def test_the_method_cost_benchmark_prints_every_ratio():
     """benchmarks/method_cost.py --quick: one JSON line with each learned method's iteration over
     D++'s and D++'s over its rollout, every figure a positive number measured in that run."""
-    out = subprocess.run(
-        [sys.executable, "benchmarks/method_cost.py", "--quick"],
-        capture_output=True,
-        text=True,
-        check=True,
-        timeout=600,
-    )
-    lines = out.stdout.strip().splitlines()
-    assert len(lines) == 1
-    figures = json.loads(lines[0])
+    figures = _one_json_line("benchmarks/method_cost.py")
     for method in ("egr_sparse", "egr_local_eq4", "egr_team_botorch", "nn"):
         ratio = figures[f"{method}_over_dpp"]
         assert ratio > 0

@@ -88,12 +88,18 @@ def test_features_around_a_base_are_those_of_the_queries():
     torch.testing.assert_close(unchanged[..., 0], summed_features(h, base, base_w))
 
 
-def test_predict_around_is_predict_of_the_queries():
-    gen = torch.Generator().manual_seed(3)
-    cfg = TeamGPConfig(fit_every=0, reward_scale=1.0, query_chunk=7)  # several blocks
+def _observed_model(gen, query_chunk):
+    """A two-group team GP over 3-D states that has observed 40 steps of 4 terms."""
+    cfg = TeamGPConfig(fit_every=0, reward_scale=1.0, query_chunk=query_chunk)
     model = TeamGPRewardModel(2, 3, cfg)
     x = torch.rand(2, 40, 4, 3, generator=gen, dtype=torch.float64)
     model.observe(x, torch.sin(3 * x[..., 0]).sum(-1))
+    return model
+
+
+def test_predict_around_is_predict_of_the_queries():
+    gen = torch.Generator().manual_seed(3)
+    model = _observed_model(gen, query_chunk=7)  # several blocks
     base, base_w, states, weights = _queries(gen)
     g, c, r, j, d = states.shape
     mean, std = model.predict_around(base, base_w, states, weights)
@@ -147,10 +153,7 @@ def test_shared_base_sums_give_the_same_predictions_to_the_bit():
     """predict_around and predict_at with the caller's base sums (around_sums, base_sums) are
     the calls that compute their own."""
     gen = torch.Generator().manual_seed(5)
-    cfg = TeamGPConfig(fit_every=0, reward_scale=1.0, query_chunk=11)  # several blocks
-    model = TeamGPRewardModel(2, 3, cfg)
-    x = torch.rand(2, 40, 4, 3, generator=gen, dtype=torch.float64)
-    model.observe(x, torch.sin(3 * x[..., 0]).sum(-1))
+    model = _observed_model(gen, query_chunk=11)  # several blocks
     base, base_w, states, weights = _queries(gen)
     g, c, r, j, d = states.shape
     own = model.predict_around(base, base_w, states, weights)
