@@ -5,9 +5,11 @@ Algorithm 1 (:func:`~egr_gp.shaping.stepping_stones.algorithm1`) reads, for each
 to the first ``n`` that improves on ``D++(n - 1)`` or whose std breaks the loop. With a learned
 model every ``z_{+n}`` is a posterior query (the dominant cost of an EGR iteration: K = N - 1
 queries per rover-step, 19 at 20 rovers), and where optimism is on the loop mostly ends at
-``n = 1``. :func:`needed_plus_estimates` queries ``z_{-i}`` (and ``z``) and ``z_{+K}`` for every
-rover-step, then ``z_{+n}`` for ``n = 1, 2, ...`` only at the rover-steps still looking, as
-Algorithm 1 would: a loop over n (at most K - 1 steps), not over rovers or worlds.
+``n = 1``. :func:`needed_plus_estimates` queries ``z_{-i}`` (and ``z``) for every rover-step and
+``z_{+K}`` for every rover-step whose stepping stones are on (where they are off, ``D++(K)`` is
+``-inf`` and the early return holds whatever the estimate), then ``z_{+n}`` for ``n = 1, 2, ...``
+only at the rover-steps still looking, as Algorithm 1 would: a loop over n (at most K - 1 steps),
+not over rovers or worlds.
 
 What is not queried is filled as the team GP's ``plus_queries=stones`` fills it: ``g_plus`` at
 ``-inf`` (no stepping stone), ``std`` at 0 and ``g_plus_mean`` NaN, with ``plus_at`` ``[R, A, K]``
@@ -95,41 +97,49 @@ def needed_plus_estimates(
         threshold: Algorithm 1's break on the raw std.
     """
     r, a, k, dim = x_plus.shape
-    base = [x_minus, *([x] if estimated_g else []), x_plus[:, :, -1]]
+    # z_{+K} beside z_{-i} where every rover-step reads it; where stones stand near POIs only,
+    # it is asked with the z_{+n} at the rover-steps whose stones are on (the rest return D)
+    with_last = stones is None
+    base = [x_minus, *([x] if estimated_g else []), *([x_plus[:, :, -1]] if with_last else [])]
     queries = _agent_first(torch.stack(base, dim=2)).reshape(a, r * len(base), dim)
     mean, opt, std = estimate(queries)
     mean, opt = (_agent_first(v.reshape(a, r, len(base))) for v in (mean, opt))
     g_col = g[:, None]  # [R, 1]
     g_hat = mean[..., 1] if estimated_g else None
     g_minus = g_col - (g_hat - mean[..., 0]) if estimated_g else mean[..., 0]
-    last = len(base) - 1
-    std_last = None if std is None else _agent_first(std.reshape(a, r, len(base)))[..., last]
+    last = None
+    if with_last:
+        std_last = None if std is None else _agent_first(std.reshape(a, r, len(base)))[..., -1]
+        last = (mean[..., -1], opt[..., -1], std_last)
     return algorithm1_queries(
         g,
         g_minus,
         g_hat,
-        (mean[..., last], opt[..., last], std_last),
-        lambda j, rows, agents: estimate(x_plus[rows, agents, j]),
+        last,
+        lambda j, rows, agents, real: estimate(x_plus[rows, agents, j]),
         partners=k,
         stones=stones,
         threshold=threshold,
+        uncertain=std is not None,
     )
 
 
-# (n - 1, rows [A, Q], agents [A, Q]) -> (mean, optimistic value, raw std or None), each [A, Q]
-PlusQuery = Callable[[int, Tensor, Tensor], tuple[Tensor, Tensor, Tensor | None]]
+# (n - 1, rows [A, Q], agents [A, Q], real [A, Q]: False on the padding) -> (mean, optimistic
+# value, raw std or None), each [A, Q] (what it gives on the padding is dropped)
+PlusQuery = Callable[[int, Tensor, Tensor, Tensor], tuple[Tensor, Tensor, Tensor | None]]
 
 
 def algorithm1_queries(
     g: Tensor,
     g_minus: Tensor,
     g_hat: Tensor | None,
-    last: tuple[Tensor, Tensor, Tensor | None],
+    last: tuple[Tensor, Tensor, Tensor | None] | None,
     query: PlusQuery,
     *,
     partners: int,
     stones: Tensor | None,
     threshold: float,
+    uncertain: bool = True,
 ) -> NeededEstimates:
     """Algorithm 1's loop over ``n`` on estimates made on demand: the ``z_{+n}`` of the
     rover-steps still looking, ``n = 1, 2, ...``, from ``query`` (shared by the per-rover
@@ -142,14 +152,17 @@ def algorithm1_queries(
         g_hat: ``[R, A]`` the model's ``G_hat(z)`` to anchor the ``z_{+n}`` values at
             (``g + (value - g_hat)``), or None for the model's own values.
         last: ``(mean, optimistic value, raw std or None)``, each ``[R, A]``, of ``z_{+K}`` at
-            every rover-step (Algorithm 1's early return reads it everywhere).
-        query: ``n - 1``, ``rows [A, Q]`` and ``agents [A, Q]`` -> the estimates at those
-            rover-steps' ``z_{+n}`` (:data:`PlusQuery`; entries past an agent's pending count
-            repeat row 0 and are dropped).
+            every rover-step (Algorithm 1's early return reads it everywhere), or None: then
+            ``z_{+K}`` is asked of ``query`` (``n - 1 = K - 1``) at the rover-steps where stones
+            are on only (elsewhere the early return holds whatever the estimate).
+        query: ``n - 1``, ``rows [A, Q]``, ``agents [A, Q]`` and ``real [A, Q]`` -> the
+            estimates at those rover-steps' ``z_{+n}`` (:data:`PlusQuery`; the entries past an
+            agent's pending count, ``real`` False, repeat row 0 and are dropped: a source that
+            need not keep the agent-first shape skips them).
         partners: K; stones: ``[R, A]`` bool where stepping stones are on, or None (everywhere);
         threshold: Algorithm 1's break on the raw std.
+        uncertain: whether the model has a std (read only where ``last`` is None).
     """
-    mean_last, opt_last, std_last = last
     r, a = g_minus.shape
     k = partners
     g_col = g[:, None]  # [R, 1]
@@ -158,18 +171,32 @@ def algorithm1_queries(
         # eq. 4's anchoring (g + (value - g_hat)); the plain value otherwise
         return value if g_hat_at is None else g_at + (value - g_hat_at)
 
-    # the dtypes of the full path: eq. 4's anchoring at the float64 G promotes a float32 model's
-    dtype = torch.promote_types(mean_last.dtype, g.dtype) if g_hat is not None else mean_last.dtype
-    device = mean_last.device
+    device = g_minus.device
+    on = torch.ones(r, a, dtype=torch.bool, device=device) if stones is None else stones
+    agents_of = lambda rows: torch.arange(a, device=device)[:, None].expand_as(rows)  # noqa: E731
+    if last is None:  # z_{+K} where the stones are on only, as the loop below asks z_{+n}
+        last_rows, last_real = _pending_index(on)
+        last_out = None
+        if last_rows.shape[1]:
+            last_out = query(k - 1, last_rows, agents_of(last_rows), last_real)
+        # the dtypes of the full path (the anchored g_minus carries eq. 4's float64 promotion)
+        dtype, std_dtype = g_minus.dtype, g_minus.dtype
+        has_std = uncertain if last_out is None else last_out[2] is not None
+        if last_out is not None:
+            dtype = last_out[0].dtype if g_hat is None else dtype
+            std_dtype = last_out[2].dtype if has_std else std_dtype
+    else:
+        mean_last, opt_last, std_last = last
+        # the dtypes of the full path: eq. 4's anchoring at the float64 G promotes a float32 model's
+        dtype = mean_last.dtype
+        if g_hat is not None:
+            dtype = torch.promote_types(mean_last.dtype, g.dtype)
+        has_std = std_last is not None
+        std_dtype = None if std_last is None else std_last.dtype
     g_plus = torch.full((r, a, k), float("-inf"), dtype=dtype, device=device)
     g_plus_mean = torch.full_like(g_plus, float("nan"))
-    sd = (
-        None
-        if std_last is None
-        else torch.zeros(r, a, k, dtype=std_last.dtype, device=std_last.device)
-    )
+    sd = torch.zeros(r, a, k, dtype=std_dtype, device=device) if has_std else None
     plus_at = torch.zeros(r, a, k, dtype=torch.bool, device=device)
-    on = torch.ones(r, a, dtype=torch.bool, device=device) if stones is None else stones
 
     def store(n_idx: int, rows: Tensor, cols: Tensor, m: Tensor, o: Tensor, s: Tensor | None):
         gh = None if g_hat is None else g_hat[rows, cols]
@@ -180,12 +207,17 @@ def algorithm1_queries(
         if sd is not None:
             sd[rows, cols, n_idx] = s
 
-    # n = K at every rover-step: whole-column writes, anchored and masked as in store()
-    g_plus[..., -1] = torch.where(on, anchor(opt_last, g_col, g_hat), float("-inf"))
-    g_plus_mean[..., -1] = anchor(mean_last, g_col, g_hat)
-    plus_at[..., -1] = True
-    if sd is not None:
-        sd[..., -1] = std_last
+    if last is None:
+        if last_out is not None:
+            rows, agents = last_rows[last_real], agents_of(last_rows)[last_real]
+            m, o, s = (None if v is None else v[last_real] for v in last_out)
+            store(k - 1, rows, agents, m, o, s)
+    else:  # n = K at every rover-step: whole-column writes, anchored and masked as in store()
+        g_plus[..., -1] = torch.where(on, anchor(opt_last, g_col, g_hat), float("-inf"))
+        g_plus_mean[..., -1] = anchor(mean_last, g_col, g_hat)
+        plus_at[..., -1] = True
+        if sd is not None:
+            sd[..., -1] = std_last
 
     # Algorithm 1's quantities, computed as algorithm1 computes them
     n_all = torch.arange(1, k + 1, dtype=g_plus.dtype, device=g_plus.device)
@@ -196,8 +228,8 @@ def algorithm1_queries(
         if not bool(pending.any()):
             break
         rows, real = _pending_index(pending)  # [A, Q]
-        agents = torch.arange(a, device=rows.device)[:, None].expand_as(rows)
-        m, o, s = query(j, rows, agents)
+        agents = agents_of(rows)
+        m, o, s = query(j, rows, agents, real)
         rows, agents, m, o = rows[real], agents[real], m[real], o[real]
         s = None if s is None else s[real]
         store(j, rows, agents, m, o, s)

@@ -294,20 +294,25 @@ class TeamCounterfactuals:
         est = self._minus(ts, z, around)
         plus_w = ts.plus_weight.expand(g, c, n, k, n)
 
-        # z_{+K} of every rover-step
-        if tc is None:
-            plus = ts.plus.reshape(g, c, n, k, n, d)
-            last_s = plus[:, :, :, -1].double()
-        else:
-            last_s = tc.plus(k).reshape(g, c, n, n, d).double()
-        last_w = plus_w[:, :, :, -1].double()
-        mean, std = self.model.predict_around(z, ones, last_s, last_w, around)
+        stones = None
+        if self.shaping.stones_somewhere:
+            stones = self._near(positions, obs, sites).reshape(g * c, n)
+        plus = ts.plus.reshape(g, c, n, k, n, d) if tc is None else None
+        # z_{+K} of every rover-step, beside z_{-i} around the same sums; where the stones stand
+        # near POIs only, Algorithm 1's loop asks it where they are on (the rest return D)
+        last = None
+        if stones is None:
+            last_s = plus[:, :, :, -1] if tc is None else tc.plus(k).reshape(g, c, n, n, d)
+            last_s, last_w = last_s.double(), plus_w[:, :, :, -1].double()
+            mean, std = self.model.predict_around(z, ones, last_s, last_w, around)
+            opt = self._optimistic(mean, std, last_s, last_w)
+            last = (mean.reshape(g * c, n), opt.reshape(g * c, n), std.reshape(g * c, n))
         bases = self.model.base_sums(z, ones)
-        opt = self._optimistic(mean, std, last_s, last_w)
 
-        def query(j: int, rows: Tensor, agents: Tensor):
-            # each (row, agent) pair's z_{+j+1} as a sum around its world-step, padded per group
-            flat_rows, flat_agents = rows.reshape(-1), agents.reshape(-1)
+        def query(j: int, rows: Tensor, agents: Tensor, real: Tensor):
+            # each real (row, agent) pair's z_{+j+1} as a sum around its world-step, padded per
+            # group (the loop's padding per agent is skipped: stones gather at a few rovers)
+            flat_rows, flat_agents = rows[real], agents[real]
             group, step = flat_rows // c, flat_rows % c
             order = torch.argsort(group, stable=True)
             counts = torch.bincount(group, minlength=g)
@@ -329,20 +334,22 @@ class TeamCounterfactuals:
             # the block's world-step sums are the bases (their features once per call)
             m, sd = self.model.predict_at(z, ones, s_q, w_q, at_step, bases)
             o = self._optimistic(m, sd, s_q, w_q)
-            return tuple(v[group, pos].reshape(rows.shape) for v in (m, o, sd))
+            out = []
+            for v in (m, o, sd):  # back to [A, Q]; the padding is left at 0 (dropped)
+                full = v.new_zeros(rows.shape)
+                full[real] = v[group, pos]
+                out.append(full)
+            return tuple(out)
 
         flat = lambda x: x.reshape(g * c, *x.shape[2:])  # noqa: E731
         g_rows = flat(g_obs)
         g_hat_rows = flat(g_hat)[:, None].expand(g * c, n)
         g_minus = g_rows[:, None] - (g_hat_rows - flat(est)) if self.anchored else flat(est)
-        stones = None
-        if self.shaping.stones_somewhere:
-            stones = flat(self._near(positions, obs, sites))
         return algorithm1_queries(
             g_rows,
             g_minus,
             g_hat_rows if self.anchored else None,
-            (flat(mean), flat(opt), flat(std)),
+            last,
             query,
             partners=k,
             stones=stones,

@@ -24,7 +24,7 @@ POIS_OBSERVED = "pois_observed"
 PARTNERS = "partners_mean"
 # the mean posterior std at the z_{+n} estimated (Counterfactuals.plus_at): every one by
 # default; with the team GP's stones only where stepping stones are on; with plus_queries=needed
-# (per-rover or team) mostly n = 1 and n = K at every rover-step, stones on or not, so not
+# (per-rover or team) mostly n = 1 and n = K at the rover-steps whose stones are on, so not
 # comparable across those settings
 POSTERIOR_STD = "posterior_std_mean"
 MODEL_PREFIX = "model_"

@@ -89,23 +89,26 @@ def test_algorithm1_returns_the_same_with_only_the_needed_queries(
         assert bool((est.std[~at] == 0).all())
     else:
         assert est.std is None
-    # what Algorithm 1 read was queried: n = K everywhere, n = 1 .. the chosen n where it chose
-    assert bool(at[..., -1].all())
+    # what Algorithm 1 read was queried: n = K where the stones are on (its early return holds
+    # elsewhere whatever the estimate), n = 1 .. the chosen n where it chose
+    on = torch.ones(R, A, dtype=torch.bool) if stones is None else stones
+    assert torch.equal(at[..., -1], on)
     n = torch.arange(1, K + 1)
     chosen = want.partners > 0
     assert bool(at[chosen & (n[None, None, :] <= want.partners[..., None]).any(-1)].any())
     assert bool((at | ~(n <= want.partners[..., None]))[chosen].all())
-    # and fewer queries than every estimate: z_{-i}, [z,] z_{+K} and the loop's
+    # and fewer queries than every estimate: z_{-i}, [z,] z_{+K} (in the base batch without
+    # stones, with the loop's padding where they stand somewhere) and the loop's
     assert needed.queries < every.queries
-    base = R * A * (2 + estimated_g)
-    assert needed.queries == base + int(at[..., :-1].sum()) + _padding(est, stones)
+    base = R * A * (1 + estimated_g + (stones is None))
+    assert needed.queries == base + int(at.sum()) - R * A * (stones is None) + _padding(est, stones)
 
 
 def _padding(est, stones):
-    """The loop pads each agent's queries to the largest count; the padding is not stored."""
-    return sum(
-        int(at_n.sum(0).max()) * A - int(at_n.sum()) for at_n in est.plus_at[..., :-1].unbind(-1)
-    )
+    """The loop pads each agent's queries to the largest count; the padding is not stored (nor
+    is z_{+K}'s, asked in the loop's way where stones stand somewhere)."""
+    columns = est.plus_at.unbind(-1) if stones is not None else est.plus_at[..., :-1].unbind(-1)
+    return sum(int(at_n.sum(0).max()) * A - int(at_n.sum()) for at_n in columns)
 
 
 def test_the_loop_stops_at_the_first_improving_n():
@@ -120,6 +123,24 @@ def test_the_loop_stops_at_the_first_improving_n():
     assert bool((out.partners == 1).all())
     assert torch.equal(est.plus_at.sum(-1), torch.full((R, A), 2))
     assert est_fn.queries == R * A * 3
+
+
+@pytest.mark.parametrize("uncertain", [True, False])
+def test_with_the_stones_off_everywhere_only_z_minus_i_is_queried(uncertain):
+    """No rover-step has its stones on: Algorithm 1 returns D everywhere, and the model answers
+    z_{-i} alone (no z_{+K} for the early return, no loop); the fills keep the std's kind."""
+    g, x, x_minus, x_plus = _features(seed=5)
+    est_fn = _Closed(uncertain=uncertain)
+    off = torch.zeros(R, A, dtype=torch.bool)
+    est = needed_plus_estimates(
+        est_fn, g, x, x_minus, x_plus, estimated_g=False, stones=off, threshold=0.0
+    )
+    assert est_fn.queries == R * A
+    assert not bool(est.plus_at.any()) and bool(torch.isneginf(est.g_plus).all())
+    assert (est.std is None) == (not uncertain)
+    out = algorithm1(g, est.g_minus, est.g_plus, est.std, 0.0)
+    torch.testing.assert_close(out.reward, g[:, None] - est.g_minus, rtol=0, atol=0)
+    assert not bool(out.partners.any())
 
 
 def _sparse_source(plus_queries, shaping, features, n=4, k=3):

@@ -238,11 +238,11 @@ NEEDED_CASES = {
 @pytest.mark.parametrize("anchored", [True, False])
 @pytest.mark.parametrize("case", list(NEEDED_CASES))
 def test_needed_queries_give_algorithm1_what_all_queries_give(transform, anchored, case):
-    """plus_queries=needed estimates z_{+K} everywhere and z_{+n} only where Algorithm 1 is
-    still looking: every estimate it makes equals plus_queries=all's (two groups, blocks of 3
-    world-steps, K = 3), the rest is -inf / NaN / 0 and marked by plus_at, and Algorithm 1's
-    rewards and partner counts are the same; the cases reach n = 2, the std break, stones near
-    POIs only and the std in reward-scale units."""
+    """plus_queries=needed estimates z_{+K} where the stones are on and z_{+n} only where
+    Algorithm 1 is still looking: every estimate it makes equals plus_queries=all's (two groups,
+    blocks of 3 world-steps, K = 3), the rest is -inf / NaN / 0 and marked by plus_at, and
+    Algorithm 1's rewards and partner counts are the same; the cases reach n = 2, the std break,
+    stones near POIs only and the std in reward-scale units."""
     from egr_gp.shaping.stepping_stones import algorithm1
 
     alpha, stones_near_pois, threshold, units, scale, reach = NEEDED_CASES[case]
@@ -276,7 +276,13 @@ def test_needed_queries_give_algorithm1_what_all_queries_give(transform, anchore
 
     all_, needed = source("all"), source("needed")
     at = needed.plus_at
-    assert at.shape == (B, T, N, k) and bool(at[..., -1].all())
+    assert at.shape == (B, T, N, k)
+    # z_{+K} where the stones are on (everywhere without a rule): the early return reads it
+    if stones_near_pois:
+        assert torch.equal(at[..., -1], torch.isfinite(all_.g_plus[..., -1]))
+        assert not bool(at[..., -1].all())
+    else:
+        assert bool(at[..., -1].all())
     assert bool(at[..., :-1].any()) and not bool(at[..., :-1].all())  # some n < K, not all
     if reach == "n2":
         assert bool(at[..., 1].any())  # the loop's second pass ran
