@@ -23,11 +23,19 @@ n_jobs: 2
 overrides: [trainer.threads=1, trainer.progress=false, trainer.diagnostics=true]
 sweeps:
   # The calibrated tight world (round 4, POI radii U[1.25, 3.0]): untrained rovers never meet at
-  # a POI, D++ clears D and G by the margin; the question the learned models are asked. The team
-  # GP first: its job is the longest, and the other worker runs the rest beside it.
+  # a POI, D++ clears D and G by the margin; the question the learned models are asked. On every
+  # world the reference rows (D++, D, G) are the sweep and the learned rows a part of its grid
+  # (<world>_learned, group: <world>), run as the coupling sweep's learned rows are: only the
+  # z_{+n} Algorithm 1 reads (reward.plus_queries=needed: the same rewards, a third of a per-rover
+  # model's cost) and the diagnostics every 10th iteration (trainer.diagnostics_every=10, with
+  # every z_{+n} there), which the credit claims read. The team GP first in its part: its job is
+  # the longest, and the other worker runs the rest beside it.
   uniform_tight:
-    overrides: [experiment=uniform_tight,
-                "method=egr_team_near,egr_sparse,egr_local_eq4_near,nn,dpp,d,g"]
+    overrides: [experiment=uniform_tight, "method=dpp,d,g"]
+  uniform_tight_learned:
+    group: uniform_tight
+    overrides: [experiment=uniform_tight, "method=egr_team_near,egr_sparse,egr_local_eq4_near,nn",
+                trainer.diagnostics_every=10, reward.plus_queries=needed]
   # Fig. 8's upper bound: D++ (and D, the margin's other side, and G, the team rows' other
   # reference) at couplings 2 .. 9 on each coupling's calibrated world
   # (conf/experiment/coupling_sweep.yaml); no diagnostics (no row reads them here). Every learned
@@ -40,19 +48,28 @@ sweeps:
       - method=dpp,d,g
       - trainer.diagnostics=false
   # Figs. 3 and 4: EGR vs the neural baseline, D++, D and G on 18 uniform POIs, coupling 3, and
-  # the search's two selections (the team one added 2026-12-18). The team GP's job is the
-  # longest: first, so that the other worker runs the rest beside it.
+  # the search's two selections (the learned rows as on uniform_tight).
   uniform:
-    overrides: [experiment=uniform, "method=egr_team_near,egr_sparse,egr_local_eq4_near,nn,dpp,d,g"]
+    overrides: [experiment=uniform, "method=dpp,d,g"]
+  uniform_learned:
+    group: uniform
+    overrides: [experiment=uniform, "method=egr_team_near,egr_sparse,egr_local_eq4_near,nn",
+                trainer.diagnostics_every=10, reward.plus_queries=needed]
   # Figs. 5 and 7: outer ring worth 15, inner ring worth 5.
   concentric:
-    overrides:
-      [experiment=concentric, "method=egr_team_near,egr_sparse,egr_local_eq4_near,nn,dpp,d,g"]
+    overrides: [experiment=concentric, "method=dpp,d,g"]
+  concentric_learned:
+    group: concentric
+    overrides: [experiment=concentric, "method=egr_team_near,egr_sparse,egr_local_eq4_near,nn",
+                trainer.diagnostics_every=10, reward.plus_queries=needed]
   # Fig. 6: the values reversed.
   concentric_reversed:
+    overrides: [experiment=concentric_reversed, "method=dpp,d,g"]
+  concentric_reversed_learned:
+    group: concentric_reversed
     overrides:
-      [experiment=concentric_reversed,
-       "method=egr_team_near,egr_sparse,egr_local_eq4_near,nn,dpp,d,g"]
+      [experiment=concentric_reversed, "method=egr_team_near,egr_sparse,egr_local_eq4_near,nn",
+       trainer.diagnostics_every=10, reward.plus_queries=needed]
   # Fig. 8's claims: EGR as written (stones anywhere), the search's rover-local and team
   # selections with stepping stones within k radii of a POI (egr_*_near, 2026-12-20) and the NN
   # baseline at couplings 2 .. 9, a part of coupling_sweep's grid (one multirun, so that its jobs

@@ -207,15 +207,20 @@ def test_the_longest_jobs_of_each_sweep_start_first():
     order, the first override slowest): the team GP first among the methods, the highest
     coupling first, and no sweep of the team GP alone beside its world's other methods."""
     paper = reproduce.load_profile("paper")
+    with_team = 0
     for name, sweep in paper["sweeps"].items():
         methods = [o[7:].split(",") for o in sweep["overrides"] if o.startswith("method=")]
-        if methods and "egr_team_botorch" in methods[0]:
-            assert methods[0][0] == "egr_team_botorch", name
+        team = [m for m in methods[0] if m.startswith("egr_team")] if methods else []
+        if team:
+            with_team += 1
+            assert methods[0][0] in team, name
             assert len(methods[0]) > 1, name
         for o in sweep["overrides"]:
-            if o.startswith("env.layout.coupling=") and "egr_team_botorch" in str(methods):
+            if o.startswith("env.layout.coupling=") and team:
                 values = [int(c) for c in o.split("=")[1].split(",")]
                 assert values == sorted(values, reverse=True), name
+    # the team GP's rows on the four worlds and the coupling sweep
+    assert with_team == 5
 
 
 def test_the_near_methods_are_the_selections_with_the_radii_rule():
