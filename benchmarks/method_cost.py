@@ -21,10 +21,12 @@ iterations on both worlds). ``<method>_over_dpp`` is that mean over D++'s mean
 (``Trainer.rollout`` under ``torch.no_grad``: env steps and the policies' sampling, no graph),
 on the tight world.
 
-``--diagnostics K``: also ``c9_<method>_diag<K>_over_plain``, each learned method's mean
-iteration at coupling 9 with ``trainer.diagnostics=true trainer.diagnostics_every=K`` (every
-``z_{+n}`` asked at those iterations beside the needed ones) over its mean without, over ``2 K``
-timed iterations (the runs' diagnostics cost; a few minutes more).
+``--diagnostics K``: also the diagnostics' cost at coupling 9, each learned method's mean
+iteration with them over its mean without, over the same ``2 K`` timed iterations:
+``c9_<method>_diag<K>_over_plain`` with ``trainer.diagnostics=true trainer.diagnostics_every=K``
+(every ``z_{+n}`` asked at those iterations beside the needed ones) and
+``c9_<method>_diag_queried_over_plain`` with ``trainer.diagnostics_plus=queried`` at every
+iteration (the queried ``z_{+n}`` scored, as the paper profile runs them; several minutes more).
 
 Usage: ``python benchmarks/method_cost.py`` (about 2.5 minutes on 2 cores; ``--iterations``, the
 timed iterations per method, default 6, at least 6 so that the first refit at iteration 5 is
@@ -165,6 +167,10 @@ def main() -> None:
             diag = [*base, "trainer.diagnostics=true", f"trainer.diagnostics_every={k}"]
             out[f"c9_{method}_diag{k}_over_plain"] = round(
                 method_times(diag, 2 * k)["all"] / plain, 2
+            )
+            queried = [*base, "trainer.diagnostics=true", "trainer.diagnostics_plus=queried"]
+            out[f"c9_{method}_diag_queried_over_plain"] = round(
+                method_times(queried, 2 * k)["all"] / plain, 2
             )
     out["wall_s"] = round(time.perf_counter() - start, 1)
     print(json.dumps(out))

@@ -217,8 +217,9 @@ def _check_plus_queries(reward: Any, rule: RewardRule, diagnostics: bool) -> Non
         raise ValueError(
             "reward.plus_queries=needed leaves the z_{+n} that Algorithm 1 does not read "
             "unestimated, and trainer.diagnostics=true compares every one with the functional "
-            "form at every iteration: use reward.plus_queries=stones with the diagnostics, or "
-            "trainer.diagnostics_every > 1 (every z_{+n} queried at those iterations only)"
+            "form at every iteration: use reward.plus_queries=stones with the diagnostics, "
+            "trainer.diagnostics_every > 1 (every z_{+n} queried at those iterations only), or "
+            "trainer.diagnostics_plus=queried (the queried z_{+n} scored, no query more)"
         )
 
 
@@ -236,8 +237,8 @@ def check_reward_model(reward: Any, model: Any, *, diagnostics: bool = False) ->
         model: the ``model`` group's config (a registered model's config), or None (no model:
             the rules of the functional form and the neural baseline, whose network is
             ``reward.neural``).
-        diagnostics: ``trainer.diagnostics`` at every iteration (``trainer.diagnostics_every``
-            1: they need every ``z_{+n}`` estimated at every iteration).
+        diagnostics: ``trainer.diagnostics`` asking every ``z_{+n}`` at every iteration
+            (``trainer.diagnostics_every`` 1 and ``trainer.diagnostics_plus=every``).
     """
     rule, kind = REWARD_RULES[reward.kind], reward.kind
     team = rule.model == "team"

@@ -64,6 +64,8 @@ if not OmegaConf.has_resolver("egr_unique"):
         "egr_unique", lambda: f"{os.getpid()}{secrets.token_hex(2)}", use_cache=True
     )
 
+# trainer.diagnostics_plus: which z_{+n} estimates the diagnostics score beside needed queries
+DIAGNOSTICS_PLUS = ("every", "queried")
 # the initial log std of the Gaussian policies: beyond these, sampling under- or overflows
 INIT_LOG_STD_RANGE = (-20.0, 5.0)
 
@@ -146,10 +148,17 @@ class TrainerConfig:
             gradient with the functional form's on the same rollouts (the ``diag_*`` metrics,
             :mod:`egr_gp.training.diagnostics`), at every ``diagnostics_every``-th iteration.
         diagnostics_every: the diagnostics at iterations 0, k, 2k, ... (blank ``diag_*`` cells
-            between them). With ``reward.plus_queries=needed`` (only what Algorithm 1 reads) k
-            must be > 1: at those iterations the model is asked every ``z_{+n}`` for the
-            diagnostics besides the needed ones for training, so the training is the same as
-            without the diagnostics and the cost is one full query every k iterations.
+            between them). With ``reward.plus_queries=needed`` (only what Algorithm 1 reads) and
+            ``diagnostics_plus=every`` k must be > 1: at those iterations the model is asked
+            every ``z_{+n}`` for the diagnostics besides the needed ones for training, so the
+            training is the same as without the diagnostics and the cost is one full query
+            every k iterations.
+        diagnostics_plus: which ``z_{+n}`` estimates ``diag_gplus_rmse`` scores beside
+            ``reward.plus_queries=needed``: ``every`` (asked again at the diagnostics'
+            iterations) or ``queried`` (those Algorithm 1 read, ``Counterfactuals.plus_at``: no
+            query more, so the diagnostics may run at every iteration; the RMSE then weighs
+            ``n = K`` and the first improving ``n``, and is not comparable with ``every``'s).
+            The other diagnostics read ``z_{-i}`` and the rewards, the same either way.
     """
 
     iterations: int = 200
@@ -171,10 +180,18 @@ class TrainerConfig:
     device: str = "cpu"
     diagnostics: bool = False
     diagnostics_every: int = 1
+    diagnostics_plus: str = "every"
 
     def diagnostics_at(self, iteration: int) -> bool:
         """Whether the diagnostics run at (0-based) ``iteration``."""
         return self.diagnostics and iteration % self.diagnostics_every == 0
+
+    @property
+    def diagnostics_ask_every_iteration(self) -> bool:
+        """Whether the diagnostics ask every ``z_{+n}`` at every iteration (which
+        ``reward.plus_queries=needed`` cannot give)."""
+        every = self.diagnostics_plus == "every"
+        return self.diagnostics and self.diagnostics_every == 1 and every
 
     def map_iterations(self) -> list[int]:
         """The 1-based iterations after which posterior maps are saved."""
@@ -285,9 +302,13 @@ def validate_config(cfg: Config) -> None:
         validate_feature_config(r.features)
     except ValueError as e:  # the features module names features.<field>
         raise ValueError(f"reward.{e}") from None
-    every_iteration = cfg.trainer.diagnostics and cfg.trainer.diagnostics_every == 1
-    check_reward_model(r, cfg.model, diagnostics=every_iteration)
     t = cfg.trainer
+    if t.diagnostics_plus not in DIAGNOSTICS_PLUS:
+        raise ValueError(
+            f"trainer.diagnostics_plus must be one of {'|'.join(DIAGNOSTICS_PLUS)}, got "
+            f"{t.diagnostics_plus!r}"
+        )
+    check_reward_model(r, cfg.model, diagnostics=t.diagnostics_ask_every_iteration)
     for name in ("iterations", "batch_size", "hidden", "layers", "checkpoint_every", "seed_batch"):
         if getattr(t, name) < 1:
             raise ValueError(f"trainer.{name} must be >= 1, got {getattr(t, name)!r}")

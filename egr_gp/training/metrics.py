@@ -48,6 +48,8 @@ WALL_TIME = "wall_time"
 # counterfactual-fidelity diagnostics (trainer.diagnostics; egr_gp.training.diagnostics)
 DIAG_GMINUS_RMSE = "diag_gminus_rmse"
 DIAG_GMINUS_RMSE_TRIVIAL = "diag_gminus_rmse_trivial"
+# over every z_{+n}, or beside plus_queries=needed with trainer.diagnostics_plus=queried over the
+# queried ones (Counterfactuals.plus_at): not comparable across the two
 DIAG_GPLUS_RMSE = "diag_gplus_rmse"
 DIAG_STONE_AUC = "diag_stone_auc"
 DIAG_PARTNERS_AGREE = "diag_partners_agree"

@@ -111,8 +111,7 @@ class Trainer:
         self.cfg = cfg
         t = cfg.trainer
         # the config checks' reward/model pairing, also for a Trainer built without them
-        every_iteration = t.diagnostics and t.diagnostics_every == 1
-        check_reward_model(cfg.reward, cfg.model, diagnostics=every_iteration)
+        check_reward_model(cfg.reward, cfg.model, diagnostics=t.diagnostics_ask_every_iteration)
         # the seed axis: seed_batch consecutive seeds (or the given ones), each its own directory
         self.seeds = list(seeds) if seeds is not None else [t.seed + k for k in range(t.seed_batch)]
         self.n_seeds = s = len(self.seeds)
@@ -297,7 +296,8 @@ class Trainer:
         true = reference = None
         diag_cf = cf
         if self.cfg.trainer.diagnostics_at(self.iteration_index):
-            if self.cfg.reward.plus_queries == "needed" and self.rule.source != "true":
+            needed = self.cfg.reward.plus_queries == "needed" and self.rule.source != "true"
+            if needed and self.cfg.trainer.diagnostics_plus == "every":
                 # every z_{+n} for the diagnostics; the training keeps the needed ones' rewards
                 diag_cf = self.source(
                     batch.rollout, minus=self.rule.minus, plus=self.rule.plus, every=True

@@ -27,15 +27,15 @@ sweeps:
   # world the reference rows (D++, D, G) are the sweep and the learned rows a part of its grid
   # (<world>_learned, group: <world>), run as the coupling sweep's learned rows are: only the
   # z_{+n} Algorithm 1 reads (reward.plus_queries=needed: the same rewards, a third of a per-rover
-  # model's cost) and the diagnostics every 10th iteration (trainer.diagnostics_every=10, with
-  # every z_{+n} there), which the credit claims read. The team GP first in its part: its job is
-  # the longest, and the other worker runs the rest beside it.
+  # model's cost) and the diagnostics at every iteration over those (trainer.diagnostics_plus=
+  # queried: no query more; every diagnostic the claims read is the every-z_{+n} one). The team
+  # GP first in its part: its job is the longest, and the other worker runs the rest beside it.
   uniform_tight:
     overrides: [experiment=uniform_tight, "method=dpp,d,g"]
   uniform_tight_learned:
     group: uniform_tight
     overrides: [experiment=uniform_tight, "method=egr_team_near,egr_sparse,egr_local_eq4_near,nn",
-                trainer.diagnostics_every=10, reward.plus_queries=needed]
+                trainer.diagnostics_plus=queried, reward.plus_queries=needed]
   # Fig. 8's upper bound: D++ (and D, the margin's other side, and G, the team rows' other
   # reference) at couplings 2 .. 9 on each coupling's calibrated world
   # (conf/experiment/coupling_sweep.yaml); no diagnostics (no row reads them here). Every learned
@@ -54,14 +54,14 @@ sweeps:
   uniform_learned:
     group: uniform
     overrides: [experiment=uniform, "method=egr_team_near,egr_sparse,egr_local_eq4_near,nn",
-                trainer.diagnostics_every=10, reward.plus_queries=needed]
+                trainer.diagnostics_plus=queried, reward.plus_queries=needed]
   # Figs. 5 and 7: outer ring worth 15, inner ring worth 5.
   concentric:
     overrides: [experiment=concentric, "method=dpp,d,g"]
   concentric_learned:
     group: concentric
     overrides: [experiment=concentric, "method=egr_team_near,egr_sparse,egr_local_eq4_near,nn",
-                trainer.diagnostics_every=10, reward.plus_queries=needed]
+                trainer.diagnostics_plus=queried, reward.plus_queries=needed]
   # Fig. 6: the values reversed.
   concentric_reversed:
     overrides: [experiment=concentric_reversed, "method=dpp,d,g"]
@@ -69,21 +69,22 @@ sweeps:
     group: concentric_reversed
     overrides:
       [experiment=concentric_reversed, "method=egr_team_near,egr_sparse,egr_local_eq4_near,nn",
-       trainer.diagnostics_every=10, reward.plus_queries=needed]
+       trainer.diagnostics_plus=queried, reward.plus_queries=needed]
   # Fig. 8's claims: EGR as written (stones anywhere), the search's rover-local and team
   # selections with stepping stones within k radii of a POI (egr_*_near, 2026-12-20) and the NN
   # baseline at couplings 2 .. 9, a part of coupling_sweep's grid (one multirun, so that its jobs
   # keep both workers busy: the highest couplings and the team GP, the longest jobs, first). The
   # models answer only the z_{+n} Algorithm 1 reads (reward.plus_queries=needed: the same
   # rewards, a third of the per-rover models' cost at 20 rovers, a fifth of the team GP's at
-  # coupling 9), and every 10th iteration every z_{+n} for the diagnostics
-  # (trainer.diagnostics_every=10), which the coupling claims read; the team GP's cost still
-  # grows with N^2 (22 rovers at coupling 9).
+  # coupling 9), and the diagnostics at every iteration over those (trainer.diagnostics_plus=
+  # queried; asking every z_{+n} again, diagnostics_every=10, doubled the team GP's cost at
+  # coupling 9), which the coupling claims read; the team GP's cost still grows with N^2 (22
+  # rovers at coupling 9).
   coupling_sweep_learned:
     group: coupling_sweep
     overrides:
       - experiment=coupling_sweep
       - env.layout.coupling=9,8,7,6,5,4,3,2
       - method=egr_team_near,egr_local_eq4_near,egr_sparse,nn
-      - trainer.diagnostics_every=10
+      - trainer.diagnostics_plus=queried
       - reward.plus_queries=needed

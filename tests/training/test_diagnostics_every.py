@@ -56,7 +56,7 @@ def test_a_bad_diagnostics_every_is_refused_naming_the_field(value):
 
 
 def test_needed_queries_with_diagnostics_at_every_iteration_are_refused():
-    with pytest.raises(ValueError, match=r"or trainer.diagnostics_every > 1"):
+    with pytest.raises(ValueError, match=r"diagnostics_every > 1 .*or trainer.diagnostics_plus"):
         compose_config(
             [
                 "experiment=none",
@@ -65,3 +65,44 @@ def test_needed_queries_with_diagnostics_at_every_iteration_are_refused():
                 "trainer.diagnostics=true",
             ]
         )
+
+
+@pytest.mark.parametrize("name", ["egr_local_eq4_needed", "egr_team_botorch_near_needed"])
+def test_queried_diagnostics_beside_needed_queries_ask_nothing_more(name):
+    """trainer.diagnostics_plus=queried: the diagnostics at every iteration beside
+    plus_queries=needed, the training rows those of the run without diagnostics (to the bit);
+    at the iterations the every-z_{+n} run also scores, every diagnostic but diag_gplus_rmse is
+    its (they read z_{-i} and the rewards; z_{-i} to the last bits, asked in another batch), and
+    diag_gplus_rmse is the RMSE over the queried z_{+n} only, a different number."""
+    plain = run_case(name)
+    queried = run_case(name, ["trainer.diagnostics=true", "trainer.diagnostics_plus=queried"])
+    every = run_case(name, ["trainer.diagnostics=true", "trainer.diagnostics_every=3"])
+    same = [c for c in M.DIAG_COLUMNS if c != M.DIAG_GPLUS_RMSE]
+    differ = 0
+    for seed, rows in queried.items():
+        for row, base, full in zip(rows, plain[seed], every[seed], strict=True):
+            assert {k: row[k] for k in TRAINING} == {k: base[k] for k in TRAINING}
+            assert not any(_is_blank(row[c]) for c in M.DIAG_COLUMNS), row["iteration"]
+            if int(row["iteration"]) % 3 == 0:
+                got = {c: float(row[c]) for c in same}
+                assert got == pytest.approx({c: float(full[c]) for c in same}, rel=1e-12)
+                differ += row[M.DIAG_GPLUS_RMSE] != full[M.DIAG_GPLUS_RMSE]
+    assert differ  # the queried z_{+n} are not every z_{+n}
+
+
+def test_a_bad_diagnostics_plus_is_refused_naming_the_field():
+    with pytest.raises(ValueError, match=r"^trainer.diagnostics_plus must be one of every.queried"):
+        compose_config(["experiment=none", "trainer.diagnostics_plus=all"])
+
+
+def test_needed_queries_with_queried_diagnostics_at_every_iteration_compose():
+    cfg = compose_config(
+        [
+            "experiment=none",
+            "method=egr_sparse",
+            "reward.plus_queries=needed",
+            "trainer.diagnostics=true",
+            "trainer.diagnostics_plus=queried",
+        ]
+    )
+    assert cfg.trainer.diagnostics_at(1) and not cfg.trainer.diagnostics_ask_every_iteration
