@@ -3,10 +3,10 @@ what D++'s iteration costs against its bare rollout; prints one JSON line.
 
 The worlds are the paper profile's: the calibrated tight world (``experiment=uniform_tight``: 10
 rovers, 6 POIs, coupling 3, T = 30) and the coupling sweep's coupling-9 world
-(``experiment=coupling_sweep env.layout.coupling=9``: 22 rovers, K = 8, T = 50, where the
-profile's learned rows run with ``reward.plus_queries=needed``). Every method runs as the profile
-runs it: 10 seeds on the seed axis (``trainer.seed_batch=10``, B = 32 worlds each), one torch
-thread, diagnostics off.
+(``experiment=coupling_sweep env.layout.coupling=9``: 22 rovers, K = 8, T = 50). Every method
+runs as the profile runs it: the learned rows with ``reward.plus_queries=needed`` on both, 10
+seeds on the seed axis (``trainer.seed_batch=10``, B = 32 worlds each), one torch thread,
+diagnostics off.
 
 Per method, one warm-up iteration, then ``--iterations`` timed iterations (the warm-up is the
 first observe: no refit is due before the fifth). An iteration in which any seed's model refits
@@ -53,7 +53,7 @@ from paper.configs import compose  # noqa: E402
 
 LEARNED = ("egr_sparse", "egr_local_eq4", "egr_team_botorch", "nn")
 WORLDS = {  # name prefix -> (overrides, overrides of the learned rows)
-    "": (["experiment=uniform_tight"], []),
+    "": (["experiment=uniform_tight"], ["reward.plus_queries=needed"]),
     "c9_": (
         ["experiment=coupling_sweep", "env.layout.coupling=9"],
         ["reward.plus_queries=needed"],
