@@ -67,6 +67,7 @@ def test_needed_queries_with_diagnostics_at_every_iteration_are_refused():
         )
 
 
+@pytest.mark.slow  # six short trainings
 @pytest.mark.parametrize("name", ["egr_local_eq4_needed", "egr_team_botorch_near_needed"])
 def test_queried_diagnostics_beside_needed_queries_ask_nothing_more(name):
     """trainer.diagnostics_plus=queried: the diagnostics at every iteration beside
