@@ -15,9 +15,10 @@ What is not queried is filled as the team GP's ``plus_queries=stones`` fills it:
 ``-inf`` (no stepping stone), ``std`` at 0 and ``g_plus_mean`` NaN, with ``plus_at`` ``[R, A, K]``
 marking what was. Algorithm 1 gives the same reward and partner count as with every estimate,
 because the entries it reads are the same numbers (the same queries in other batches: equal up to
-the order of floating-point sums; tested). The diagnostics compare every ``z_{+n}`` with the
-functional form, so they need ``plus_queries`` other than ``needed`` (the trainer refuses the
-pair).
+the order of floating-point sums; tested). Of the diagnostics only ``diag_gplus_rmse`` reads
+estimates beyond these: the trainer asks every ``z_{+n}`` again at the diagnostics' iterations
+(``trainer.diagnostics_plus=every``, then ``trainer.diagnostics_every`` > 1), or scores the
+queried ones (``queried``).
 
 Shapes: R rover-steps (world-steps), A agents, K partners, D features, Q queries per agent.
 """
@@ -120,7 +121,7 @@ def needed_plus_estimates(
         partners=k,
         stones=stones,
         threshold=threshold,
-        uncertain=std is not None,
+        std_dtype=None if std is None else std.dtype,
     )
 
 
@@ -139,7 +140,7 @@ def algorithm1_queries(
     partners: int,
     stones: Tensor | None,
     threshold: float,
-    uncertain: bool = True,
+    std_dtype: torch.dtype | None = torch.float64,
 ) -> NeededEstimates:
     """Algorithm 1's loop over ``n`` on estimates made on demand: the ``z_{+n}`` of the
     rover-steps still looking, ``n = 1, 2, ...``, from ``query`` (shared by the per-rover
@@ -161,7 +162,8 @@ def algorithm1_queries(
             need not keep the agent-first shape skips them).
         partners: K; stones: ``[R, A]`` bool where stepping stones are on, or None (everywhere);
         threshold: Algorithm 1's break on the raw std.
-        uncertain: whether the model has a std (read only where ``last`` is None).
+        std_dtype: the model's std dtype, None for a model without one (read only where
+            ``last`` is None: the fills' dtype where no stone is on).
     """
     r, a = g_minus.shape
     k = partners
@@ -180,11 +182,11 @@ def algorithm1_queries(
         if last_rows.shape[1]:
             last_out = query(k - 1, last_rows, agents_of(last_rows), last_real)
         # the dtypes of the full path (the anchored g_minus carries eq. 4's float64 promotion)
-        dtype, std_dtype = g_minus.dtype, g_minus.dtype
-        has_std = uncertain if last_out is None else last_out[2] is not None
+        dtype = g_minus.dtype
         if last_out is not None:
             dtype = last_out[0].dtype if g_hat is None else dtype
-            std_dtype = last_out[2].dtype if has_std else std_dtype
+            std_dtype = None if last_out[2] is None else last_out[2].dtype
+        has_std = std_dtype is not None
     else:
         mean_last, opt_last, std_last = last
         # the dtypes of the full path: eq. 4's anchoring at the float64 G promotes a float32 model's

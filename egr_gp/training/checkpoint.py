@@ -31,6 +31,7 @@ RESUMABLE_FIELDS = {
         "map_resolution",
         "diagnostics",
         "diagnostics_every",
+        "diagnostics_plus",
     },
     "model": {"fit_threads"},  # like trainer.threads: how many threads, not what is computed
 }

@@ -189,7 +189,14 @@ class TrainerConfig:
     @property
     def diagnostics_ask_every_iteration(self) -> bool:
         """Whether the diagnostics ask every ``z_{+n}`` at every iteration (which
-        ``reward.plus_queries=needed`` cannot give)."""
+        ``reward.plus_queries=needed`` cannot give); a ValueError naming
+        ``trainer.diagnostics_plus`` where it is none of :data:`DIAGNOSTICS_PLUS` (read by the
+        config checks and by a Trainer built without them)."""
+        if self.diagnostics_plus not in DIAGNOSTICS_PLUS:
+            raise ValueError(
+                f"trainer.diagnostics_plus must be one of {'|'.join(DIAGNOSTICS_PLUS)}, got "
+                f"{self.diagnostics_plus!r}"
+            )
         every = self.diagnostics_plus == "every"
         return self.diagnostics and self.diagnostics_every == 1 and every
 
@@ -303,11 +310,6 @@ def validate_config(cfg: Config) -> None:
     except ValueError as e:  # the features module names features.<field>
         raise ValueError(f"reward.{e}") from None
     t = cfg.trainer
-    if t.diagnostics_plus not in DIAGNOSTICS_PLUS:
-        raise ValueError(
-            f"trainer.diagnostics_plus must be one of {'|'.join(DIAGNOSTICS_PLUS)}, got "
-            f"{t.diagnostics_plus!r}"
-        )
     check_reward_model(r, cfg.model, diagnostics=t.diagnostics_ask_every_iteration)
     for name in ("iterations", "batch_size", "hidden", "layers", "checkpoint_every", "seed_batch"):
         if getattr(t, name) < 1:

@@ -143,6 +143,29 @@ def test_with_the_stones_off_everywhere_only_z_minus_i_is_queried(uncertain):
     assert not bool(out.partners.any())
 
 
+class _Float32(_Closed):
+    """_Closed in float32 (a float32 model with a std)."""
+
+    def __call__(self, q):
+        return tuple(v.float() for v in super().__call__(q))
+
+
+@pytest.mark.parametrize("estimated_g", [False, True])
+@pytest.mark.parametrize("share", [0.0, 0.5, 1.0])
+def test_the_fills_keep_the_model_dtypes_whatever_the_stones(estimated_g, share):
+    """A float32 model with a std: g_plus and g_plus_mean in the full path's dtype (float64
+    under eq. 4's anchoring at the float64 G, the model's otherwise) and the std in the model's,
+    with no stone on anywhere (nothing asked but z_{-i}), some on, or every one."""
+    g, x, x_minus, x_plus = _features(seed=7)
+    stones = x[..., 1] < share
+    est = needed_plus_estimates(
+        _Float32(), g, x, x_minus, x_plus, estimated_g=estimated_g, stones=stones, threshold=0.0
+    )
+    want = torch.float64 if estimated_g else torch.float32
+    assert est.g_plus.dtype == want and est.g_plus_mean.dtype == want
+    assert est.std.dtype == torch.float32
+
+
 def _sparse_source(plus_queries, shaping, features, n=4, k=3):
     from egr_gp.models.sparse import SparseGPConfig, SparseGPRewardModel
     from egr_gp.shaping.model_counterfactuals import ModelCounterfactuals

@@ -96,7 +96,11 @@ def test_a_bad_diagnostics_plus_is_refused_naming_the_field():
         compose_config(["experiment=none", "trainer.diagnostics_plus=all"])
 
 
-def test_needed_queries_with_queried_diagnostics_at_every_iteration_compose():
+def test_a_trainer_built_directly_refuses_a_bad_diagnostics_plus(tmp_path):
+    """The Trainer's own check (for configs that skipped the config checks) names the field;
+    before it, a value other than every read as queried."""
+    from egr_gp.training.trainer import Trainer
+
     cfg = compose_config(
         [
             "experiment=none",
@@ -106,4 +110,6 @@ def test_needed_queries_with_queried_diagnostics_at_every_iteration_compose():
             "trainer.diagnostics_plus=queried",
         ]
     )
-    assert cfg.trainer.diagnostics_at(1) and not cfg.trainer.diagnostics_ask_every_iteration
+    cfg.trainer.diagnostics_plus = "Every"
+    with pytest.raises(ValueError, match=r"^trainer.diagnostics_plus must be one of"):
+        Trainer(cfg, tmp_path)
