@@ -12,6 +12,13 @@ therefore compute ``a`` of each query as its base's ``a`` plus the changed terms
 floating-point order, at a fraction of the kernel evaluations (tested against
 :func:`summed_features` of the queries themselves).
 
+A count map's counterfactuals have more structure: rover ``j``'s changed state in any ``z_{+n}``
+is its state with its count shifted by ``n``, whichever rover ``i`` the query is about. So the
+queries of one world-step at one shift draw each term from one of two states, the base's or the
+shifted one, and :func:`swapped_features` computes them from the two states' kernel rows once
+per world-step (``2 J`` rows) instead of once per changed term (up to ``R J``): one batched
+matrix product per world-step, when the rovers gather and each query changes many terms.
+
 Shapes: G groups, q (or c) sums, J terms per sum, R queries per base sum, M inducing inputs,
 D state dimensions.
 """
@@ -187,6 +194,47 @@ def features_at(
             rows.append(w_own * (2 * k.sum(-1) - (k * delta).sum(-1)))
         prior.scatter_add_(1, query, rows[0] - rows[1])
     return a, prior
+
+
+def swapped_features(
+    hypers: TeamHypers,
+    base: Tensor,
+    alt: Tensor,
+    swap: Tensor,
+    weights: Tensor,
+    base_terms: Tensor | None = None,
+) -> tuple[Tensor, Tensor]:
+    """``(a [G, M, c, R], prior [G, c, R])`` of the sums ``sum_j w_j f(s_j)`` where query ``[g,
+    t, r]`` takes term ``j`` from ``alt [G, c, J, D]`` where ``swap [G, c, R, J]`` (bool) and
+    from ``base [G, c, J, D]`` elsewhere, with ``weights [G, c, R, J]``: :func:`summed_features`
+    and the prior variance of those states, up to floating-point order (tested), from the
+    ``2 J`` kernel rows of each world-step. ``base_terms``: ``c(U, base)`` ``[G, M, c J]`` (a
+    :class:`BaseSums`' ``terms``), when the caller has it.
+
+    With ``v = w swap`` and ``u = w (1 - swap)``, ``a = C(U, alt) v + C(U, base) u`` and the prior
+    variance is ``v' C_aa v + 2 v' C_ab u + u' C_bb u`` (``C_ab[j, k] = c(alt_j, base_k)``)."""
+    g, c, r, j = swap.shape
+    d = base.shape[-1]
+    cb = hypers.corr(base.reshape(g, c * j, d)) if base_terms is None else base_terms
+    ca = hypers.corr(alt.reshape(g, c * j, d))
+    m = cb.shape[1]
+    v = weights * swap  # [G, c, R, J]
+    u = weights - v
+    vt, ut = v.transpose(-1, -2), u.transpose(-1, -2)  # [G, c, J, R]
+    per_step = lambda x: x.reshape(g, m, c, j).transpose(1, 2)  # noqa: E731 - [G, c, M, J]
+    a = per_step(ca) @ vt + per_step(cb) @ ut  # [G, c, M, R]
+    ls = hypers.covar_module.base_kernel.lengthscale.unsqueeze(1)  # [G, 1, 1, D]
+    xa, xb = alt / ls, base / ls
+
+    def among(x: Tensor, y: Tensor) -> Tensor:  # [G, c, J, J] c(x_j, y_k)
+        return hypers.of_sqdist(sum_last((x.unsqueeze(-2) - y.unsqueeze(-3)).square()))
+
+    prior = (
+        ((among(xa, xa) @ vt) * vt).sum(-2)
+        + 2 * ((among(xa, xb) @ ut) * vt).sum(-2)
+        + ((among(xb, xb) @ ut) * ut).sum(-2)
+    )
+    return a.transpose(1, 2), prior
 
 
 def _rows(hypers: TeamHypers, x: Tensor, s: Tensor) -> Tensor:

@@ -19,6 +19,7 @@ from egr_gp.models.team_features import (
     base_sums,
     features_around,
     features_at,
+    swapped_features,
 )
 
 
@@ -179,6 +180,53 @@ class TeamPosterior:
             empty = states.new_zeros(self.n_groups, 0)
             return empty, empty.clone()
         return tuple(torch.cat([p[i] for p in parts], dim=1) for i in range(2))
+
+    @torch.no_grad()
+    def predict_swapped(
+        self,
+        base: Tensor,
+        alt: Tensor,
+        swap: Tensor,
+        weights: Tensor,
+        base_terms: Tensor | None = None,
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """:meth:`predict` of the sums whose query ``[g, t, r]`` takes term ``j`` from ``alt
+        [G, c, J, D]`` where ``swap [G, c, R, J]`` and from ``base [G, c, J, D]`` elsewhere,
+        with ``weights [G, c, R, J]`` (a count map's counterfactuals: ``alt`` every rover's
+        state with its count shifted;
+        :func:`~egr_gp.models.team_features.swapped_features`), up to floating-point order.
+        ``base_terms``: the bases' ``c(U, s)`` (:meth:`base_sums`' ``terms``), if the caller
+        has them. Returns ``(mean, std, prior std)``, each ``[G, c, R]``."""
+        base = self._check_states(base, "base")
+        alt = self._check_states(alt, "alt")
+        if alt.shape != base.shape:
+            raise ValueError(
+                f"alt must have base's shape {tuple(base.shape)}, got {tuple(alt.shape)}"
+            )
+        g, c, j = base.shape[:3]
+        if swap.ndim != 4 or swap.shape[:2] != (g, c) or swap.shape[3] != j:
+            raise ValueError(
+                f"swap must have shape [G, c, R, J] = [{g}, {c}, R, {j}], got {tuple(swap.shape)}"
+            )
+        r = swap.shape[2]
+        weights = torch.as_tensor(weights).to(self.device, torch.float64)
+        if weights.shape != swap.shape:
+            raise ValueError(
+                f"weights must have swap's shape {tuple(swap.shape)}, got {tuple(weights.shape)}"
+            )
+        swap = swap.to(self.device, torch.bool)
+        sd = (self.hypers.outputscale().sqrt() * self.y_scale)[:, None]  # [G, 1]
+        parts = []
+        for sl in self._around_blocks(c, r):
+            terms = None
+            if base_terms is not None:
+                terms = base_terms[:, :, sl.start * j : min(sl.stop, c) * j]
+            a, prior = swapped_features(
+                self.hypers, base[:, sl], alt[:, sl], swap[:, sl], weights[:, sl], terms
+            )
+            mean, std = self._moments(a.flatten(2), prior.flatten(1))
+            parts.append((mean, std, sd * prior.flatten(1).clamp_min(0.0).sqrt()))
+        return tuple(torch.cat([p[i] for p in parts], dim=1).reshape(g, c, r) for i in range(3))
 
     def _moments(self, a: Tensor, prior: Tensor) -> tuple[Tensor, Tensor]:
         """``(mean [G, q], std [G, q])`` of q sums from their features ``a [G, M, q]`` and

@@ -149,6 +149,21 @@ class TeamCounts(NamedTuple):
         shift = torch.tensor(float(n), dtype=self.count.dtype, device=self.count.device)
         return self.fmap._encode(self.ctx, self.count.unsqueeze(-2) + shift * self.by_i)
 
+    def shifted(self, n: int, rows: Tensor | None = None) -> Tensor:
+        """``[..., N, D]`` every rover's state with its count shifted by ``n`` (``[Q, N, D]`` at
+        the flattened batch rows ``rows``): rover ``j``'s state in each ``z_{+n}`` (``n > 0``)
+        or ``z_{-i}`` (``n = -1``) of a rover ``i`` that counts in ``j``'s count (``by_i[i,
+        j]``), the same numbers as :meth:`plus` and :meth:`minus` there."""
+        count, ctx = self.count, self.ctx
+        if rows is not None:
+            count = count.reshape(-1, count.shape[-1])[rows]
+            ctx = tuple(
+                x.reshape(-1, *x.shape[-2:])[rows] if isinstance(x, Tensor) and x.ndim >= 2 else x
+                for x in ctx
+            )
+        shift = torch.tensor(float(n), dtype=count.dtype, device=count.device)
+        return self.fmap._encode(ctx, count + shift)
+
     def plus_at(self, n: int, rows: Tensor, agents: Tensor) -> Tensor:
         """``[Q, N, D]`` the ``z_{+n}`` of rover ``agents[q]`` at batch row ``rows[q]`` (the
         batch dimensions flattened)."""

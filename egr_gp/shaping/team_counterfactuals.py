@@ -250,12 +250,21 @@ class TeamCounterfactuals:
             near,
         )
 
-    def _optimistic(self, mean: Tensor, std: Tensor, states: Tensor, weights: Tensor) -> Tensor:
-        """eq. 12's optimistic value of sums ``[G, ...]`` (``states [G, ..., N, D]``)."""
+    def _optimistic(
+        self,
+        mean: Tensor,
+        std: Tensor,
+        states: Tensor | None = None,
+        weights: Tensor | None = None,
+        prior: Tensor | None = None,
+    ) -> Tensor:
+        """eq. 12's optimistic value of sums ``[G, ...]`` (``states [G, ..., N, D]``, or their
+        prior std ``prior``, read by ``std_transform=normalize``)."""
         s = self.shaping
         g = mean.shape[0]
-        prior = None
-        if s.std_transform == "normalize":
+        if s.std_transform != "normalize":
+            prior = None
+        elif prior is None:
             prior = self.model.prior_std_at(
                 states.reshape(g, -1, *states.shape[-2:]), weights.reshape(g, -1, weights.shape[-1])
             ).reshape(mean.shape)
@@ -270,22 +279,11 @@ class TeamCounterfactuals:
         """``plus_queries=needed`` for one block ``[G, c, ...]`` of world-steps (``g_obs [G, c]``
         the observed G): :func:`~egr_gp.shaping.needed_queries.algorithm1_queries` over its
         R = G c rover-steps' rows (group-major), each ``z_{+n}`` a sum around its world-step's."""
+        if hasattr(self.fmap, "team_counts"):  # a count map: every query swaps counts
+            return self._needed_counts(positions, obs, sites, g_obs)
         g, c, n = positions.shape[:3]
         k = self.max_partners
-        tc = None
-        if hasattr(self.fmap, "team_counts"):  # a count map: z_{+n} states only where read
-            tc = self.fmap.team_counts(
-                positions.flatten(0, 1),
-                obs.flatten(0, 1),
-                k,
-                layout=None if sites is None else PoiSites(*(s.flatten(0, 1) for s in sites)),
-            )
-            minus_weight, plus_weight = tc.weights(k)
-            ts = TeamStates(tc.z(), tc.minus(), minus_weight, None, plus_weight)
-            z = ts.z.reshape(g, c, n, ts.z.shape[-1]).double()
-            g_hat, _ = self.model.predict(z, z.new_ones(g, c, n))
-        else:
-            ts, z, g_hat = self._team_states(positions, obs, sites)
+        ts, z, g_hat = self._team_states(positions, obs, sites)
         d = z.shape[-1]
         ones = z.new_ones(g, c, n)
         # every query of the block is a sum around its world-step's z: z's kernel features once
@@ -293,17 +291,15 @@ class TeamCounterfactuals:
         around = self.model.around_sums(z, ones, n)
         est = self._minus(ts, z, around)
         plus_w = ts.plus_weight.expand(g, c, n, k, n)
-
         stones = None
         if self.shaping.stones_somewhere:
             stones = self._near(positions, obs, sites).reshape(g * c, n)
-        plus = ts.plus.reshape(g, c, n, k, n, d) if tc is None else None
+        plus = ts.plus.reshape(g, c, n, k, n, d)
         # z_{+K} of every rover-step, beside z_{-i} around the same sums; where the stones stand
         # near POIs only, Algorithm 1's loop asks it where they are on (the rest return D)
         last = None
         if stones is None:
-            last_s = plus[:, :, :, -1] if tc is None else tc.plus(k).reshape(g, c, n, n, d)
-            last_s, last_w = last_s.double(), plus_w[:, :, :, -1].double()
+            last_s, last_w = plus[:, :, :, -1].double(), plus_w[:, :, :, -1].double()
             mean, std = self.model.predict_around(z, ones, last_s, last_w, around)
             opt = self._optimistic(mean, std, last_s, last_w)
             last = (mean.reshape(g * c, n), opt.reshape(g * c, n), std.reshape(g * c, n))
@@ -312,35 +308,87 @@ class TeamCounterfactuals:
         def query(j: int, rows: Tensor, agents: Tensor, real: Tensor):
             # each real (row, agent) pair's z_{+j+1} as a sum around its world-step, padded per
             # group (the loop's padding per agent is skipped: stones gather at a few rovers)
-            flat_rows, flat_agents = rows[real], agents[real]
-            group, step = flat_rows // c, flat_rows % c
-            order = torch.argsort(group, stable=True)
-            counts = torch.bincount(group, minlength=g)
-            start = torch.cumsum(counts, 0) - counts
-            pos = torch.empty_like(order)
-            pos[order] = torch.arange(order.numel(), device=order.device) - start[group[order]]
-            p = int(counts.max())
+            group, step, pos, p = _per_group(rows[real], c, g)
             at_step = torch.zeros(g, p, dtype=torch.long, device=rows.device)
             at_agent = torch.zeros_like(at_step)
-            at_step[group, pos], at_agent[group, pos] = step, flat_agents
+            at_step[group, pos], at_agent[group, pos] = step, agents[real]
             gi = torch.arange(g, device=rows.device)[:, None]
-            if tc is None:
-                s_q = plus[gi, at_step, at_agent, j].double()  # [G, P, N, D]
-            else:
-                at_row = (gi * c + at_step).reshape(-1)
-                s_q = tc.plus_at(j + 1, at_row, at_agent.reshape(-1))
-                s_q = s_q.reshape(g, -1, n, d).double()
+            s_q = plus[gi, at_step, at_agent, j].double()  # [G, P, N, D]
             w_q = plus_w[gi, at_step, at_agent, j].double()  # [G, P, N]
             # the block's world-step sums are the bases (their features once per call)
             m, sd = self.model.predict_at(z, ones, s_q, w_q, at_step, bases)
             o = self._optimistic(m, sd, s_q, w_q)
-            out = []
-            for v in (m, o, sd):  # back to [A, Q]; the padding is left at 0 (dropped)
-                full = v.new_zeros(rows.shape)
-                full[real] = v[group, pos]
-                out.append(full)
-            return tuple(out)
+            return _back(rows, real, (m[group, pos], o[group, pos], sd[group, pos]))
 
+        return self._algorithm1(g_obs, g_hat, est, last, query, stones)
+
+    def _needed_counts(self, positions, obs, sites, g_obs: Tensor) -> NeededEstimates:
+        """:meth:`_needed_block` for a count map (:class:`~egr_gp.shaping.features.TeamCounts`):
+        rover ``j``'s state in ``z_{-i}`` and ``z_{+n}`` is its count shifted by ``-1`` or ``n``
+        wherever ``i`` counts in ``j``'s count, so every query of a world-step at one shift
+        swaps terms between two states (``TeamPosterior.predict_swapped``: two kernel rows per
+        rover and world-step, however many queries change a term; the rovers gather as they
+        learn)."""
+        g, c, n = positions.shape[:3]
+        k = self.max_partners
+        tc = self.fmap.team_counts(
+            positions.flatten(0, 1),
+            obs.flatten(0, 1),
+            k,
+            layout=None if sites is None else PoiSites(*(s.flatten(0, 1) for s in sites)),
+        )
+        z = tc.z().reshape(g, c, n, -1).double()
+        d = z.shape[-1]
+        g_hat, _ = self.model.predict(z, z.new_ones(g, c, n))
+        bases = self.model.base_sums(z, z.new_ones(g, c, n))
+        swap = tc.by_i.reshape(g, c, n, n).to(torch.bool)  # [G, c, i, j]: i counts in j's count
+        eye = torch.eye(n, dtype=torch.float64, device=z.device)
+
+        def swapped(shift: int, at: Tensor | None = None):
+            # (mean, optimistic value, std) [G, c or P, N] of every rover's z_{-i} (shift -1)
+            # or z_{+shift} at the block's world-steps (or those at [G, P])
+            at_rows = None if at is None else (torch.arange(g, device=z.device)[:, None] * c + at)
+            alt = tc.shifted(shift, None if at_rows is None else at_rows.reshape(-1))
+            alt = alt.reshape(g, -1, n, d).double()
+            base, sw, terms = z, swap, bases.terms
+            if at is not None:
+                base = z.gather(1, at[..., None, None].expand(-1, -1, n, d))
+                sw = swap.gather(1, at[..., None, None].expand(-1, -1, n, n))
+                cols = (at[..., None] * n + torch.arange(n, device=z.device)).reshape(g, -1)
+                terms = terms.gather(2, cols.unsqueeze(1).expand(-1, terms.shape[1], -1))
+            w = (1.0 - eye if shift < 0 else 1.0 + shift * eye).expand(sw.shape)
+            mean, std, prior = self.model.predict_swapped(base, alt, sw, w, terms)
+            return mean, self._optimistic(mean, std, prior=prior), std
+
+        est = swapped(-1)[0]
+        stones = None
+        if self.shaping.stones_somewhere:
+            stones = self._near(positions, obs, sites).reshape(g * c, n)
+        last = None
+        if stones is None:  # z_{+K} of every rover-step (Algorithm 1's early return)
+            last = tuple(x.reshape(g * c, n) for x in swapped(k))
+
+        def query(j: int, rows: Tensor, agents: Tensor, real: Tensor):
+            # the world-steps with a real (row, agent) pair, padded per group: every rover's
+            # z_{+j+1} there at once (the pairs not asked for are dropped)
+            flat_rows = rows[real]
+            group, step = flat_rows // c, flat_rows % c
+            asked = torch.zeros(g, c, dtype=torch.bool, device=rows.device)
+            asked[group, step] = True
+            p = int(asked.sum(-1).max())
+            at = torch.argsort((~asked).to(torch.uint8), dim=-1, stable=True)[:, :p]  # [G, P]
+            slot = torch.empty(g, c, dtype=torch.long, device=rows.device)
+            slot.scatter_(1, at, torch.arange(p, device=rows.device).expand(g, p))
+            out = swapped(j + 1, at)
+            pos = slot[group, step]
+            return _back(rows, real, tuple(v[group, pos, agents[real]] for v in out))
+
+        return self._algorithm1(g_obs, g_hat, est, last, query, stones)
+
+    def _algorithm1(self, g_obs, g_hat, est, last, query, stones) -> NeededEstimates:
+        """:func:`~egr_gp.shaping.needed_queries.algorithm1_queries` of a block's estimates
+        (``g_obs``, ``g_hat [G, c]``, ``est = G_hat(z_{-i}) [G, c, N]``)."""
+        g, c, n = est.shape
         flat = lambda x: x.reshape(g * c, *x.shape[2:])  # noqa: E731
         g_rows = flat(g_obs)
         g_hat_rows = flat(g_hat)[:, None].expand(g * c, n)
@@ -351,7 +399,7 @@ class TeamCounterfactuals:
             g_hat_rows if self.anchored else None,
             last,
             query,
-            partners=k,
+            partners=self.max_partners,
             stones=stones,
             threshold=self.shaping.threshold,
         )
@@ -448,3 +496,26 @@ class TeamCounterfactuals:
             g_plus_mean=g_plus_mean,
             plus_at=plus_at,
         )
+
+
+def _per_group(flat_rows: Tensor, c: int, g: int) -> tuple[Tensor, Tensor, Tensor, int]:
+    """``(group, step, pos, P)`` of rows ``g * c + step``: each row's group, world-step and place
+    among its group's rows (in order), and P the most rows of any group."""
+    group, step = flat_rows // c, flat_rows % c
+    order = torch.argsort(group, stable=True)
+    counts = torch.bincount(group, minlength=g)
+    start = torch.cumsum(counts, 0) - counts
+    pos = torch.empty_like(order)
+    pos[order] = torch.arange(order.numel(), device=order.device) - start[group[order]]
+    return group, step, pos, int(counts.max()) if counts.numel() else 0
+
+
+def _back(rows: Tensor, real: Tensor, values: tuple[Tensor, ...]) -> tuple[Tensor, ...]:
+    """Values of the real (row, agent) pairs back to the loop's ``[A, Q]`` (0 on its padding,
+    which it drops)."""
+    out = []
+    for v in values:
+        full = v.new_zeros(rows.shape)
+        full[real] = v
+        out.append(full)
+    return tuple(out)

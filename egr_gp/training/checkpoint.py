@@ -205,8 +205,16 @@ def config_diff(theirs: dict[str, Any], ours: dict[str, Any]) -> list[str]:
     made before the field existed) counts as the field's default; one that left the schema
     (:data:`RETIRED_FIELDS`) is not compared when the record holds the value every run had; and
     where ``ours`` has no model (a reward that reads none), the record's model is not compared
-    (records made before held the unused settings of a sparse GP there)."""
+    (records made before held the unused settings of a sparse GP there). A field that became
+    resumable after the record was made (:data:`RESUMABLE_FIELDS`) is not compared either."""
     theirs = _without_retired(theirs, ours, RETIRED_FIELDS)
+    if isinstance(theirs, dict):
+        theirs = {
+            key: {f: v for f, v in section.items() if f not in RESUMABLE_FIELDS[key]}
+            if key in RESUMABLE_FIELDS and isinstance(section, dict)
+            else section
+            for key, section in theirs.items()
+        }
     if isinstance(theirs, dict) and ours.get("model") is None:
         theirs = {**theirs, "model": None}
     return _diff(_with_defaults(theirs, ours, frozen_config(_default_config(ours))), ours)

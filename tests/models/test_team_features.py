@@ -136,6 +136,42 @@ def test_predict_at_named_bases_is_predict_of_the_queries():
 
 
 @pytest.mark.parametrize("kernel", ["rbf", "matern52", "rq"])
+def test_predict_swapped_is_predict_of_the_queries(kernel):
+    """Queries that take each term from the base or from one alternative state per term (a count
+    map's shifted counts), with any weights: predict_swapped's mean, std and prior std equal
+    predict's and prior_std_at's of the queries spelled out; the caller's base terms give the
+    same numbers (up to the order of the kernel's matrix product); a mis-shaped swap is
+    refused by name."""
+    gen = torch.Generator().manual_seed(8)
+    cfg = TeamGPConfig(kernel=kernel, fit_every=0, reward_scale=1.0, query_chunk=10)
+    model = TeamGPRewardModel(2, 3, cfg)  # query_chunk 10, R = 4: blocks of 2 bases
+    x = torch.rand(2, 40, 5, 3, generator=gen, dtype=torch.float64)
+    model.observe(x, torch.sin(3 * x[..., 0]).sum(-1))
+    g, c, r, j, d = 2, 7, 4, 5, 3
+    base = torch.rand(g, c, j, d, generator=gen, dtype=torch.float64)
+    alt = torch.rand(g, c, j, d, generator=gen, dtype=torch.float64)
+    swap = torch.rand(g, c, r, j, generator=gen) < 0.4
+    swap[0, 0, 0] = False  # a query equal to its base
+    weights = torch.randint(0, 4, (g, c, r, j), generator=gen).double()
+    spelled = torch.where(swap.unsqueeze(-1), alt.unsqueeze(2), base.unsqueeze(2))
+    mean, std, prior = model.predict_swapped(base, alt, swap, weights)
+    flat_s, flat_w = spelled.reshape(g, c * r, j, d), weights.reshape(g, c * r, j)
+    ref_mean, ref_std = model.predict(flat_s, flat_w)
+    ref_prior = model.prior_std_at(flat_s, flat_w)
+    for got, ref in ((mean, ref_mean), (std, ref_std), (prior, ref_prior)):
+        torch.testing.assert_close(got, ref.reshape(g, c, r), rtol=1e-9, atol=1e-10)
+        assert float(got.std()) > 0  # the comparison is not of constants
+    terms = model.base_sums(base, torch.ones(g, c, j, dtype=torch.float64)).terms
+    again = model.predict_swapped(base, alt, swap, weights, terms)
+    for got, ref in zip(again, (mean, std, prior), strict=True):
+        torch.testing.assert_close(got, ref, rtol=1e-12, atol=1e-13)
+    with pytest.raises(ValueError, match=r"swap must have shape \[G, c, R, J\] = \[2, 7, R, 5\]"):
+        model.predict_swapped(base, alt, swap[..., :3], weights)
+    with pytest.raises(ValueError, match="weights must have swap's shape"):
+        model.predict_swapped(base, alt, swap, weights[:, :, :2])
+
+
+@pytest.mark.parametrize("kernel", ["rbf", "matern52", "rq"])
 def test_the_base_row_table_gives_the_rows_per_entry_to_the_bit(kernel, monkeypatch):
     """features_at's base-side kernel rows from the table of every base term's row equal those
     computed per changed entry, bit for bit (so switching between them never moves a result)."""

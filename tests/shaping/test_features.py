@@ -266,6 +266,15 @@ def test_team_counts_give_the_team_states_entries_to_the_bit(cfg):
         assert torch.equal(tc.plus(n), ts.plus[:, :, n - 1])
         rows, agents = torch.tensor([7, 0, 7, 3]), torch.tensor([1, 3, 2, 1])
         assert torch.equal(tc.plus_at(n, rows, agents), ts.plus[rows, agents, n - 1])
+    # the shifted states are each z_{+n} (z_{-i}) where i counts in j's count, z's elsewhere
+    by_i = tc.by_i.bool()  # [10, i, j]
+    assert bool(by_i.any()) and not bool(by_i.all())
+    for n, spelled in ((-1, ts.minus), *((n, ts.plus[:, :, n - 1]) for n in (1, 2, 3))):
+        alt = tc.shifted(n).unsqueeze(1).expand_as(spelled)
+        want = torch.where(by_i.unsqueeze(-1), alt, ts.z.unsqueeze(1).expand_as(spelled))
+        assert torch.equal(want, spelled)
+        rows = torch.tensor([7, 0, 7, 3])
+        assert torch.equal(tc.shifted(n, rows), tc.shifted(n)[rows])
 
 
 def test_sensors_have_no_team_states():

@@ -50,3 +50,16 @@ def test_retired_fields_with_the_value_every_run_had_are_not_compared():
             "model.fit_objective"
         ]
     assert config_diff(_old_record(ours, n_inducing=8), ours) == ["model.n_inducing"]
+
+
+def test_a_field_that_became_resumable_is_not_compared():
+    """A record made while ``trainer.diagnostics_plus`` was frozen holds it; it resumes under
+    either value now, while a frozen field of the same section still counts."""
+    ours = _frozen(["method=egr_team_botorch"])
+    assert "diagnostics_plus" not in ours["trainer"]
+    for value in ("every", "queried"):
+        record = {k: dict(v) if isinstance(v, dict) else v for k, v in ours.items()}
+        record["trainer"]["diagnostics_plus"] = value
+        assert config_diff(record, ours) == []
+        record["trainer"]["lr"] = ours["trainer"]["lr"] * 2
+        assert config_diff(record, ours) == ["trainer.lr"]
