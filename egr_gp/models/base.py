@@ -124,6 +124,11 @@ class RewardModel(ABC):
             ``(mean [A, Q], std [A, Q])``, in reward units.
         """
 
+    def predict_mean(self, x: Tensor) -> Tensor:
+        """``[A, Q]`` the posterior mean alone at ``x [A, Q, D]``: :meth:`predict`'s mean, to
+        the bit (a model whose std costs more than its mean skips the std)."""
+        return self.predict(x)[0]
+
     def posterior_block(self, x: Tensor) -> tuple[Tensor, Tensor]:
         """Joint posterior of q points per batch entry and agent, differentiable in ``x``
         (what BoTorch's acquisition optimisers need; ``predict`` is the fast path without).

@@ -244,6 +244,20 @@ class ExactGPRewardModel(RewardModel):
         mean = torch.cat(means, dim=1).squeeze(-1) * self.y_scale
         return mean, torch.cat(stds, dim=1) * self.y_scale
 
+    @torch.no_grad()
+    def predict_mean(self, x: Tensor) -> Tensor:
+        """:meth:`predict`'s mean without the triangular solve of its variance (same chunks,
+        the same numbers)."""
+        x = self._check_x(x).to(torch.float64)
+        if self.n_held == 0:
+            return torch.zeros(x.shape[:2], dtype=torch.float64, device=self.device)
+        _, alpha = self._factor()
+        means = [
+            kernel_matrix(self.gp, c, self.x) @ alpha.unsqueeze(-1)
+            for c in x.split(self.config.query_chunk, dim=1)
+        ]
+        return torch.cat(means, dim=1).squeeze(-1) * self.y_scale
+
     def posterior_block(self, x: Tensor) -> tuple[Tensor, Tensor]:
         """Joint posterior ``(mean [b, A, q], covariance [b, A, q, q])`` at ``x [b, A, q, D]``,
         differentiable in ``x`` (the factor of the held data is a constant here)."""

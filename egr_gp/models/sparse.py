@@ -291,6 +291,18 @@ class SparseGPRewardModel(RewardModel):
             stds.append(prior_std * ratio.sqrt())
         return torch.cat(means, dim=1), torch.cat(stds, dim=1)
 
+    @torch.no_grad()
+    def predict_mean(self, x: Tensor) -> Tensor:
+        """:meth:`predict`'s mean without the variance's ``M^2`` work per query (same chunks,
+        the same numbers)."""
+        x = self._check_x(x).to(torch.float64)
+        _, w = self._factors()
+        means = [
+            (w.unsqueeze(-2) @ self._corr(c)).squeeze(-2)
+            for c in x.split(self.config.query_chunk, dim=1)
+        ]
+        return torch.cat(means, dim=1)
+
     def posterior_block(self, x: Tensor) -> tuple[Tensor, Tensor]:
         """Joint posterior ``(mean [b, A, q], covariance [b, A, q, q])`` at ``x [b, A, q, D]``,
         differentiable in ``x``: ``s2 (C_qq - c^T (Cmm^-1 - Q^-1) c)``."""

@@ -289,6 +289,10 @@ class ModelCounterfactuals:
         positions = rollout.positions[:, 1:].reshape(b * steps, n, 2)
         return stones_on(self.shaping, positions, obs, sites)
 
+    def _predict_mean(self, queries: Tensor) -> Tensor:
+        with torch.no_grad():
+            return self.model.predict_mean(queries.to(torch.float64))
+
     def _needed(self, rollout: Rollout, obs: Tensor) -> Counterfactuals:
         """``plus_queries=needed``: the counterfactuals with only what Algorithm 1 reads."""
         b, steps = rollout.g.shape
@@ -311,6 +315,7 @@ class ModelCounterfactuals:
             estimated_g=self.shaping.estimated_g,
             stones=self._stones(rollout, obs),
             threshold=self.shaping.threshold,
+            estimate_mean=self._predict_mean if self.model.has_uncertainty else None,
         )
         k = x_plus.shape[-2]
         return Counterfactuals(

@@ -84,6 +84,7 @@ def needed_plus_estimates(
     estimated_g: bool,
     stones: Tensor | None,
     threshold: float,
+    estimate_mean: Callable[[Tensor], Tensor] | None = None,
 ) -> NeededEstimates:
     """Query what Algorithm 1 reads and no more (see the module docstring).
 
@@ -96,6 +97,9 @@ def needed_plus_estimates(
         stones: ``[R, A]`` bool, where stepping stones are on (``reward.stones_near_pois``), or
             None (everywhere).
         threshold: Algorithm 1's break on the raw std.
+        estimate_mean: the model's mean alone at agent-first queries (``estimate``'s, to the
+            bit), for a model with a std: where stones stand near POIs the queries of ``z_{-i}``
+            (and ``z``) need no std, which is most of a GP's work per query.
     """
     r, a, k, dim = x_plus.shape
     # z_{+K} beside z_{-i} where every rover-step reads it; where stones stand near POIs only,
@@ -103,7 +107,11 @@ def needed_plus_estimates(
     with_last = stones is None
     base = [x_minus, *([x] if estimated_g else []), *([x_plus[:, :, -1]] if with_last else [])]
     queries = _agent_first(torch.stack(base, dim=2)).reshape(a, r * len(base), dim)
-    mean, opt, std = estimate(queries)
+    if estimate_mean is not None and not with_last:  # no std is read of these
+        mean = estimate_mean(queries)
+        opt, std = mean, mean  # unread (the std's dtype: a GP's is its mean's)
+    else:
+        mean, opt, std = estimate(queries)
     mean, opt = (_agent_first(v.reshape(a, r, len(base))) for v in (mean, opt))
     g_col = g[:, None]  # [R, 1]
     g_hat = mean[..., 1] if estimated_g else None

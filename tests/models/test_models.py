@@ -208,3 +208,26 @@ def test_kernels_fit_and_predict(kernel):
     mean, std = model.predict(xq)
     torch.testing.assert_close(mean, g_mean, atol=1e-6, rtol=0)
     torch.testing.assert_close(std, g_std, atol=1e-6, rtol=0)
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: ExactGPRewardModel(A, D, ExactGPConfig(query_chunk=7)),
+        lambda: SparseGPRewardModel(A, D, SparseGPConfig(n_inducing=16, query_chunk=7)),
+        lambda: NeuralRewardModel(A, D),
+    ],
+    ids=["exact", "sparse", "neural"],
+)
+@pytest.mark.parametrize("observed", [False, True])
+def test_predict_mean_is_predicts_mean_to_the_bit(make, observed):
+    """The mean alone (what z_{-i} and z need; several query chunks) is predict's mean, bit for
+    bit, before and after data."""
+    model = make()
+    if observed:
+        model.observe(*_data(40))
+    xq = torch.rand(A, 30, D, dtype=torch.float64, generator=torch.Generator().manual_seed(2))
+    mean = model.predict_mean(xq)
+    assert torch.equal(mean, model.predict(xq)[0])
+    if observed:
+        assert float(mean.std()) > 0  # not a constant prior mean
