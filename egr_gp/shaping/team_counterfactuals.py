@@ -183,6 +183,8 @@ class TeamCounterfactuals:
     def _block(self, positions, obs, sites, minus: bool, plus: bool):
         """The model's means and stds for one block ``[G, c, ...]`` of world-steps:
         ``(g_hat [G, c], minus [G, c, N], plus (mean, std, prior std or None) [G, c, N, K])``."""
+        if hasattr(self.fmap, "team_counts"):  # a count map: every query swaps counts
+            return self._block_counts(positions, obs, sites, minus, plus)
         g, c, n = positions.shape[:3]
         k = self.max_partners
         ts, z, g_hat = self._team_states(positions, obs, sites)
@@ -322,51 +324,88 @@ class TeamCounterfactuals:
 
         return self._algorithm1(g_obs, g_hat, est, last, query, stones)
 
-    def _needed_counts(self, positions, obs, sites, g_obs: Tensor) -> NeededEstimates:
-        """:meth:`_needed_block` for a count map (:class:`~egr_gp.shaping.features.TeamCounts`):
-        rover ``j``'s state in ``z_{-i}`` and ``z_{+n}`` is its count shifted by ``-1`` or ``n``
-        wherever ``i`` counts in ``j``'s count, so every query of a world-step at one shift
-        swaps terms between two states (``TeamPosterior.predict_swapped``: two kernel rows per
-        rover and world-step, however many queries change a term; the rovers gather as they
-        learn)."""
+    def _counts(self, positions, obs, sites):
+        """``(team counts, z [G, c, N, D] float64, G_hat(z) [G, c], z's BaseSums)`` of a count
+        map's block (:class:`~egr_gp.shaping.features.TeamCounts`)."""
         g, c, n = positions.shape[:3]
-        k = self.max_partners
         tc = self.fmap.team_counts(
             positions.flatten(0, 1),
             obs.flatten(0, 1),
-            k,
+            self.max_partners,
             layout=None if sites is None else PoiSites(*(s.flatten(0, 1) for s in sites)),
         )
         z = tc.z().reshape(g, c, n, -1).double()
-        d = z.shape[-1]
-        g_hat, _ = self.model.predict(z, z.new_ones(g, c, n))
-        bases = self.model.base_sums(z, z.new_ones(g, c, n))
-        swap = tc.by_i.reshape(g, c, n, n).to(torch.bool)  # [G, c, i, j]: i counts in j's count
-        eye = torch.eye(n, dtype=torch.float64, device=z.device)
+        ones = z.new_ones(g, c, n)
+        g_hat, _ = self.model.predict(z, ones)
+        return tc, z, g_hat, self.model.base_sums(z, ones)
 
-        def swapped(shift: int, at: Tensor | None = None):
-            # (mean, optimistic value, std) [G, c or P, N] of every rover's z_{-i} (shift -1)
-            # or z_{+shift} at the block's world-steps (or those at [G, P])
-            at_rows = None if at is None else (torch.arange(g, device=z.device)[:, None] * c + at)
-            alt = tc.shifted(shift, None if at_rows is None else at_rows.reshape(-1))
-            alt = alt.reshape(g, -1, n, d).double()
-            base, sw, terms = z, swap, bases.terms
-            if at is not None:
-                base = z.gather(1, at[..., None, None].expand(-1, -1, n, d))
-                sw = swap.gather(1, at[..., None, None].expand(-1, -1, n, n))
-                cols = (at[..., None] * n + torch.arange(n, device=z.device)).reshape(g, -1)
-                terms = terms.gather(2, cols.unsqueeze(1).expand(-1, terms.shape[1], -1))
-            w = (1.0 - eye if shift < 0 else 1.0 + shift * eye).expand(sw.shape)
-            mean, std, prior = self.model.predict_swapped(base, alt, sw, w, terms)
+    def _swapped(self, tc, z: Tensor, bases: BaseSums, shift: int, at: Tensor | None = None):
+        """``(mean, std, prior std)``, each ``[G, c, N]`` (``[G, P, N]`` at the world-steps
+        ``at [G, P]``), of every rover's ``z_{-i}`` (``shift = -1``) or ``z_{+shift}``: rover
+        ``j``'s count shifted wherever ``i`` counts in it, ``i``'s weight 0 or ``1 + shift``
+        (``TeamPosterior.predict_swapped``: two kernel rows per rover and world-step, however
+        many queries change a term; the rovers gather as they learn)."""
+        g, c, n, d = z.shape
+        swap = tc.by_i.reshape(g, c, n, n).to(torch.bool)  # [G, c, i, j]: i counts in j's
+        base, terms = z, bases.terms
+        rows = None
+        if at is not None:
+            rows = (torch.arange(g, device=z.device)[:, None] * c + at).reshape(-1)
+            base = z.gather(1, at[..., None, None].expand(-1, -1, n, d))
+            swap = swap.gather(1, at[..., None, None].expand(-1, -1, n, n))
+            cols = (at[..., None] * n + torch.arange(n, device=z.device)).reshape(g, -1)
+            terms = terms.gather(2, cols.unsqueeze(1).expand(-1, terms.shape[1], -1))
+        alt = tc.shifted(shift, rows).reshape(g, -1, n, d).double()
+        eye = torch.eye(n, dtype=torch.float64, device=z.device)
+        w = (1.0 - eye if shift < 0 else 1.0 + shift * eye).expand(swap.shape)
+        return self.model.predict_swapped(base, alt, swap, w, terms)
+
+    def _block_counts(self, positions, obs, sites, minus: bool, plus: bool):
+        """:meth:`_block` for a count map: ``z_{-i}`` and every ``z_{+n}`` by
+        :meth:`_swapped` (where stepping stones are on only, with ``stones_only``)."""
+        g, c, n = positions.shape[:3]
+        k = self.max_partners
+        tc, z, g_hat, bases = self._counts(positions, obs, sites)
+        g_minus = self._swapped(tc, z, bases, -1)[0] if minus else None
+        if not plus:
+            return g_hat, g_minus, None
+        normalize = self.shaping.std_transform == "normalize"
+        if not self.stones_only:
+            out = [self._swapped(tc, z, bases, m) for m in range(1, k + 1)]
+            mean, std, prior = (torch.stack([o[i] for o in out], dim=-1) for i in range(3))
+            return g_hat, g_minus, (mean, std, prior if normalize else None)
+        near = self._near(positions, obs, sites)  # [G, c, N]
+        mean = z.new_full((g, c, n, k), float("nan"))
+        std = torch.zeros_like(mean)
+        prior = torch.ones_like(mean) if normalize else None
+        at, slot = _steps_with(near.any(-1))
+        if at.shape[1]:
+            gi = torch.arange(g, device=z.device)[:, None]
+            for m in range(1, k + 1):
+                part = self._swapped(tc, z, bases, m, at)  # [G, P, N]
+                for full, p in zip((mean, std, prior), part, strict=True):
+                    if full is not None:  # only the near rover-steps: the rest keep the fill
+                        here = full[gi, at, :, m - 1]
+                        full[gi, at, :, m - 1] = torch.where(near[gi, at], p, here)
+        return g_hat, g_minus, (mean, std, prior, near)
+
+    def _needed_counts(self, positions, obs, sites, g_obs: Tensor) -> NeededEstimates:
+        """:meth:`_needed_block` for a count map: every query by :meth:`_swapped`."""
+        g, c, n = positions.shape[:3]
+        k = self.max_partners
+        tc, z, g_hat, bases = self._counts(positions, obs, sites)
+
+        def estimates(shift: int, at: Tensor | None = None):
+            mean, std, prior = self._swapped(tc, z, bases, shift, at)
             return mean, self._optimistic(mean, std, prior=prior), std
 
-        est = swapped(-1)[0]
+        est = self._swapped(tc, z, bases, -1)[0]
         stones = None
         if self.shaping.stones_somewhere:
             stones = self._near(positions, obs, sites).reshape(g * c, n)
         last = None
         if stones is None:  # z_{+K} of every rover-step (Algorithm 1's early return)
-            last = tuple(x.reshape(g * c, n) for x in swapped(k))
+            last = tuple(x.reshape(g * c, n) for x in estimates(k))
 
         def query(j: int, rows: Tensor, agents: Tensor, real: Tensor):
             # the world-steps with a real (row, agent) pair, padded per group: every rover's
@@ -375,11 +414,8 @@ class TeamCounterfactuals:
             group, step = flat_rows // c, flat_rows % c
             asked = torch.zeros(g, c, dtype=torch.bool, device=rows.device)
             asked[group, step] = True
-            p = int(asked.sum(-1).max())
-            at = torch.argsort((~asked).to(torch.uint8), dim=-1, stable=True)[:, :p]  # [G, P]
-            slot = torch.empty(g, c, dtype=torch.long, device=rows.device)
-            slot.scatter_(1, at, torch.arange(p, device=rows.device).expand(g, p))
-            out = swapped(j + 1, at)
+            at, slot = _steps_with(asked)
+            out = estimates(j + 1, at)
             pos = slot[group, step]
             return _back(rows, real, tuple(v[group, pos, agents[real]] for v in out))
 
@@ -496,6 +532,18 @@ class TeamCounterfactuals:
             g_plus_mean=g_plus_mean,
             plus_at=plus_at,
         )
+
+
+def _steps_with(mask: Tensor) -> tuple[Tensor, Tensor]:
+    """``(at [G, P], slot [G, c])`` for ``mask [G, c]``: each group's marked world-steps first
+    (in order, padded with unmarked ones to P, the most of any group) and each world-step's
+    place in ``at`` (meaningful where marked)."""
+    g, c = mask.shape
+    p = int(mask.sum(-1).max()) if mask.numel() else 0
+    at = torch.argsort((~mask).to(torch.uint8), dim=-1, stable=True)[:, :p]
+    slot = torch.zeros(g, c, dtype=torch.long, device=mask.device)
+    slot.scatter_(1, at, torch.arange(p, device=mask.device).expand(g, p))
+    return at, slot
 
 
 def _per_group(flat_rows: Tensor, c: int, g: int) -> tuple[Tensor, Tensor, Tensor, int]:

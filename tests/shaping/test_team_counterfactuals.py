@@ -373,3 +373,42 @@ def test_stones_within_radii_are_on_exactly_near_a_poi(plus_queries):
     cf = _source(features, model, shaping=shaping, plus_queries=plus_queries)(rollout)
     assert bool(torch.isinf(cf.g_plus[~near]).all())
     assert bool(torch.isfinite(cf.g_plus[near].amax(-1)).all())  # at least z_{+K} there
+
+
+class _SpelledOut:
+    """A count map seen only through ``team_states`` (a registered map of that kind would be a
+    plugin's): the source takes its generic path, the sums through their changed terms."""
+
+    def __init__(self, fmap):
+        self._fmap = fmap
+
+    def __getattr__(self, name):
+        if name == "team_counts":
+            raise AttributeError(name)
+        return getattr(self._fmap, name)
+
+
+@pytest.mark.parametrize("plus_queries", ["stones", "all", "needed"])
+@pytest.mark.parametrize("features", FEATURES, ids=["poi_relative", "position_count"])
+@pytest.mark.parametrize("stones_near_pois", [0.0, 0.6])
+def test_the_count_path_is_the_generic_path(plus_queries, features, stones_near_pois):
+    """A count map's queries as swapped terms (two kernel rows per rover and world-step) give
+    what the generic path gives through each query's changed terms: every estimate, its std,
+    the fills and plus_at (blocks of 3 world-steps, normalised std, alpha 0 so that the needed
+    loop goes past n = 1)."""
+    model = _trained(features)
+    rollout = _rollout(seed=4)
+    shaping = ShapingConfig(alpha=0.0, stones_near_pois=stones_near_pois, std_transform="normalize")
+    fast = _source(features, model, shaping=shaping, plus_queries=plus_queries, chunk=3)
+    generic = _source(features, model, shaping=shaping, plus_queries=plus_queries, chunk=3)
+    generic.fmap = _SpelledOut(generic.fmap)
+    assert hasattr(fast.fmap, "team_counts") and not hasattr(generic.fmap, "team_counts")
+    got, want = fast(rollout), generic(rollout)
+    for name in ("g_minus", "g_plus", "g_plus_mean", "std"):
+        torch.testing.assert_close(
+            getattr(got, name), getattr(want, name), rtol=1e-12, atol=1e-12, equal_nan=True
+        )
+    assert (got.plus_at is None) == (want.plus_at is None)
+    if got.plus_at is not None:
+        assert torch.equal(got.plus_at, want.plus_at)
+    assert bool(torch.isfinite(got.g_plus).any())  # some estimates to compare
