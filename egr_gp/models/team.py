@@ -21,7 +21,9 @@ linear-Gaussian model ``phi_t^T u + eps_t`` with the summed features
   explain (so far from ``U`` the std returns to the prior's, not to 0). With ``U`` at the data
   and N = 1 it is the exact GP posterior (tested). :meth:`predict_around` (R queries per base) and
   :meth:`predict_at` (each query names its base) take sums that differ from a base sum in a few
-  terms (counterfactuals) through the changed terms only.
+  terms (counterfactuals) through the changed terms only; :meth:`predict_swapped` takes sums
+  whose every term is one of two states (a count map's counterfactuals: the base's or the
+  rover's count shifted) from the two states' kernel rows.
 * **Refits** (``fit()``, or on the ``fit_every`` / ``fit_growth`` schedule of observe calls) of
   the lengthscales, outputscale, noise and (``learn_inducing``) ``U`` to Titsias' collapsed bound
   over a bounded reservoir of steps (:mod:`egr_gp.models.team_bound`, through BoTorch's

@@ -339,10 +339,19 @@ class TeamCounterfactuals:
         g_hat, _ = self.model.predict(z, ones)
         return tc, z, g_hat, self.model.base_sums(z, ones)
 
-    def _swapped(self, tc, z: Tensor, bases: BaseSums, shift: int, at: Tensor | None = None):
+    def _swapped(
+        self,
+        tc,
+        z: Tensor,
+        bases: BaseSums,
+        shift: int,
+        at: Tensor | None = None,
+        agents: Tensor | None = None,
+    ):
         """``(mean, std, prior std)``, each ``[G, c, N]`` (``[G, P, N]`` at the world-steps
-        ``at [G, P]``), of every rover's ``z_{-i}`` (``shift = -1``) or ``z_{+shift}``: rover
-        ``j``'s count shifted wherever ``i`` counts in it, ``i``'s weight 0 or ``1 + shift``
+        ``at [G, P]``; ``[G, P, R]`` for the rovers ``agents [G, P, R]`` there), of every
+        rover's ``z_{-i}`` (``shift = -1``) or ``z_{+shift}``: rover ``j``'s count shifted
+        wherever ``i`` counts in it, ``i``'s weight 0 or ``1 + shift``
         (``TeamPosterior.predict_swapped``: two kernel rows per rover and world-step, however
         many queries change a term; the rovers gather as they learn)."""
         g, c, n, d = z.shape
@@ -356,8 +365,11 @@ class TeamCounterfactuals:
             cols = (at[..., None] * n + torch.arange(n, device=z.device)).reshape(g, -1)
             terms = terms.gather(2, cols.unsqueeze(1).expand(-1, terms.shape[1], -1))
         alt = tc.shifted(shift, rows).reshape(g, -1, n, d).double()
-        eye = torch.eye(n, dtype=torch.float64, device=z.device)
-        w = (1.0 - eye if shift < 0 else 1.0 + shift * eye).expand(swap.shape)
+        own = torch.eye(n, dtype=torch.float64, device=z.device).expand(*swap.shape[:2], n, n)
+        if agents is not None:  # the queries of these rovers only
+            swap = swap.gather(2, agents.unsqueeze(-1).expand(-1, -1, -1, n))
+            own = own.gather(2, agents.unsqueeze(-1).expand(-1, -1, -1, n))
+        w = 1.0 - own if shift < 0 else 1.0 + shift * own
         return self.model.predict_swapped(base, alt, swap, w, terms)
 
     def _block_counts(self, positions, obs, sites, minus: bool, plus: bool):
@@ -395,8 +407,8 @@ class TeamCounterfactuals:
         k = self.max_partners
         tc, z, g_hat, bases = self._counts(positions, obs, sites)
 
-        def estimates(shift: int, at: Tensor | None = None):
-            mean, std, prior = self._swapped(tc, z, bases, shift, at)
+        def estimates(shift: int, at: Tensor | None = None, agents: Tensor | None = None):
+            mean, std, prior = self._swapped(tc, z, bases, shift, at, agents)
             return mean, self._optimistic(mean, std, prior=prior), std
 
         est = self._swapped(tc, z, bases, -1)[0]
@@ -408,16 +420,20 @@ class TeamCounterfactuals:
             last = tuple(x.reshape(g * c, n) for x in estimates(k))
 
         def query(j: int, rows: Tensor, agents: Tensor, real: Tensor):
-            # the world-steps with a real (row, agent) pair, padded per group: every rover's
-            # z_{+j+1} there at once (the pairs not asked for are dropped)
-            flat_rows = rows[real]
+            # the world-steps with a real (row, agent) pair, padded per group, and at each its
+            # asked rovers, padded to the most of any world-step (the padding is dropped)
+            flat_rows, flat_agents = rows[real], agents[real]
             group, step = flat_rows // c, flat_rows % c
             asked = torch.zeros(g, c, dtype=torch.bool, device=rows.device)
             asked[group, step] = True
             at, slot = _steps_with(asked)
-            out = estimates(j + 1, at)
-            pos = slot[group, step]
-            return _back(rows, real, tuple(v[group, pos, agents[real]] for v in out))
+            p = at.shape[1]
+            where = group * p + slot[group, step]  # each pair's world-step in [G P]
+            _, _, rank, r = _per_group(where * n + flat_agents, n, g * p)
+            who = torch.zeros(g * p, r, dtype=torch.long, device=rows.device)
+            who[where, rank] = flat_agents
+            out = estimates(j + 1, at, who.reshape(g, p, r))
+            return _back(rows, real, tuple(v.reshape(g * p, r)[where, rank] for v in out))
 
         return self._algorithm1(g_obs, g_hat, est, last, query, stones)
 
