@@ -85,3 +85,86 @@ def test_the_method_cost_benchmark_prints_every_ratio():
     rollout = figures["dpp_s_per_it"] / figures["rollout_s"]
     assert figures["dpp_over_rollout"] == pytest.approx(rollout, rel=0.02, abs=0.01)
     assert figures["dpp_over_rollout"] > 1  # training does more than its rollout
+
+
+def _benchmark(name: str):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).parents[2] / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_profile_estimate_expands_grids_and_schedules_as_reproduce_runs_them():
+    """profile_cost: a sweep's grid as Hydra expands it (the last axis fastest, list values
+    kept), the seed axis of the profile's seeds, and list scheduling on the workers."""
+    pc = _benchmark("profile_cost")
+    assert pc.split_override("method=a,b") == ["method=a", "method=b"]
+    assert pc.split_override("trainer.posterior_maps=[1,2]") == ["trainer.posterior_maps=[1,2]"]
+    profile = {"seeds": 3, "sweeps": {}}
+    sweep = {"seeds": 3, "overrides": ["experiment=x", "env.layout.coupling=9,2", "method=a,b"]}
+    jobs = pc.sweep_jobs(profile, sweep)
+    assert [label for label, _ in jobs] == [
+        "env.layout.coupling=9 method=a",
+        "env.layout.coupling=9 method=b",
+        "env.layout.coupling=2 method=a",
+        "env.layout.coupling=2 method=b",
+    ]
+    assert jobs[1][1][-4:] == [
+        "env.layout.coupling=9",
+        "method=b",
+        "trainer.seed=0",
+        "trainer.seed_batch=3",
+    ]
+    # two workers: 5 | 1 + 1 + 2, then 3 waits for the first free one (at 4): 7
+    assert pc.makespan([5, 1, 1, 2, 3], 2) == 7
+    assert pc.makespan([5, 1, 1, 2, 3], 1) == 12
+
+
+@pytest.mark.slow
+def test_the_profile_estimate_times_a_sweep_of_the_quick_profile(capsys, monkeypatch):
+    pc = _benchmark("profile_cost")
+    monkeypatch.setattr(
+        sys, "argv", ["profile_cost.py", "--profile", "quick", "--only", "uniform_tight", "--jobs"]
+    )
+    pc.main()
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 1
+    out = json.loads(lines[0])
+    assert set(out["s_per_it"]) == {f"uniform_tight: method={m}" for m in ("dpp", "d", "g")}
+    assert out["uniform_tight_core_s"] >= out["uniform_tight_wall_s"] > 0
+    assert out["core_s"] == out["uniform_tight_core_s"]
+
+
+def test_the_late_iteration_benchmark_resumes_a_runs_checkpoints(tmp_path, capsys, monkeypatch):
+    """late_iteration: a seed-axis team GP run's checkpoints resumed in a copy (the run itself
+    untouched), its next iterations timed and the team posterior's sums counted."""
+    from egr_gp.training.api import train
+
+    run = tmp_path / "run"
+    overrides = [
+        "experiment=none",
+        "env.n_rovers=4",
+        "env.episode_length=4",
+        "env.layout.n_pois=2",
+        "trainer.iterations=2",
+        "trainer.batch_size=2",
+        "trainer.seed_batch=2",
+        "trainer.progress=false",
+        "trainer.posterior_maps=[]",
+        "method=egr_team_botorch",
+        "reward.plus_queries=needed",
+    ]
+    train(overrides, run)
+    before = {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.is_file()}
+    lt = _benchmark("late_iteration")
+    monkeypatch.setattr(sys, "argv", ["late_iteration.py", str(run), "--iterations", "1"])
+    lt.main()
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["from_iteration"] == 2 and out["seeds"] == 2 and out["s_per_it"] > 0
+    assert "trainer.seed_batch=2" in out["overrides"]
+    assert out["swapped_queries"] > 0 and out["changed_queries"] == 0  # a count map's path
+    assert {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.is_file()} == before
