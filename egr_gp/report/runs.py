@@ -24,11 +24,21 @@ from egr_gp.shaping import REWARD_RULES
 from egr_gp.training import metrics as M
 from egr_gp.training.rundir import read_finished
 
-# overrides that never distinguish groups
-# overrides that never split runs into facets or groups: bookkeeping, and reward.plus_queries,
-# which changes which z_{+n} a model is asked for, not the rewards (the paper profile's coupling
-# sweep sets it on the EGR and NN part only, and compares them with D++ coupling by coupling)
-IGNORED = {"trainer.seed", "resume", "trainer.threads", "trainer.progress", "reward.plus_queries"}
+# overrides that never split runs into facets or groups: bookkeeping; reward.plus_queries,
+# which changes which z_{+n} a model is asked for, not the rewards; and the diagnostics'
+# settings, which add columns, not a different training (a checkpoint resumes under other
+# values). The paper profile sets these on the learned part of a sweep only and compares it
+# with the reference rows (D++, D, G) facet by facet.
+IGNORED = {
+    "trainer.seed",
+    "resume",
+    "trainer.threads",
+    "trainer.progress",
+    "reward.plus_queries",
+    "trainer.diagnostics",
+    "trainer.diagnostics_every",
+    "trainer.diagnostics_plus",
+}
 METHOD_LABELS = {
     "egr_exact": "EGR (exact GP)",
     "egr_sparse": "EGR (sparse GP)",

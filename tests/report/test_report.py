@@ -71,8 +71,17 @@ def test_grouping_facets_by_the_other_varying_override(tmp_path):
                         "method": m,
                         "trainer.seed": s,
                         "trainer.threads": 1,
-                        # the learned part's cost setting, as in the paper profile: no facet
-                        **({"reward.plus_queries": "needed"} if m == "egr_sparse" else {}),
+                        # the learned part's cost and diagnostics settings, as in the paper
+                        # profile: no facet
+                        **(
+                            {
+                                "reward.plus_queries": "needed",
+                                "trainer.diagnostics": True,
+                                "trainer.diagnostics_plus": "queried",
+                            }
+                            if m == "egr_sparse"
+                            else {"trainer.diagnostics": False}
+                        ),
                     },
                     [1.0, 2.0],
                 )
