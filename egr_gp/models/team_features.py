@@ -203,13 +203,16 @@ def swapped_features(
     swap: Tensor,
     weights: Tensor,
     base_terms: Tensor | None = None,
-) -> tuple[Tensor, Tensor]:
-    """``(a [G, M, c, R], prior [G, c, R])`` of the sums ``sum_j w_j f(s_j)`` where query ``[g,
-    t, r]`` takes term ``j`` from ``alt [G, c, J, D]`` where ``swap [G, c, R, J]`` (bool) and
-    from ``base [G, c, J, D]`` elsewhere, with ``weights [G, c, R, J]``: :func:`summed_features`
-    and the prior variance of those states, up to floating-point order (tested), from the
-    ``2 J`` kernel rows of each world-step. ``base_terms``: ``c(U, base)`` ``[G, M, c J]`` (a
-    :class:`BaseSums`' ``terms``), when the caller has it.
+    prior: bool = True,
+) -> tuple[Tensor, Tensor | None]:
+    """``(a [G, M, c, R], prior [G, c, R] or None)`` of the sums ``sum_j w_j f(s_j)`` where
+    query ``[g, t, r]`` takes term ``j`` from ``alt [G, c, J, D]`` where ``swap [G, c, R, J]``
+    (bool) and from ``base [G, c, J, D]`` elsewhere, with ``weights [G, c, R, J]``:
+    :func:`summed_features` and the prior variance of those states, up to floating-point order
+    (tested), from the ``2 J`` kernel rows of each world-step.
+
+    ``base_terms``: ``c(U, base)`` ``[G, M, c J]`` (a :class:`BaseSums`' ``terms``), when the
+    caller has it; ``prior=False``: ``a`` alone (a mean needs no prior variance).
 
     With ``v = w swap`` and ``u = w (1 - swap)``, ``a = C(U, alt) v + C(U, base) u`` and the prior
     variance is ``v' C_aa v + 2 v' C_ab u + u' C_bb u`` (``C_ab[j, k] = c(alt_j, base_k)``)."""
@@ -223,18 +226,20 @@ def swapped_features(
     vt, ut = v.transpose(-1, -2), u.transpose(-1, -2)  # [G, c, J, R]
     per_step = lambda x: x.reshape(g, m, c, j).transpose(1, 2)  # noqa: E731 - [G, c, M, J]
     a = per_step(ca) @ vt + per_step(cb) @ ut  # [G, c, M, R]
+    if not prior:
+        return a.transpose(1, 2), None
     ls = hypers.covar_module.base_kernel.lengthscale.unsqueeze(1)  # [G, 1, 1, D]
     xa, xb = alt / ls, base / ls
 
     def among(x: Tensor, y: Tensor) -> Tensor:  # [G, c, J, J] c(x_j, y_k)
         return hypers.of_sqdist(sum_last((x.unsqueeze(-2) - y.unsqueeze(-3)).square()))
 
-    prior = (
+    var = (
         ((among(xa, xa) @ vt) * vt).sum(-2)
         + 2 * ((among(xa, xb) @ ut) * vt).sum(-2)
         + ((among(xb, xb) @ ut) * ut).sum(-2)
     )
-    return a.transpose(1, 2), prior
+    return a.transpose(1, 2), var
 
 
 def _rows(hypers: TeamHypers, x: Tensor, s: Tensor) -> Tensor:

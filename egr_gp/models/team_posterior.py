@@ -189,14 +189,16 @@ class TeamPosterior:
         swap: Tensor,
         weights: Tensor,
         base_terms: Tensor | None = None,
-    ) -> tuple[Tensor, Tensor, Tensor]:
+        std: bool = True,
+    ) -> tuple[Tensor, Tensor | None, Tensor | None]:
         """:meth:`predict` of the sums whose query ``[g, t, r]`` takes term ``j`` from ``alt
         [G, c, J, D]`` where ``swap [G, c, R, J]`` and from ``base [G, c, J, D]`` elsewhere,
         with ``weights [G, c, R, J]`` (a count map's counterfactuals: ``alt`` every rover's
         state with its count shifted;
         :func:`~egr_gp.models.team_features.swapped_features`), up to floating-point order.
         ``base_terms``: the bases' ``c(U, s)`` (:meth:`base_sums`' ``terms``), if the caller
-        has them. Returns ``(mean, std, prior std)``, each ``[G, c, R]``."""
+        has them. Returns ``(mean, std, prior std)``, each ``[G, c, R]``; ``std=False``: the
+        mean alone (the same numbers), ``(mean, None, None)``."""
         base = self._check_states(base, "base")
         alt = self._check_states(alt, "alt")
         if alt.shape != base.shape:
@@ -222,19 +224,29 @@ class TeamPosterior:
             if base_terms is not None:
                 terms = base_terms[:, :, sl.start * j : min(sl.stop, c) * j]
             a, prior = swapped_features(
-                self.hypers, base[:, sl], alt[:, sl], swap[:, sl], weights[:, sl], terms
+                self.hypers, base[:, sl], alt[:, sl], swap[:, sl], weights[:, sl], terms, std
             )
-            mean, std = self._moments(a.flatten(2), prior.flatten(1))
-            parts.append((mean, std, sd * prior.flatten(1).clamp_min(0.0).sqrt()))
-        return tuple(torch.cat([p[i] for p in parts], dim=1).reshape(g, c, r) for i in range(3))
+            if not std:
+                parts.append((self._mean(a.flatten(2)),))
+                continue
+            mean, sigma = self._moments(a.flatten(2), prior.flatten(1))
+            parts.append((mean, sigma, sd * prior.flatten(1).clamp_min(0.0).sqrt()))
+        out = [
+            torch.cat([p[i] for p in parts], dim=1).reshape(g, c, r) for i in range(len(parts[0]))
+        ]
+        return (out[0], None, None) if not std else tuple(out)
 
     def _moments(self, a: Tensor, prior: Tensor) -> tuple[Tensor, Tensor]:
         """``(mean [G, q], std [G, q])`` of q sums from their features ``a [G, M, q]`` and
         unit-outputscale prior variances ``prior [G, q]``."""
-        delta, w = self._factors()
+        delta, _ = self._factors()
         sd = (self.hypers.outputscale().sqrt() * self.y_scale)[:, None]  # [G, 1]
         var = (prior - (a * (delta @ a)).sum(-2)).clamp_min(0.0)
-        return (w.unsqueeze(-2) @ a).squeeze(-2), sd * var.sqrt()
+        return self._mean(a), sd * var.sqrt()
+
+    def _mean(self, a: Tensor) -> Tensor:
+        """``[G, q]`` the posterior mean of q sums from their features ``a [G, M, q]``."""
+        return (self._factors()[1].unsqueeze(-2) @ a).squeeze(-2)
 
     def _prior(self, states: Tensor, w_terms: Tensor) -> Tensor:
         """``[G, q]`` unit-outputscale prior variance ``sum_jk w_j w_k c(s_j, s_k)`` of each sum."""

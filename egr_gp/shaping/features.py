@@ -154,27 +154,25 @@ class TeamCounts(NamedTuple):
         the flattened batch rows ``rows``): rover ``j``'s state in each ``z_{+n}`` (``n > 0``)
         or ``z_{-i}`` (``n = -1``) of a rover ``i`` that counts in ``j``'s count (``by_i[i,
         j]``), the same numbers as :meth:`plus` and :meth:`minus` there."""
-        count, ctx = self.count, self.ctx
-        if rows is not None:
-            count = count.reshape(-1, count.shape[-1])[rows]
-            ctx = tuple(
-                x.reshape(-1, *x.shape[-2:])[rows] if isinstance(x, Tensor) and x.ndim >= 2 else x
-                for x in ctx
-            )
+        count, ctx = (self.count, self.ctx) if rows is None else self._at_rows(rows)
         shift = torch.tensor(float(n), dtype=count.dtype, device=count.device)
         return self.fmap._encode(ctx, count + shift)
 
-    def plus_at(self, n: int, rows: Tensor, agents: Tensor) -> Tensor:
-        """``[Q, N, D]`` the ``z_{+n}`` of rover ``agents[q]`` at batch row ``rows[q]`` (the
-        batch dimensions flattened)."""
-        count = self.count.reshape(-1, self.count.shape[-1])
-        by_i = self.by_i.reshape(-1, *self.by_i.shape[-2:])
-        shift = torch.tensor(float(n), dtype=count.dtype, device=count.device)
+    def _at_rows(self, rows: Tensor) -> tuple[Tensor, tuple[Any, ...]]:
+        """``(count [Q, N], ctx)`` at the flattened batch rows ``rows``."""
         ctx = tuple(
             x.reshape(-1, *x.shape[-2:])[rows] if isinstance(x, Tensor) and x.ndim >= 2 else x
             for x in self.ctx
         )
-        return self.fmap._encode(ctx, count[rows] + shift * by_i[rows, agents])
+        return self.count.reshape(-1, self.count.shape[-1])[rows], ctx
+
+    def plus_at(self, n: int, rows: Tensor, agents: Tensor) -> Tensor:
+        """``[Q, N, D]`` the ``z_{+n}`` of rover ``agents[q]`` at batch row ``rows[q]`` (the
+        batch dimensions flattened)."""
+        count, ctx = self._at_rows(rows)
+        by_i = self.by_i.reshape(-1, *self.by_i.shape[-2:])
+        shift = torch.tensor(float(n), dtype=count.dtype, device=count.device)
+        return self.fmap._encode(ctx, count + shift * by_i[rows, agents])
 
 
 class FeatureMap(ABC):

@@ -139,16 +139,17 @@ class TeamCounterfactuals:
             )
         return positions, obs, sites
 
+    def _on_block(self, method, positions, obs, sites):
+        """``method`` of the feature map (itself, ``team_states``, ``team_counts``) on a block's
+        ``[G, c, ...]`` world-steps, their batch dimensions flattened."""
+        layout = None if sites is None else PoiSites(*(s.flatten(0, 1) for s in sites))
+        return method(positions.flatten(0, 1), obs.flatten(0, 1), self.max_partners, layout=layout)
+
     def observe(self, rollout: Rollout) -> dict[str, float]:
         """Every step's local states with the broadcast G into the group's team model (which
         refits on its own schedule). Returns the model's stats as ``model_*`` metrics."""
         positions, obs, sites = self._steps(rollout)
-        x, _, _ = self.fmap(
-            positions.flatten(0, 1),
-            obs.flatten(0, 1),
-            self.max_partners,
-            layout=None if sites is None else PoiSites(*(s.flatten(0, 1) for s in sites)),
-        )
+        x, _, _ = self._on_block(self.fmap, positions, obs, sites)
         states = x.reshape(*positions.shape[:3], -1)
         self.model.observe(states.double(), rollout.g.reshape(positions.shape[:2]).double())
         return {f"model_{k}": v for k, v in self.model.stats().items()}
@@ -156,12 +157,7 @@ class TeamCounterfactuals:
     def _team_states(self, positions, obs, sites) -> tuple[TeamStates, Tensor, Tensor]:
         """``(team states, z [G, c, N, D] float64, G_hat(z) [G, c])`` of one block."""
         g, c, n = positions.shape[:3]
-        ts = self.fmap.team_states(
-            positions.flatten(0, 1),
-            obs.flatten(0, 1),
-            self.max_partners,
-            layout=None if sites is None else PoiSites(*(s.flatten(0, 1) for s in sites)),
-        )
+        ts = self._on_block(self.fmap.team_states, positions, obs, sites)
         z = ts.z.reshape(g, c, n, ts.z.shape[-1]).double()
         g_hat, _ = self.model.predict(z, z.new_ones(g, c, n))
         return ts, z, g_hat
@@ -328,12 +324,7 @@ class TeamCounterfactuals:
         """``(team counts, z [G, c, N, D] float64, G_hat(z) [G, c], z's BaseSums)`` of a count
         map's block (:class:`~egr_gp.shaping.features.TeamCounts`)."""
         g, c, n = positions.shape[:3]
-        tc = self.fmap.team_counts(
-            positions.flatten(0, 1),
-            obs.flatten(0, 1),
-            self.max_partners,
-            layout=None if sites is None else PoiSites(*(s.flatten(0, 1) for s in sites)),
-        )
+        tc = self._on_block(self.fmap.team_counts, positions, obs, sites)
         z = tc.z().reshape(g, c, n, -1).double()
         ones = z.new_ones(g, c, n)
         g_hat, _ = self.model.predict(z, ones)
@@ -347,9 +338,11 @@ class TeamCounterfactuals:
         shift: int,
         at: Tensor | None = None,
         agents: Tensor | None = None,
+        std: bool = True,
     ):
-        """``(mean, std, prior std)``, each ``[G, c, N]`` (``[G, P, N]`` at the world-steps
-        ``at [G, P]``; ``[G, P, R]`` for the rovers ``agents [G, P, R]`` there), of every
+        """``(mean, std, prior std)`` (``std=False``: ``(mean, None, None)``), each ``[G, c,
+        N]`` (``[G, P, N]`` at the world-steps ``at [G, P]``; ``[G, P, R]`` for the rovers
+        ``agents [G, P, R]`` there), of every
         rover's ``z_{-i}`` (``shift = -1``) or ``z_{+shift}``: rover ``j``'s count shifted
         wherever ``i`` counts in it, ``i``'s weight 0 or ``1 + shift``
         (``TeamPosterior.predict_swapped``: two kernel rows per rover and world-step, however
@@ -370,7 +363,7 @@ class TeamCounterfactuals:
             swap = swap.gather(2, agents.unsqueeze(-1).expand(-1, -1, -1, n))
             own = own.gather(2, agents.unsqueeze(-1).expand(-1, -1, -1, n))
         w = 1.0 - own if shift < 0 else 1.0 + shift * own
-        return self.model.predict_swapped(base, alt, swap, w, terms)
+        return self.model.predict_swapped(base, alt, swap, w, terms, std)
 
     def _block_counts(self, positions, obs, sites, minus: bool, plus: bool):
         """:meth:`_block` for a count map: ``z_{-i}`` and every ``z_{+n}`` by
@@ -378,7 +371,7 @@ class TeamCounterfactuals:
         g, c, n = positions.shape[:3]
         k = self.max_partners
         tc, z, g_hat, bases = self._counts(positions, obs, sites)
-        g_minus = self._swapped(tc, z, bases, -1)[0] if minus else None
+        g_minus = self._swapped(tc, z, bases, -1, std=False)[0] if minus else None
         if not plus:
             return g_hat, g_minus, None
         normalize = self.shaping.std_transform == "normalize"
@@ -411,7 +404,7 @@ class TeamCounterfactuals:
             mean, std, prior = self._swapped(tc, z, bases, shift, at, agents)
             return mean, self._optimistic(mean, std, prior=prior), std
 
-        est = self._swapped(tc, z, bases, -1)[0]
+        est = self._swapped(tc, z, bases, -1, std=False)[0]  # G_hat(z_{-i}): no std is read
         stones = None
         if self.shaping.stones_somewhere:
             stones = self._near(positions, obs, sites).reshape(g * c, n)

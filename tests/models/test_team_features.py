@@ -165,6 +165,9 @@ def test_predict_swapped_is_predict_of_the_queries(kernel):
     again = model.predict_swapped(base, alt, swap, weights, terms)
     for got, ref in zip(again, (mean, std, prior), strict=True):
         torch.testing.assert_close(got, ref, rtol=1e-12, atol=1e-13)
+    alone = model.predict_swapped(base, alt, swap, weights, terms, std=False)
+    assert alone[1] is None and alone[2] is None
+    assert torch.equal(alone[0], again[0])  # the mean alone: the same numbers
     with pytest.raises(ValueError, match=r"swap must have shape \[G, c, R, J\] = \[2, 7, R, 5\]"):
         model.predict_swapped(base, alt, swap[..., :3], weights)
     with pytest.raises(ValueError, match="weights must have swap's shape"):
