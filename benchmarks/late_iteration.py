@@ -82,10 +82,10 @@ class CountTerms:
         self.counts["changed_terms"] += int((states != base.gather(1, at)).any(-1).sum())
         return self._at(hypers, base, base_weights, sums, states, weights, base_of)
 
-    def swapped_features(self, hypers, base, alt, swap, weights, base_terms=None):
+    def swapped_features(self, hypers, base, alt, swap, weights, *rest):
         self.counts["swapped"] += swap.shape[:3].numel()
         self.counts["swapped_terms"] += int(swap.sum())
-        return self._swapped(hypers, base, alt, swap, weights, base_terms)
+        return self._swapped(hypers, base, alt, swap, weights, *rest)
 
     def figures(self, iterations: int) -> dict[str, float]:
         c = self.counts
