@@ -17,10 +17,13 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PIP) -e '.[dev]' 2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
 	touch $(STAMP)
 
-# `make test`: the fast set (tests marked slow left out), a couple of minutes on 2 cores.
-# `make test-all`: every test, slow ones included (subprocess CLIs, sweeps, notebooks); CI runs it.
+# `make test`: the fast set (tests marked slow left out), one pytest-xdist worker per core
+# (TEST_JOBS=1 for one process), each worker on one torch thread (tests/conftest.py).
+# `make test-all`: every test, slow ones included (subprocess CLIs, sweeps, notebooks), in one
+# process; CI runs it.
+TEST_JOBS ?= auto
 test: install
-	$(BIN)/python -m pytest -m "not slow"
+	$(BIN)/python -m pytest -m "not slow" -n $(TEST_JOBS) --dist worksteal
 
 test-all: install
 	$(BIN)/python -m pytest

@@ -21,22 +21,20 @@ from tests.training.test_methods import non_defaults
 EXPECTED = json.loads((Path(__file__).parent / "resolved_methods.json").read_text())
 
 
-@pytest.fixture(scope="module")
-def composed():
+def _composed(combo: str):
+    """One combination's config, composed in its own test (not a module fixture composing all
+    95), so that pytest-xdist's workers share the work."""
     from hydra import compose, initialize_config_module
 
     import egr_gp.training.config  # noqa: F401 - registers the schemas
 
     with initialize_config_module("egr_gp.conf", version_base="1.3"):
-        return {
-            combo: OmegaConf.to_object(compose("config", overrides=[SEARCHPATH, *combo.split()]))
-            for combo in EXPECTED
-        }
+        return OmegaConf.to_object(compose("config", overrides=[SEARCHPATH, *combo.split()]))
 
 
 @pytest.mark.parametrize("combo", sorted(EXPECTED))
-def test_each_paper_experiment_and_method_composes_as_before(composed, combo):
-    assert non_defaults(composed[combo]) == EXPECTED[combo]
+def test_each_paper_experiment_and_method_composes_as_before(combo):
+    assert non_defaults(_composed(combo)) == EXPECTED[combo]
 
 
 def test_the_quick_budget_gives_the_gp_methods_cheap_refits():
