@@ -154,6 +154,33 @@ def test_wrong_types_in_layouts_are_refused_while_composing(override, field):
     assert field in f"{err.value} {err.value.__cause__}"
 
 
+def _egr_train_here(monkeypatch, capsys, *args) -> tuple[int, str]:
+    """``egr-train`` in this process (its ``main``, as the console script calls it): ``(exit
+    code, stderr)``; the subprocess tests (slow) check the same at the process level."""
+    monkeypatch.setenv("HYDRA_FULL_ERROR", "0")
+    monkeypatch.setattr(sys, "argv", ["egr-train", *args])
+    with pytest.raises(SystemExit) as e:
+        cli.main()
+    return e.value.code, capsys.readouterr().err
+
+
+def test_bad_settings_on_the_command_line_are_one_line_and_exit_2_in_process(
+    tmp_path, monkeypatch, capsys
+):
+    rc, err = _egr_train_here(
+        monkeypatch, capsys, *TINY, "reward.alpha=inf", f"hydra.run.dir={tmp_path / 'a'}"
+    )
+    assert rc == 2 and err.strip().splitlines()[-1] == (
+        "egr-train: error: reward.alpha must be finite, got inf"
+    )
+    rc, err = _egr_train_here(
+        monkeypatch, capsys, *TINY, "env.layout.coupling=2.5", f"hydra.run.dir={tmp_path / 'b'}"
+    )
+    assert rc != 0 and "env.layout.coupling" in err
+    assert not (tmp_path / "a" / "metrics.csv").exists()
+
+
+@pytest.mark.slow
 def test_bad_settings_on_the_command_line_are_one_line_and_exit_2(tmp_path):
     rc, _, err = _egr_train(*TINY, "reward.alpha=inf", f"hydra.run.dir={tmp_path / 'a'}")
     assert rc == 2 and err.strip().splitlines()[-1] == (
@@ -209,6 +236,17 @@ def test_checkpoints_are_flushed_to_disk_before_and_after_the_rename(tmp_path, m
     assert not list((tmp_path / "c").glob("*.tmp"))
 
 
+def test_an_unwritable_run_directory_is_one_line_and_exit_2_in_process(
+    tmp_path, monkeypatch, capsys
+):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a directory")
+    rc, err = _egr_train_here(monkeypatch, capsys, *TINY, f"hydra.run.dir={blocker / 'run'}")
+    lines = err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and "cannot write the run directory" in lines[0], err
+
+
+@pytest.mark.slow
 def test_an_unwritable_run_directory_is_one_line_and_exit_2(tmp_path):
     blocker = tmp_path / "a_file"
     blocker.write_text("not a directory")
