@@ -4,7 +4,9 @@ For the paper's claim that optimism comes from the posterior std (sec. 5), the u
 the std (and mean) of rover ``i``'s model at every point of the world when the rover stands there
 alone with ``n = 0 .. n_max`` imagined partners (``z_{+n}`` of eq. 12). The other rovers are
 taken out of the picture (moved far outside the world), so the map shows the rover's own
-coordinate and partner axes and not where its teammates happen to be. Maps that read the POIs
+coordinate and partner axes and not where its teammates happen to be. A feature map reads the
+rovers around a rover and not its index, so every rover alone at a point has the same state
+there: the maps are every agent's model at one set of states. Maps that read the POIs
 (``poi_relative``) read the env's first world's.
 
 The team model (:class:`~egr_gp.models.team.TeamGPRewardModel`, one ``f`` shared by every
@@ -81,11 +83,11 @@ def posterior_maps(
     gy, gx = torch.meshgrid(ys, xs, indexing="ij")
     grid = torch.stack([gx.reshape(-1), gy.reshape(-1)], dim=-1)  # [R * R, 2]
     g = grid.shape[0]
-    # world (i, p): rover i at grid point p, every other rover far away
-    positions = torch.full((n, g, n, 2), _FAR, device=dev)
-    agents = torch.arange(n, device=dev)
-    positions[agents, :, agents] = grid
-    positions = positions.reshape(n * g, n, 2)
+    # world p: rover 0 at grid point p, every other rover far away. A feature map reads the rovers
+    # around a rover, not its index, so rover i alone at p has rover 0's features there: one
+    # world per grid point serves every agent (N worlds per point cost N^2 rovers' sensors)
+    positions = torch.full((g, n, 2), _FAR, device=dev)
+    positions[:, 0] = grid
     # heading-frame sensors are read with heading 0
     obs = rover_sensors(
         positions, env.pois[:1], env.values[:1], min_dist=cfg.min_dist, density=cfg.sensor_density
@@ -99,16 +101,15 @@ def posterior_maps(
         min_dist=cfg.min_dist,
         layout=PoiSites(env.pois[:1], env.radius[:1], env.coupling[:1]),
     )
-    own_x = x.reshape(n, g, n, -1)[agents, :, agents]  # [A, R * R, D]
-    own_plus = x_plus.reshape(n, g, n, max_partners, -1)[agents, :, agents, :n_max]
-    queries = torch.cat([own_x.unsqueeze(2), own_plus], dim=2)  # [A, R * R, n_max + 1, D]
+    own = torch.cat([x[:, 0].unsqueeze(1), x_plus[:, 0, :n_max]], dim=1)  # [R * R, n_max + 1, D]
+    queries = own.unsqueeze(0).expand(n, *own.shape)  # [A, R * R, n_max + 1, D]
     if isinstance(model, TeamGPRewardModel):  # one f for every rover: rover 0's states
         if model.n_groups != 1:
             raise ValueError(f"the team model must have one group (a seed's), got {model.n_groups}")
         n = 1
         mean, std = model.predict_f(queries[:1].reshape(1, g * (n_max + 1), -1).double())
     else:
-        mean, std = model.predict(queries.reshape(n, g * (n_max + 1), -1).double())
+        mean, std = model.predict(queries.reshape(n, g * (n_max + 1), -1).double().contiguous())
     shape = (n, resolution, resolution, n_max + 1)
     mean = mean.reshape(shape).permute(0, 3, 1, 2).float()
     std = std.reshape(shape).permute(0, 3, 1, 2).float()

@@ -194,6 +194,49 @@ def test_posterior_maps_equal_direct_queries_of_a_lone_rover():
     assert float(maps.std.max()) <= 1.0 + 1e-3
 
 
+@pytest.mark.parametrize("kind", ["position_count", "poi_relative", "sensors"])
+def test_every_agents_map_is_its_model_at_its_own_lone_state(kind):
+    """A slow reference: for each agent i its own world per grid point (rover i there, the
+    others far away) and rover i's features in it; the maps ask each model at the same states."""
+    from egr_gp.domain.sensors import rover_sensors
+    from egr_gp.shaping.features import PoiSites, counterfactual_features
+    from egr_gp.training.analysis import _FAR
+
+    cfg = RoverEnvConfig(n_rovers=5, layout=UniformLayoutConfig(n_pois=3))
+    env = RoverEnv(cfg, batch_size=2)
+    env.reset(seed=4)
+    features = FeatureConfig(kind=kind)
+    dim = 8 if kind == "sensors" else 3
+    model = SparseGPRewardModel(5, dim, SparseGPConfig(n_inducing=12))
+    gen = torch.Generator().manual_seed(2)
+    model.observe(
+        torch.rand(5, 60, dim, generator=gen, dtype=torch.float64),
+        torch.rand(5, 60, generator=gen, dtype=torch.float64),
+    )
+    k, n_max, res = 3, 2, 4
+    maps = posterior_maps(model, env, features, max_partners=k, n_max=n_max, resolution=res)
+    for i in range(5):
+        for iy in range(res):
+            for ix in range(res):
+                positions = torch.full((1, 5, 2), _FAR)
+                positions[0, i] = torch.stack([maps.xs[ix], maps.ys[iy]])
+                obs = rover_sensors(positions, env.pois[:1], env.values[:1], min_dist=cfg.min_dist)
+                x, _, x_plus = counterfactual_features(
+                    features,
+                    positions,
+                    obs,
+                    k,
+                    world=(cfg.world_width, cfg.world_height),
+                    min_dist=cfg.min_dist,
+                    layout=PoiSites(env.pois[:1], env.radius[:1], env.coupling[:1]),
+                )
+                states = torch.cat([x[0, i][None], x_plus[0, i, :n_max]]).double()  # [n_max+1, D]
+                every = states.expand(5, *states.shape).contiguous()
+                mean, std = model.predict(every)
+                torch.testing.assert_close(maps.mean[i, :, iy, ix], mean[i].float())
+                torch.testing.assert_close(maps.std[i, :, iy, ix], std[i].float())
+
+
 def test_egr_run_saves_posterior_maps_at_the_requested_fractions(tmp_path):
     with initialize_config_module("egr_gp.conf", version_base="1.3"):
         cfg = compose(
