@@ -168,3 +168,19 @@ def test_the_late_iteration_benchmark_resumes_a_runs_checkpoints(tmp_path, capsy
     assert "trainer.seed_batch=2" in out["overrides"]
     assert out["swapped_queries"] > 0 and out["changed_queries"] == 0  # a count map's path
     assert {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.is_file()} == before
+
+
+def test_the_posterior_map_benchmark_times_each_model(capsys):
+    """benchmarks/posterior_map_cost.py --quick: one map per model, each timed and finite."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).parents[2] / "benchmarks" / "posterior_map_cost.py"
+    spec = importlib.util.spec_from_file_location("posterior_map_cost", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    out = module.main(["--quick", "--reps", "1"])
+    assert json.loads(capsys.readouterr().out.strip()) == out
+    for name in ("sparse_position_count", "sparse_poi_relative", "team_poi_relative"):
+        assert out[f"{name}_s"] > 0
+        assert out[f"{name}_per_10_seed_job_s"] == round(40 * out[f"{name}_s"], 2)
