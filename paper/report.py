@@ -21,6 +21,8 @@ EXAMPLES = """examples:
   python -m paper.report multirun/reproduce/paper --out paper/results   # the paper profile
   python -m paper.report multirun/reproduce/paper --out paper/results --update  # rerun sweeps
                                        # only; the other sweeps' tables and claims stay
+  python -m paper.report multirun/reproduce/paper --out paper/results --update --drop old_sweep
+                                       # and a sweep the profile no longer has goes
   python -m paper.report multirun/reproduce/quick --out results/quick   # the quick profile
 
 Bad or unfinished runs are named on stderr and in summary.md and left out of the statistics
@@ -53,9 +55,11 @@ class PaperClaims:
         )
 
 
-def report(roots, out, allow_partial: bool = False, update: bool = False) -> dict[str, Any]:
+def report(
+    roots, out, allow_partial: bool = False, update: bool = False, drop=()
+) -> dict[str, Any]:
     """:func:`egr_gp.report.cli.report` with the paper's claims."""
-    return cli.report(roots, out, allow_partial, update, claims=PaperClaims())
+    return cli.report(roots, out, allow_partial, update, claims=PaperClaims(), drop=drop)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -46,6 +46,7 @@ EXAMPLES = """examples:
   egr-report multirun/mine --allow-partial                    # include unfinished runs too
   egr-report multirun/mine --out results/mine --update        # rerun sweeps only; the other
                                        # sweeps' tables in results/mine stay
+  egr-report multirun/mine --out results/mine --update --drop old  # ... except sweep old's
 
 Bad or unfinished runs are named on stderr and in summary.md and left out of the statistics
 (exit 2, nothing written, when no usable run is left).
@@ -78,6 +79,7 @@ def report(
     allow_partial: bool = False,
     update: bool = False,
     claims: Claims | None = None,
+    drop: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Write everything for the runs under ``roots`` into ``out``; returns what was written.
 
@@ -88,7 +90,9 @@ def report(
 
     With ``update``, the sweeps found replace their own outputs in ``out`` and every other sweep
     of the report already there keeps its claims rows, its ``summary.md`` section and its folder
-    (for rerunning some sweeps of a profile whose other run directories are gone).
+    (for rerunning some sweeps of a profile whose other run directories are gone). ``drop``
+    (with ``update`` only) names sweeps of that report that are not kept: a sweep a profile no
+    longer has loses its claims rows, its section and its folder's report files.
 
     With ``claims`` (:class:`Claims`), ``claims.csv`` and ``claims.md`` hold its verdicts and
     ``summary.md`` a section of them; under ``update``, claims.csv is then the one a report of all
@@ -98,6 +102,9 @@ def report(
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is an existing file; it must name a directory")
+    drop = list(drop)
+    if drop and not update:
+        raise ValueError("--drop needs --update (it names sweeps of the report already in --out)")
     runs, skipped = scan_roots(roots, allow_partial)
     for s in skipped:
         print(f"egr-report: skipped {s.path}: {s.reason}", file=sys.stderr)
@@ -112,6 +119,8 @@ def report(
     by_sweep = {sweep: group_runs(sruns) for sweep, sruns in sorted(sweeps.items())}
     for sweep, grouped in by_sweep.items():  # before anything is written
         check_one_run_per_seed(grouped, sweep)
+    if drop:
+        _check_drop(out, drop, set(sweeps))
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -124,7 +133,12 @@ def report(
         summaries.append((sweep, rows, diagnostics))
         written += _sweep_outputs(out / sweep, sweep, grouped, rows, diagnostics)
     claim_rows: list[dict[str, str]] = []
-    kept_claims, kept_sections = _kept(out, set(sweeps)) if update else ([], {})
+    kept_claims, kept_sections = _kept(out, set(sweeps) | set(drop)) if update else ([], {})
+    for sweep in drop:
+        if (out / sweep).is_dir():
+            _remove_stale(out / sweep, set())
+            if not any((out / sweep).iterdir()):
+                (out / sweep).rmdir()
     if claims is not None:
         claim_rows = claims.order(claims.judge(by_sweep) + kept_claims)
         tables.write_csv(out / "claims.csv", claim_rows, claims.fields)
@@ -185,6 +199,23 @@ def report(
 
 
 NOT_SWEEPS = ("Claims", "Skipped runs")  # summary.md's own sections
+
+
+def _check_drop(out: Path, drop: list[str], reported: set[str]) -> None:
+    """Each sweep of ``drop`` is one of the report in ``out`` (a claims row, a summary section
+    or a folder of it) and not one reported now."""
+    kept_claims, kept_sections = _kept(out, reported)
+    known = {r.get("sweep") for r in kept_claims} | set(kept_sections)
+    for sweep in drop:
+        if Path(sweep).name != sweep or sweep in (".", ".."):
+            raise ValueError(f"--drop {sweep!r}: must be a sweep's name, not a path")
+        if sweep in reported:
+            raise ValueError(f"--drop {sweep}: that sweep is reported now; drop it or report it")
+        if sweep not in known and not (out / sweep).is_dir():
+            raise ValueError(
+                f"--drop {sweep}: no such sweep in the report in {out} "
+                f"(kept sweeps: {', '.join(sorted(known - {None})) or 'none'})"
+            )
 
 
 def _kept(out: Path, reported: set[str]) -> tuple[list[dict[str, str]], dict[str, list[str]]]:
@@ -314,9 +345,17 @@ def main(
         help="keep the other sweeps' tables, summary sections (and claims) of the report already "
         "in --out (report only the sweeps that were rerun)",
     )
+    parser.add_argument(
+        "--drop",
+        action="append",
+        default=[],
+        metavar="SWEEP",
+        help="with --update: a sweep of the report in --out not to keep (its claims rows, "
+        "summary section and folder's report files go); repeat for several",
+    )
     args = parser.parse_args(argv)
     try:
-        done = report(args.roots, args.out, args.allow_partial, args.update, claims)
+        done = report(args.roots, args.out, args.allow_partial, args.update, claims, args.drop)
     except ValueError as e:
         print(f"{prog}: error: {e}", file=sys.stderr)
         return 2

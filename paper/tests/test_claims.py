@@ -322,6 +322,15 @@ def test_update_keeps_the_other_sweeps_and_equals_a_report_of_all_runs(tmp_path)
     assert "the sections and claims of uniform" in summary
     sections = summary.split("\n## ")
     assert sections[-1] == (full / "summary.md").read_text().split("\n## ")[-1]  # uniform's
+    # --drop: a retired sweep's claims rows go, as a report of the rerun alone writes them
+    dropped = tmp_path / "dropped"
+    assert report.main([str(tmp_path / "first"), "--out", str(dropped)]) == 0
+    rerun = [str(tmp_path / "rerun"), "--out", str(dropped), "--update", "--drop", "uniform"]
+    assert report.main(rerun) == 0
+    alone = tmp_path / "alone"
+    assert report.main([str(tmp_path / "rerun"), "--out", str(alone)]) == 0
+    assert (dropped / "claims.csv").read_text() == (alone / "claims.csv").read_text()
+    assert not (dropped / "uniform").exists()
     # without --update a rerun report drops the other sweeps
     assert report.main([str(tmp_path / "rerun"), "--out", str(out)]) == 0
     assert {r["sweep"] for r in csv.DictReader(open(out / "claims.csv"))} == {"concentric"}

@@ -292,6 +292,39 @@ def test_a_rerun_sweeps_folder_loses_the_outputs_it_no_longer_has(tmp_path):
     assert sorted(p.name for p in (out / "uniform").iterdir()) == uniform_before
 
 
+def test_update_drops_a_retired_sweep_and_refuses_what_it_cannot_drop(tmp_path, capsys):
+    """--update --drop <sweep>: the named sweep of the report already in --out loses its summary
+    section and its folder's report files (a user's file keeps the folder); the others stay.
+    Dropping without --update, a sweep reported now, one the report has not, or a path: exit 2,
+    nothing written."""
+    for sweep in ("concentric", "uniform", "retired"):
+        _sweep(tmp_path / "first", sweep, {"egr_sparse": 3.0, "dpp": 5.0}, seeds=3)
+    _sweep(tmp_path / "rerun", "concentric", {"egr_sparse": 3.0, "dpp": 5.0}, seeds=3)
+    out = tmp_path / "out"
+    assert report.main([str(tmp_path / "first"), "--out", str(out)]) == 0
+    (out / "uniform" / "notes.txt").write_text("mine")
+    before = (out / "summary.md").read_text()
+    rerun = [str(tmp_path / "rerun"), "--out", str(out)]
+    for bad, says in (
+        ([*rerun, "--drop", "retired"], "--drop needs --update"),
+        ([*rerun, "--update", "--drop", "concentric"], "that sweep is reported now"),
+        ([*rerun, "--update", "--drop", "nowhere"], "no such sweep in the report"),
+        ([*rerun, "--update", "--drop", "../out"], "must be a sweep's name, not a path"),
+    ):
+        capsys.readouterr()
+        assert report.main(bad) == 2
+        assert says in capsys.readouterr().err
+        assert (out / "summary.md").read_text() == before
+    assert report.main([*rerun, "--update", "--drop", "retired", "--drop", "uniform"]) == 0
+    summary = (out / "summary.md").read_text()
+    assert "## concentric" in summary
+    assert "## retired" not in summary and "## uniform" not in summary
+    assert not (out / "retired").exists()
+    assert [p.name for p in (out / "uniform").iterdir()] == ["notes.txt"]
+    assert report.main([*rerun, "--update"]) == 0  # nothing of them is kept again
+    assert "## uniform" not in (out / "summary.md").read_text()
+
+
 def test_every_method_and_every_unnamed_group_gets_its_own_colour():
     """The paper profile's methods in one figure never share a colour (the team selection and
     D++ once did), and groups named by more than a method (variants) differ from each other and
