@@ -134,7 +134,7 @@ def report(
         written += _sweep_outputs(out / sweep, sweep, grouped, rows, diagnostics)
     claim_rows: list[dict[str, str]] = []
     kept_claims, kept_sections = _kept(out, set(sweeps) | set(drop)) if update else ([], {})
-    for sweep in drop:
+    for sweep in drop:  # _check_drop: a name of the report's, no link
         if (out / sweep).is_dir():
             _remove_stale(out / sweep, set())
             if not any((out / sweep).iterdir()):
@@ -202,20 +202,26 @@ NOT_SWEEPS = ("Claims", "Skipped runs")  # summary.md's own sections
 
 
 def _check_drop(out: Path, drop: list[str], reported: set[str]) -> None:
-    """Each sweep of ``drop`` is one of the report in ``out`` (a claims row, a summary section
-    or a folder of it) and not one reported now."""
+    """Each sweep of ``drop`` is one of the report in ``out`` (a claims row or a summary section
+    of it, not just a folder), not one reported now, and its folder, if any, a real one (not a
+    link out of ``out``)."""
     kept_claims, kept_sections = _kept(out, reported)
     known = {r.get("sweep") for r in kept_claims} | set(kept_sections)
     for sweep in drop:
-        if Path(sweep).name != sweep or sweep in (".", ".."):
+        if not sweep or Path(sweep).name != sweep or sweep in (".", ".."):
             raise ValueError(f"--drop {sweep!r}: must be a sweep's name, not a path")
         if sweep in reported:
-            raise ValueError(f"--drop {sweep}: that sweep is reported now; drop it or report it")
-        if sweep not in known and not (out / sweep).is_dir():
+            raise ValueError(
+                f"--drop {sweep}: that sweep is among the runs reported now (report it or drop "
+                "it, not both)"
+            )
+        if sweep not in known:
             raise ValueError(
                 f"--drop {sweep}: no such sweep in the report in {out} "
                 f"(kept sweeps: {', '.join(sorted(known - {None})) or 'none'})"
             )
+        if (out / sweep).is_symlink():
+            raise ValueError(f"--drop {sweep}: {out / sweep} is a link; remove it by hand")
 
 
 def _kept(out: Path, reported: set[str]) -> tuple[list[dict[str, str]], dict[str, list[str]]]:

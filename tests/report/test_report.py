@@ -303,13 +303,25 @@ def test_update_drops_a_retired_sweep_and_refuses_what_it_cannot_drop(tmp_path, 
     out = tmp_path / "out"
     assert report.main([str(tmp_path / "first"), "--out", str(out)]) == 0
     (out / "uniform" / "notes.txt").write_text("mine")
+    (out / "mine").mkdir()  # a user's folder with a file of a report's name: never a sweep
+    (out / "mine" / "final_scores.csv").write_text("mine")
+    (out / "curves.png").write_text("mine")  # at the top of --out
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (elsewhere / "final_scores.csv").write_text("not the report's")
+    (out / "linked").symlink_to(elsewhere)
+    with open(out / "summary.md", "a") as f:  # a section of that name, as if reported once
+        f.write("\n## linked\n")
     before = (out / "summary.md").read_text()
     rerun = [str(tmp_path / "rerun"), "--out", str(out)]
     for bad, says in (
         ([*rerun, "--drop", "retired"], "--drop needs --update"),
-        ([*rerun, "--update", "--drop", "concentric"], "that sweep is reported now"),
+        ([*rerun, "--update", "--drop", "concentric"], "that sweep is among the runs reported"),
         ([*rerun, "--update", "--drop", "nowhere"], "no such sweep in the report"),
+        ([*rerun, "--update", "--drop", "mine"], "no such sweep in the report"),  # a folder only
+        ([*rerun, "--update", "--drop", "linked"], "is a link"),
         ([*rerun, "--update", "--drop", "../out"], "must be a sweep's name, not a path"),
+        ([*rerun, "--update", "--drop", ""], "must be a sweep's name, not a path"),
     ):
         capsys.readouterr()
         assert report.main(bad) == 2
@@ -321,6 +333,8 @@ def test_update_drops_a_retired_sweep_and_refuses_what_it_cannot_drop(tmp_path, 
     assert "## retired" not in summary and "## uniform" not in summary
     assert not (out / "retired").exists()
     assert [p.name for p in (out / "uniform").iterdir()] == ["notes.txt"]
+    mine = [out / "mine" / "final_scores.csv", out / "curves.png", elsewhere / "final_scores.csv"]
+    assert all(p.read_text() != "" for p in mine)  # none of them touched
     assert report.main([*rerun, "--update"]) == 0  # nothing of them is kept again
     assert "## uniform" not in (out / "summary.md").read_text()
 
