@@ -194,7 +194,7 @@ def test_posterior_maps_equal_direct_queries_of_a_lone_rover():
     assert float(maps.std.max()) <= 1.0 + 1e-3
 
 
-@pytest.mark.parametrize("kind", ["position_count", "poi_relative", "sensors"])
+@pytest.mark.parametrize("kind", ["position_count", "poi_relative", "poi_occupancy", "sensors"])
 def test_every_agents_map_is_its_model_at_its_own_lone_state(kind):
     """A slow reference: for each agent i its own world per grid point (rover i there, the
     others far away) and rover i's features in it; the maps ask each model at the same states."""
@@ -206,7 +206,7 @@ def test_every_agents_map_is_its_model_at_its_own_lone_state(kind):
     env = RoverEnv(cfg, batch_size=2)
     env.reset(seed=4)
     features = FeatureConfig(kind=kind)
-    dim = 8 if kind == "sensors" else 3
+    dim = {"sensors": 8, "poi_occupancy": 4}.get(kind, 3)
     model = SparseGPRewardModel(5, dim, SparseGPConfig(n_inducing=12))
     gen = torch.Generator().manual_seed(2)
     model.observe(
