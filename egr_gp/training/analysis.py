@@ -83,9 +83,8 @@ def posterior_maps(
     gy, gx = torch.meshgrid(ys, xs, indexing="ij")
     grid = torch.stack([gx.reshape(-1), gy.reshape(-1)], dim=-1)  # [R * R, 2]
     g = grid.shape[0]
-    # world p: rover 0 at grid point p, every other rover far away. A feature map reads the rovers
-    # around a rover, not its index, so rover i alone at p has rover 0's features there: one
-    # world per grid point serves every agent (N worlds per point cost N^2 rovers' sensors)
+    # world p: rover 0 at grid point p, every other rover far away; it serves every agent (see
+    # the module docstring), where N worlds per point would cost N^2 rovers' sensors
     positions = torch.full((g, n, 2), _FAR, device=dev)
     positions[:, 0] = grid
     # heading-frame sensors are read with heading 0
