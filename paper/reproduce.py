@@ -359,6 +359,7 @@ def _run_sweeps(args, profile, root: Path, names: list[str], label: str, n_jobs:
         if args.dry_run:
             continue
         start = time.perf_counter()
+        found = finished_runs(sweep_dir(root, name, profile["sweeps"][name]))
         log = root / f"{name}.log"
         with open(log, "w") as f:
             proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT)
@@ -366,13 +367,20 @@ def _run_sweeps(args, profile, root: Path, names: list[str], label: str, n_jobs:
                 proc, sweep_dir(root, name, profile["sweeps"][name]), totals[name], name, overall
             )
         wall = time.perf_counter() - start
-        timings[name] = {
-            "wall_s": round(wall, 1),
-            "returncode": rc,
-            "command": f"python -m paper.reproduce --profile {args.profile} --only {name}",
-            "date": time.strftime("%Y-%m-%d"),
-            "workers": n_jobs if args.launcher == "local" else None,
-        }
+        if rc == 0 and found == totals[name] and name in timings:
+            # every run was finished before: keep the time of the invocation that ran them
+            print(f"[reproduce] {name}: every run was finished; its time is kept", flush=True)
+        else:
+            timings[name] = {
+                "wall_s": round(wall, 1),
+                "returncode": rc,
+                "command": f"python -m paper.reproduce --profile {args.profile} --only {name}",
+                "date": time.strftime("%Y-%m-%d"),
+                "workers": n_jobs if args.launcher == "local" else None,
+                "runs": totals[name],
+                # > 0: a resumed part, whose wall_s is this invocation's share only
+                "runs_already_finished": found,
+            }
         timing_path.write_text(json.dumps(timings, indent=2))
         print(f"[reproduce] {name}: {wall:.0f} s, exit {rc} (log {log})", flush=True)
         if rc != 0:

@@ -94,8 +94,12 @@ def test_progress_is_shown_while_the_sweep_logs_to_a_file(tmp_path):
     import json
 
     timing = json.loads((tmp_path / "runs" / "timings.json").read_text())["s"]
-    assert set(timing) == {"wall_s", "returncode", "command", "date", "workers"}
+    assert set(timing) == {
+        *("wall_s", "returncode", "command", "date", "workers"),
+        *("runs", "runs_already_finished"),
+    }
     assert timing["wall_s"] > 0 and timing["returncode"] == 0 and "--only s" in timing["command"]
+    assert timing["runs"] == 4 and timing["runs_already_finished"] == 0
     # and the invocation's own: at least its part's time, every run, none found finished
     total = json.loads((tmp_path / "runs" / "timings.json").read_text())["_total"]
     assert total["wall_s"] >= timing["wall_s"] and total["sweeps"] == ["s"]
@@ -104,6 +108,14 @@ def test_progress_is_shown_while_the_sweep_logs_to_a_file(tmp_path):
     assert (
         total["command"].endswith("--n-jobs 1 --no-report") and total["report_returncode"] is None
     )
+    # the same command again finds every run finished: the part keeps the time that ran them,
+    # the invocation records its own (seconds), with every run found finished
+    again = subprocess.run(proc.args, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert "every run was finished; its time is kept" in again.stdout
+    timings = json.loads((tmp_path / "runs" / "timings.json").read_text())
+    assert timings["s"] == timing
+    assert timings["_total"]["runs_already_finished"] == 4
 
 
 @pytest.mark.parametrize("group", ["a/b", "", 3])
