@@ -26,6 +26,7 @@ RESUMABLE_FIELDS = {
         "seed_batch",
         "checkpoint_every",
         "progress",
+        "figures",
         "threads",
         "posterior_maps",
         "map_resolution",

@@ -138,6 +138,10 @@ class TrainerConfig:
             results (tests/training/test_seed_axis.py).
         threads: ``torch.set_num_threads`` (null: torch's default; joblib workers get one).
         progress: show a tqdm progress bar.
+        figures: draw ``trajectory.png`` and ``learning_curve.png`` beside each run's
+            ``eval_trajectory.pt`` (false: the data files alone, and a resumed run's earlier
+            figures removed; they cost about half a second a run, most of a tiny run's time,
+            and ``egr-report`` draws its own figures from the data).
         posterior_maps: for GP rewards (egr), save each rover's posterior mean and std over a
             grid of the world, alone with 0 .. coupling-1 imagined partners, at these fractions
             of training (0: after the first update) into ``posterior_maps.pt``; [] for none.
@@ -175,6 +179,7 @@ class TrainerConfig:
     seed_batch: int = 1
     threads: int | None = None
     progress: bool = True
+    figures: bool = True
     posterior_maps: list[float] = field(default_factory=lambda: [0.0, 0.1, 0.5, 1.0])
     map_resolution: int = 31
     device: str = "cpu"

@@ -98,9 +98,11 @@ def save_evaluation(
     *,
     world: tuple[float, float],
     label: str,
+    figures: bool = True,
 ) -> Path:
     """``eval_trajectory.pt`` (trajectory ``[T+1, N, 2]`` and the world of world 0), with
-    ``trajectory.png`` and ``learning_curve.png``."""
+    ``trajectory.png`` and ``learning_curve.png`` (``figures=False``: the data file alone, and
+    the figures of an earlier length of the run removed)."""
     from egr_gp.domain.plotting import save_learning_curve, save_world_png
 
     path = out_dir / "eval_trajectory.pt"
@@ -115,6 +117,10 @@ def save_evaluation(
         },
         path,
     )
+    if not figures:  # an earlier length's figures would no longer show this run
+        for name in ("trajectory.png", "learning_curve.png"):
+            (out_dir / name).unlink(missing_ok=True)
+        return path
     save_world_png(
         out_dir / "trajectory.png",
         env.pois[0],

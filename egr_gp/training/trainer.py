@@ -458,6 +458,7 @@ class Trainer:
                 self.seed_rows[k],
                 world=self.world,
                 label=self.cfg.reward.kind,
+                figures=self.cfg.trainer.figures,
             )
             paths.append(path)
         return paths

@@ -154,6 +154,7 @@ def test_the_late_iteration_benchmark_resumes_a_runs_checkpoints(tmp_path, capsy
         "trainer.batch_size=2",
         "trainer.seed_batch=2",
         "trainer.progress=false",
+        "trainer.figures=false",
         "trainer.posterior_maps=[]",
         "method=egr_team_botorch",
         "reward.plus_queries=needed",

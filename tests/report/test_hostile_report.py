@@ -25,6 +25,7 @@ TINY = [
     "trainer.iterations=6",
     "trainer.batch_size=2",
     "trainer.progress=false",
+    "trainer.figures=false",
     "trainer.posterior_maps=[]",
 ]
 

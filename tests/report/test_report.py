@@ -123,6 +123,7 @@ def test_egr_report_on_a_small_real_sweep(tmp_path):
         "trainer.iterations=10",
         "trainer.batch_size=4",
         "trainer.progress=false",
+        "trainer.figures=false",
         "trainer.map_resolution=5",
     ]
     gp = ["model.n_inducing=8", "model.fit_every=0"]

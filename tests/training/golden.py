@@ -33,6 +33,7 @@ WORLD = [
     "trainer.seed_batch=2",
     "trainer.threads=1",
     "trainer.posterior_maps=[]",
+    "trainer.figures=false",
 ]
 NEAR = ["reward.stones_near_pois=0.5"]
 NEEDED = ["reward.plus_queries=needed", "trainer.diagnostics=false"]

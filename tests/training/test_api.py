@@ -28,6 +28,7 @@ TINY = [
     "trainer.posterior_maps=[]",
     "trainer.threads=1",
     "trainer.progress=false",
+    "trainer.figures=false",
 ]
 
 

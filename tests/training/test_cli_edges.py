@@ -18,6 +18,7 @@ TINY = [
     "trainer.batch_size=4",
     "trainer.threads=1",
     "trainer.progress=false",
+    "trainer.figures=false",
 ]
 
 

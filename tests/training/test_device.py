@@ -27,6 +27,7 @@ TINY = [
     "trainer.iterations=2",
     "trainer.batch_size=2",
     "trainer.progress=false",
+    "trainer.figures=false",
     "trainer.posterior_maps=[0,1]",
     "trainer.map_resolution=4",
     "model.n_inducing=8",

@@ -85,6 +85,7 @@ TINY = [
     "trainer.iterations=4",
     "trainer.batch_size=16",
     "trainer.progress=false",
+    "trainer.figures=false",
     "trainer.diagnostics=true",
 ]
 

@@ -127,6 +127,7 @@ def test_trainer_refits_on_the_schedule(tmp_path, monkeypatch):
             "trainer.iterations=12",
             "trainer.batch_size=2",
             "trainer.progress=false",
+            "trainer.figures=false",
             "trainer.posterior_maps=[]",
             "model.n_inducing=8",
             "model.fit_every=2",
@@ -154,6 +155,7 @@ def test_resume_auto_starts_then_continues(tmp_path):
         "method=dpp",
         "trainer.batch_size=4",
         "trainer.progress=false",
+        "trainer.figures=false",
         "trainer.checkpoint_every=2",
         "resume=auto",
     ]
@@ -250,6 +252,7 @@ def test_egr_run_saves_posterior_maps_at_the_requested_fractions(tmp_path):
                 "trainer.iterations=4",
                 "trainer.batch_size=2",
                 "trainer.progress=false",
+                "trainer.figures=false",
                 "trainer.posterior_maps=[0,0.5,1]",
                 "trainer.map_resolution=6",
                 "model.n_inducing=8",

@@ -24,6 +24,7 @@ TINY = [
     "trainer.iterations=4",
     "trainer.batch_size=4",
     "trainer.progress=false",
+    "trainer.figures=false",
     "trainer.posterior_maps=[]",
     "trainer.threads=1",
     "trainer.diagnostics=true",

@@ -40,6 +40,7 @@ TINY = [
     "trainer.iterations=3",
     "trainer.batch_size=4",
     "trainer.progress=false",
+    "trainer.figures=false",
     "trainer.posterior_maps=[]",
     "trainer.threads=1",
     "trainer.diagnostics=true",

@@ -85,6 +85,32 @@ def test_each_method_trains_end_to_end(tmp_path, method):
     assert evaluation["trajectory"].shape == (9, 4, 2)
 
 
+def test_figures_off_writes_the_data_files_alone_and_the_same_run(tmp_path):
+    """trainer.figures=false: no PNGs, the same metrics and evaluation as with them; a run
+    resumes with the setting changed (an output setting, not the trajectory's)."""
+    args = [*TINY, "method=dpp"]
+    cli.run(_compose(args), tmp_path / "with")
+    cli.run(_compose([*args, "trainer.figures=false"]), tmp_path / "without")
+    assert not list((tmp_path / "without").glob("*.png"))
+    assert {p.name for p in (tmp_path / "with").glob("*.png")} == {
+        "trajectory.png",
+        "learning_curve.png",
+    }
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_time"} for r in rows]  # noqa: E731
+    assert strip(_rows(tmp_path / "with" / "metrics.csv")) == strip(
+        _rows(tmp_path / "without" / "metrics.csv")
+    )
+    a, b = (
+        torch.load(tmp_path / d / "eval_trajectory.pt", weights_only=True)
+        for d in ("with", "without")
+    )
+    assert torch.equal(a["trajectory"], b["trajectory"]) and a["objective"] == b["objective"]
+    more = [*args, "trainer.iterations=3", "resume=auto"]
+    cli.run(_compose([*more, "trainer.figures=false"]), tmp_path / "with")
+    assert [int(r["iteration"]) for r in _rows(tmp_path / "with" / "metrics.csv")] == [0, 1, 2]
+    assert not list((tmp_path / "with").glob("*.png"))  # the 2-iteration figures are stale
+
+
 def test_increment_timing_matches_the_episode_objective(tmp_path):
     """With method=g and increment timing, each episode's summed rewards equal its objective."""
     from egr_gp.training.trainer import Trainer

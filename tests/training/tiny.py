@@ -15,6 +15,7 @@ TINY = [
     "trainer.iterations=2",
     "trainer.batch_size=2",
     "trainer.progress=false",
+    "trainer.figures=false",
     "trainer.posterior_maps=[]",
     "method=dpp",
 ]
