@@ -4,7 +4,7 @@
 # are in the repository's history (paper/NOTES.md says where).
 seeds: 5
 n_jobs: 2
-overrides: [trainer.threads=1, trainer.progress=false]
+overrides: [trainer.threads=1, trainer.progress=false, trainer.figures=false]  # as the paper's
 sweeps:
   ablation_alpha:
     overrides: [experiment=uniform, method=egr_sparse, trainer.iterations=100,

@@ -20,7 +20,9 @@
 # The paper's variants on uniform_tight (variants_tight) are `--profile ablations`.
 seeds: 10
 n_jobs: 2
-overrides: [trainer.threads=1, trainer.progress=false, trainer.diagnostics=true]
+# trainer.figures=false: no evaluation PNGs per run (the report draws its figures from each run's
+# eval_trajectory.pt and metrics.csv; the PNGs cost about half a second a run).
+overrides: [trainer.threads=1, trainer.progress=false, trainer.figures=false, trainer.diagnostics=true]
 sweeps:
   # The calibrated tight world (round 4, POI radii U[1.25, 3.0]): untrained rovers never meet at
   # a POI, D++ clears D and G by the margin; the question the learned models are asked. On every
