@@ -24,7 +24,8 @@ from egr_gp.shaping import REWARD_RULES
 from egr_gp.training import metrics as M
 from egr_gp.training.rundir import read_finished
 
-# overrides that never split runs into facets or groups: bookkeeping; reward.plus_queries,
+# overrides that never split runs into facets or groups: bookkeeping and outputs (a profile
+# that adds trainer.figures=false keeps the runs it finished before); reward.plus_queries,
 # which changes which z_{+n} a model is asked for, not the rewards; and the diagnostics'
 # settings, which add columns, not a different training (a checkpoint resumes under other
 # values). The paper profile sets these on the learned part of a sweep only and compares it
@@ -34,6 +35,7 @@ IGNORED = {
     "resume",
     "trainer.threads",
     "trainer.progress",
+    "trainer.figures",
     "reward.plus_queries",
     "trainer.diagnostics",
     "trainer.diagnostics_every",

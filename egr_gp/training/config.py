@@ -140,8 +140,9 @@ class TrainerConfig:
         progress: show a tqdm progress bar.
         figures: draw ``trajectory.png`` and ``learning_curve.png`` beside each run's
             ``eval_trajectory.pt`` (false: the data files alone, and a resumed run's earlier
-            figures removed; they cost about half a second a run, most of a tiny run's time,
-            and ``egr-report`` draws its own figures from the data).
+            figures removed; a finished run is left as it is). They cost about half a second a
+            run, most of a tiny run's time, and ``egr-report`` draws its own figures from the
+            data.
         posterior_maps: for GP rewards (egr), save each rover's posterior mean and std over a
             grid of the world, alone with 0 .. coupling-1 imagined partners, at these fractions
             of training (0: after the first update) into ``posterior_maps.pt``; [] for none.

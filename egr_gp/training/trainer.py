@@ -15,7 +15,8 @@ One iteration, read top to bottom in :meth:`Trainer.iteration`:
 
 Outputs (:mod:`egr_gp.training.outputs`, :mod:`egr_gp.training.checkpoint`): ``metrics.csv``,
 TensorBoard events (``tb/``), ``checkpoints/last.pt`` every ``checkpoint_every`` iterations, and
-at the end ``eval_trajectory.pt`` with ``trajectory.png`` and ``learning_curve.png``; for GP
+at the end ``eval_trajectory.pt`` with ``trajectory.png`` and ``learning_curve.png`` (unless
+``trainer.figures=false``); for GP
 rewards ``posterior_maps.pt`` at ``trainer.posterior_maps``.
 
 The seed axis (``trainer.seed_batch = S``): the S seeds ``seed .. seed + S - 1`` train as one
@@ -441,8 +442,8 @@ class Trainer:
 
     @torch.no_grad()
     def evaluate(self) -> list[Path]:
-        """One episode per seed with its policies' mean actions; saves its trajectory and the
-        plots into the seed's directory."""
+        """One episode per seed with its policies' mean actions; saves its trajectory (and the
+        plots, with ``trainer.figures``) into the seed's directory."""
         paths = []
         for k, seed in enumerate(self.seeds):  # once per run: a loop over seeds
             policy = self.policy if self.n_seeds == 1 else self.policy.group(k)

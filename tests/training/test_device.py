@@ -131,6 +131,7 @@ def test_a_cuda_device_stops_on_a_machine_without_one_and_trains_where_there_is(
             "egr_gp.training.cli",
             *TINY,
             "trainer.device=cuda",
+            "trainer.figures=true",  # the figures drawn from a device's tensors too
             f"hydra.run.dir={tmp_path / 'run'}",
         ],
         capture_output=True,

@@ -111,6 +111,25 @@ def test_figures_off_writes_the_data_files_alone_and_the_same_run(tmp_path):
     assert not list((tmp_path / "with").glob("*.png"))  # the 2-iteration figures are stale
 
 
+def test_figures_go_to_each_seeds_directory_and_leave_it_when_turned_off(tmp_path):
+    """On the seed axis each seed's directory gets its own figures (none at the batch's root),
+    and a longer run with figures off removes each seed's; a finished run is left as it is."""
+    args = [*TINY, "method=dpp", "trainer.seed=4", "trainer.seed_batch=2"]
+    cli.run(_compose(args), tmp_path)
+    names = {"trajectory.png", "learning_curve.png"}
+    assert not list(tmp_path.glob("*.png"))
+    for seed in ("seed4", "seed5"):
+        assert {p.name for p in (tmp_path / seed).glob("*.png")} == names
+    cli.run(_compose([*args, "trainer.figures=false", "resume=auto"]), tmp_path)  # finished
+    assert {p.name for p in (tmp_path / "seed4").glob("*.png")} == names
+    cli.run(
+        _compose([*args, "trainer.figures=false", "trainer.iterations=3", "resume=auto"]), tmp_path
+    )
+    for seed in ("seed4", "seed5"):
+        assert not list((tmp_path / seed).glob("*.png"))
+        assert (tmp_path / seed / "eval_trajectory.pt").is_file()
+
+
 def test_increment_timing_matches_the_episode_objective(tmp_path):
     """With method=g and increment timing, each episode's summed rewards equal its objective."""
     from egr_gp.training.trainer import Trainer
