@@ -103,8 +103,6 @@ def save_evaluation(
     """``eval_trajectory.pt`` (trajectory ``[T+1, N, 2]`` and the world of world 0), with
     ``trajectory.png`` and ``learning_curve.png`` (``figures=False``: the data file alone, and
     the figures of an earlier length of the run removed)."""
-    from egr_gp.domain.plotting import save_learning_curve, save_world_png
-
     path = out_dir / "eval_trajectory.pt"
     torch.save(  # on the host, so that the file loads on any machine
         {
@@ -121,6 +119,8 @@ def save_evaluation(
         for name in ("trajectory.png", "learning_curve.png"):
             (out_dir / name).unlink(missing_ok=True)
         return path
+    from egr_gp.domain.plotting import save_learning_curve, save_world_png  # matplotlib: ~1 s
+
     save_world_png(
         out_dir / "trajectory.png",
         env.pois[0],
