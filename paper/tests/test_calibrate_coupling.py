@@ -118,6 +118,7 @@ TINY = [
     "env.world_width=10",
     "env.world_height=10",
     "trainer.batch_size=4",
+    "trainer.figures=false",
 ]
 
 

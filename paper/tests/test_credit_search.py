@@ -34,6 +34,7 @@ TINY = [
     "env.layout.margin=2",
     "env.layout.coupling=1",
     "trainer.batch_size=4",
+    "trainer.figures=false",
 ]
 # interval ends that meet every goal criterion
 GOOD = {

@@ -202,7 +202,7 @@ def test_an_unknown_experiment_is_one_line(capsys, tmp_path):
 
 # -- end to end (slow: the fast tests above cover the statistics and the guards) ------------------
 
-TINY = ["env.n_rovers=3", "env.episode_length=6", "trainer.batch_size=4"]
+TINY = ["env.n_rovers=3", "env.episode_length=6", "trainer.batch_size=4", "trainer.figures=false"]
 TINY += ["env.layout.inner_coupling=1", "env.layout.outer_coupling=1"]
 SEEDS = (1000, 1001)
 ARGS = ["--seeds", "1000-1001", "--methods", "nn,dpp", "--stages", "2,4", "--episodes", "8"]

@@ -23,6 +23,7 @@ TINY = [
     "trainer.checkpoint_every=1",  # a log line every iteration
     "trainer.posterior_maps=[]",
     "trainer.progress=true",
+    "trainer.figures=false",
     "model.n_inducing=8",
     "model.fit_every=1",  # and a refit line
 ]
