@@ -19,14 +19,14 @@ $(STAMP): pyproject.toml constraints.txt
 
 # `make test`: the fast set (tests marked slow left out), one pytest-xdist worker per core
 # (TEST_JOBS=1 for one process), each worker on one torch thread (tests/conftest.py).
-# `make test-all`: every test, slow ones included (subprocess CLIs, sweeps, notebooks), in one
-# process; CI runs it.
+# `make test-all`: every test, slow ones included (subprocess CLIs, sweeps, notebooks), with the
+# same workers; CI runs it.
 TEST_JOBS ?= auto
 test: install
 	$(BIN)/python -m pytest -m "not slow" -n $(TEST_JOBS) --dist worksteal
 
 test-all: install
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_JOBS) --dist worksteal
 
 # EGR (sparse GP) on a small uniform world (conf/experiment/demo.yaml), about 20 s of training;
 # writes metrics.csv, learning_curve.png and trajectory.png into outputs/demo.
