@@ -351,7 +351,9 @@ def _run_sweeps(args, profile, root: Path, names: list[str], label: str, n_jobs:
     timing_path = root / "timings.json"
     timings = json.loads(timing_path.read_text()) if timing_path.exists() else {}
     totals = {name: sweep_size(profile["sweeps"][name]) for name in names}
-    already = sum(finished_runs(sweep_dir(root, n, profile["sweeps"][n])) for n in names)
+    # each sweep's runs finished before this invocation (sweep directories do not overlap)
+    found = {n: finished_runs(sweep_dir(root, n, profile["sweeps"][n])) for n in names}
+    already = sum(found.values())
     overall = _bar(sum(totals.values()), "all sweeps", 0, already, disable=args.dry_run)
     for name in names:
         cmd = sweep_command(root, name, profile["sweeps"][name], n_jobs, args.launcher)
@@ -359,7 +361,6 @@ def _run_sweeps(args, profile, root: Path, names: list[str], label: str, n_jobs:
         if args.dry_run:
             continue
         start = time.perf_counter()
-        found = finished_runs(sweep_dir(root, name, profile["sweeps"][name]))
         log = root / f"{name}.log"
         with open(log, "w") as f:
             proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT)
@@ -367,7 +368,7 @@ def _run_sweeps(args, profile, root: Path, names: list[str], label: str, n_jobs:
                 proc, sweep_dir(root, name, profile["sweeps"][name]), totals[name], name, overall
             )
         wall = time.perf_counter() - start
-        if rc == 0 and found == totals[name] and name in timings:
+        if rc == 0 and found[name] == totals[name] and name in timings:
             # every run was finished before: keep the time of the invocation that ran them
             print(f"[reproduce] {name}: every run was finished; its time is kept", flush=True)
         else:
@@ -379,7 +380,7 @@ def _run_sweeps(args, profile, root: Path, names: list[str], label: str, n_jobs:
                 "workers": n_jobs if args.launcher == "local" else None,
                 "runs": totals[name],
                 # > 0: a resumed part, whose wall_s is this invocation's share only
-                "runs_already_finished": found,
+                "runs_already_finished": found[name],
             }
         timing_path.write_text(json.dumps(timings, indent=2))
         print(f"[reproduce] {name}: {wall:.0f} s, exit {rc} (log {log})", flush=True)
