@@ -30,14 +30,7 @@ def test_reward_model_benchmark_compares_gpytorch_three_ways():
 
 def test_the_refit_benchmark_prints_one_json_line(capsys):
     """benchmarks/refit_cost.py --quick: the default refit and the former one, in one run."""
-    import importlib.util
-    import json
-    from pathlib import Path
-
-    path = Path(__file__).parents[2] / "benchmarks" / "refit_cost.py"
-    spec = importlib.util.spec_from_file_location("refit_cost", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _benchmark("refit_cost")
     module.main(["--quick"])
     lines = capsys.readouterr().out.strip().splitlines()
     assert len(lines) == 1
@@ -53,13 +46,7 @@ def test_the_refit_benchmark_prints_one_json_line(capsys):
 def test_the_team_counterfactual_benchmark_times_both_plus_queries(capsys):
     """benchmarks/team_counterfactual_cost.py --quick: plus_queries=all and needed in one run,
     needed estimating a part of the z_{+n} and Algorithm 1 returning the same either way."""
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).parents[2] / "benchmarks" / "team_counterfactual_cost.py"
-    spec = importlib.util.spec_from_file_location("team_counterfactual_cost", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _benchmark("team_counterfactual_cost")
     module.main(["--quick", "--reps", "1"])
     lines = capsys.readouterr().out.strip().splitlines()
     assert len(lines) == 1
@@ -173,13 +160,7 @@ def test_the_late_iteration_benchmark_resumes_a_runs_checkpoints(tmp_path, capsy
 
 def test_the_posterior_map_benchmark_times_each_model(capsys):
     """benchmarks/posterior_map_cost.py --quick: one map per model, each timed and finite."""
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).parents[2] / "benchmarks" / "posterior_map_cost.py"
-    spec = importlib.util.spec_from_file_location("posterior_map_cost", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _benchmark("posterior_map_cost")
     out = module.main(["--quick", "--reps", "1"])
     assert json.loads(capsys.readouterr().out.strip()) == out
     for name in ("sparse_position_count", "sparse_poi_relative", "team_poi_relative"):
