@@ -18,7 +18,9 @@ and ``swapped_terms_per_query`` (a count map's queries, every rover of a world-s
 and the terms each takes from the shifted states), ``changed_queries`` and
 ``changed_terms_per_query`` (queries through their changed terms, the path of other maps).
 
-Usage: ``python benchmarks/late_iteration.py RUN_DIR [--iterations 2]``.
+Usage: ``python benchmarks/late_iteration.py RUN_DIR [--iterations 2] [--set key=value ...]``
+(``--set``: overrides after the run's own, e.g. ``trainer.keep_heap=false``; only settings a
+checkpoint resumes under).
 """
 
 from __future__ import annotations
@@ -101,11 +103,12 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("run", type=Path, help="a run directory with checkpoints")
     p.add_argument("--iterations", type=int, default=2, help="timed iterations")
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="more overrides")
     args = p.parse_args()
     if args.iterations < 1:
         p.error(f"--iterations must be >= 1, got {args.iterations}")
     seeds = seed_dirs(args.run)
-    overrides = overrides_of(args.run, seeds[0])
+    overrides = [*overrides_of(args.run, seeds[0]), *args.set]
     torch.set_num_threads(1)
     _, config = compose(overrides)
     counter = CountTerms()

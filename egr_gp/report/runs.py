@@ -34,6 +34,7 @@ IGNORED = {
     "trainer.seed",
     "resume",
     "trainer.threads",
+    "trainer.keep_heap",
     "trainer.progress",
     "trainer.figures",
     "reward.plus_queries",

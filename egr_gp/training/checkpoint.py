@@ -28,6 +28,7 @@ RESUMABLE_FIELDS = {
         "progress",
         "figures",
         "threads",
+        "keep_heap",
         "posterior_maps",
         "map_resolution",
         "diagnostics",

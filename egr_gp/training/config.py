@@ -137,6 +137,12 @@ class TrainerConfig:
             seed, the run directory itself. A bookkeeping setting: it never changes a seed's
             results (tests/training/test_seed_axis.py).
         threads: ``torch.set_num_threads`` (null: torch's default; joblib workers get one).
+        keep_heap: fix glibc's mmap and trim thresholds for the process
+            (:mod:`egr_gp.training.heap`), so that the iteration's large temporary tensors are
+            reused from the heap instead of page-faulted in afresh each time: a quarter to a
+            third off a learned method's iteration here, the same results to the bit; the
+            process keeps its peak heap until it exits. Process-wide and not undone; nothing
+            outside glibc. false: the C library's own adaptive thresholds.
         progress: show a tqdm progress bar.
         figures: draw ``trajectory.png`` and ``learning_curve.png`` beside each run's
             ``eval_trajectory.pt`` (false: the data files alone, and a resumed run's earlier
@@ -179,6 +185,7 @@ class TrainerConfig:
     seed: int = 0
     seed_batch: int = 1
     threads: int | None = None
+    keep_heap: bool = True
     progress: bool = True
     figures: bool = True
     posterior_maps: list[float] = field(default_factory=lambda: [0.0, 0.1, 0.5, 1.0])

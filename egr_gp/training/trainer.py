@@ -57,6 +57,7 @@ from egr_gp.training import checkpoint, reinforce
 from egr_gp.training import metrics as M
 from egr_gp.training.config import Config, usable_threads, validate_device
 from egr_gp.training.diagnostics import counterfactual_diagnostics, per_rover_cosine
+from egr_gp.training.heap import keep_heap
 from egr_gp.training.outputs import (
     MetricsLog,
     append_posterior_maps,
@@ -123,6 +124,8 @@ class Trainer:
             out.mkdir(parents=True, exist_ok=True)
         if t.threads is not None:  # more threads than cores: capped, with a warning
             torch.set_num_threads(usable_threads(t.threads, "trainer.threads"))
+        if t.keep_heap:  # reuse the large temporaries' memory (the same results, faster)
+            keep_heap()
         if getattr(cfg.model, "fit_threads", None) is not None:  # capped in fitting_threads
             usable_threads(cfg.model.fit_threads, "model.fit_threads")
         torch.manual_seed(self.seeds[0])

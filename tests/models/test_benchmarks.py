@@ -74,6 +74,20 @@ def test_the_method_cost_benchmark_prints_every_ratio():
     assert figures["dpp_over_rollout"] > 1  # training does more than its rollout
 
 
+@pytest.mark.slow
+def test_the_heap_benchmark_times_both_settings_in_fresh_processes():
+    """benchmarks/heap_cost.py --quick: each method with trainer.keep_heap and without, each in
+    its own process, and their ratios from those times."""
+    figures = _one_json_line("benchmarks/heap_cost.py")
+    for method in ("dpp", "egr_sparse"):
+        kept, default = figures[f"{method}_s_per_it"], figures[f"{method}_default_s_per_it"]
+        assert kept > 0 and default > 0
+        assert figures[f"{method}_kept_over_default"] == pytest.approx(kept / default, rel=0.01)
+    total = sum(figures[f"{m}_s_per_it"] for m in ("dpp", "egr_sparse"))
+    default = sum(figures[f"{m}_default_s_per_it"] for m in ("dpp", "egr_sparse"))
+    assert figures["all_kept_over_default"] == pytest.approx(total / default, rel=0.01)
+
+
 def _benchmark(name: str):
     import importlib.util
     from pathlib import Path
@@ -149,11 +163,13 @@ def test_the_late_iteration_benchmark_resumes_a_runs_checkpoints(tmp_path, capsy
     train(overrides, run)
     before = {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.is_file()}
     lt = _benchmark("late_iteration")
-    monkeypatch.setattr(sys, "argv", ["late_iteration.py", str(run), "--iterations", "1"])
+    argv = ["late_iteration.py", str(run), "--iterations", "1", "--set", "trainer.keep_heap=false"]
+    monkeypatch.setattr(sys, "argv", argv)
     lt.main()
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["from_iteration"] == 2 and out["seeds"] == 2 and out["s_per_it"] > 0
     assert "trainer.seed_batch=2" in out["overrides"]
+    assert out["overrides"][-1] == "trainer.keep_heap=false"  # after the run's own
     assert out["swapped_queries"] > 0 and out["changed_queries"] == 0  # a count map's path
     assert {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.is_file()} == before
 
