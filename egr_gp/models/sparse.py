@@ -287,7 +287,7 @@ class SparseGPRewardModel(RewardModel):
         for chunk in x.split(self.config.query_chunk, dim=1):
             c = self._corr(chunk)  # [A, M, c]
             means.append((w.unsqueeze(-2) @ c).squeeze(-2))
-            ratio = (1 - (c * (delta @ c)).sum(-2)).clamp_min(0.0)
+            ratio = (1 - (delta @ c).mul_(c).sum(-2)).clamp_min(0.0)  # c * (delta @ c)
             stds.append(prior_std * ratio.sqrt())
         return torch.cat(means, dim=1), torch.cat(stds, dim=1)
 

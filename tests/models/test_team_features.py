@@ -54,6 +54,25 @@ def test_the_sparse_models_direct_kernel_is_gpytorchs(kernel):
     torch.testing.assert_close(model._corr(x), ref, rtol=1e-10, atol=1e-12)
 
 
+@pytest.mark.parametrize("kernel", ["rbf", "matern52", "rq"])
+def test_the_direct_kernel_without_a_graph_is_the_graphs_to_the_bit(kernel):
+    """cross_kernel under no_grad works in place; the numbers are those of the differentiable
+    path, and with a graph the gradient still flows."""
+    from egr_gp.models.gp import cross_kernel
+
+    h, gen = _hypers(kernel)
+    base = h.covar_module.base_kernel
+    x = torch.rand(2, 300, 3, generator=gen, dtype=torch.float64)
+    x[:, 0] = h.inducing[:, 0].detach()  # a zero distance (the clamp)
+    with torch.no_grad():
+        plain = cross_kernel(base, h.inducing, x)
+    with_graph = cross_kernel(base, h.inducing, x.clone().requires_grad_(True))
+    assert with_graph.requires_grad
+    assert torch.equal(plain, with_graph.detach())
+    with_graph.sum().backward()
+    assert base.raw_lengthscale.grad is not None and torch.isfinite(base.raw_lengthscale.grad).all()
+
+
 @pytest.mark.parametrize("kernel", ["rbf", "matern52"])
 def test_the_direct_kernel_has_finite_gradients_at_zero_distance(kernel):
     h, gen = _hypers(kernel)
