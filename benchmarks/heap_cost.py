@@ -14,9 +14,12 @@ Figures, per method: ``<method>_s_per_it`` and ``<method>_default_s_per_it`` (th
 steady iterations' means, kept and default), ``<method>_kept_over_default`` (their ratio); and
 ``all_kept_over_default``, the sum of the kept medians over the sum of the defaults'.
 
+``--beside METHOD``: each measurement runs while another process trains METHOD under the same
+setting on the other core, as the profile's two workers run (the machine's memory shared).
+
 Usage: ``python benchmarks/heap_cost.py [--world c9|tight] [--repeats 2] [--iterations 3]
-[--methods dpp nn ...]`` (about 6 minutes at the defaults on 2 cores; ``--quick``: the tight
-world, D++ and the sparse GP, one repeat of 2 iterations).
+[--methods dpp nn ...] [--beside METHOD]`` (about 6 minutes at the defaults on 2 cores;
+``--quick``: the tight world, D++ and the sparse GP, one repeat of 2 iterations).
 """
 
 from __future__ import annotations
@@ -47,11 +50,29 @@ def child(world: str, method: str, keep: bool, iterations: int) -> None:
     print(json.dumps(method_times(overrides, iterations)))
 
 
-def measure(world: str, method: str, keep: bool, iterations: int) -> float:
-    args = ["--child", world, method, str(keep).lower(), str(iterations)]
-    done = subprocess.run(
-        [sys.executable, __file__, *args], capture_output=True, text=True, check=True
-    )
+def _child_args(world: str, method: str, keep: bool, iterations: int) -> list[str]:
+    return [sys.executable, __file__, "--child", world, method, str(keep).lower(), str(iterations)]
+
+
+def measure(world: str, method: str, keep: bool, iterations: int, beside: str | None) -> float:
+    """One fresh process's steady seconds per iteration; with ``beside``, while another process
+    trains that method under the same setting on the other core (as the profile's two workers
+    run), stopped when the measurement ends."""
+    other = None
+    if beside:
+        other = subprocess.Popen(
+            _child_args(world, beside, keep, 100 * iterations),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+    try:
+        done = subprocess.run(
+            _child_args(world, method, keep, iterations), capture_output=True, text=True, check=True
+        )
+    finally:
+        if other is not None:
+            other.kill()
+            other.wait()
     return json.loads(done.stdout.strip().splitlines()[-1])["steady"]
 
 
@@ -65,6 +86,7 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=2, help="alternations per method")
     p.add_argument("--iterations", type=int, default=3, help="timed iterations a process")
     p.add_argument("--methods", nargs="+", default=list(METHODS))
+    p.add_argument("--beside", metavar="METHOD", help="another process training this meanwhile")
     p.add_argument("--quick", action="store_true", help="tight world, dpp and egr_sparse, once")
     args = p.parse_args()
     if args.repeats < 1 or args.iterations < 1:
@@ -81,6 +103,7 @@ def main() -> None:
         "world": args.world,
         "repeats": args.repeats,
         "iterations": args.iterations,
+        "beside": args.beside,
     }
     start = time.perf_counter()
     kept_sum = default_sum = 0.0
@@ -88,7 +111,7 @@ def main() -> None:
         times: dict[bool, list[float]] = {True: [], False: []}
         for _ in range(args.repeats):
             for keep in (False, True):
-                times[keep].append(measure(args.world, method, keep, args.iterations))
+                times[keep].append(measure(args.world, method, keep, args.iterations, args.beside))
         kept, default = statistics.median(times[True]), statistics.median(times[False])
         kept_sum, default_sum = kept_sum + kept, default_sum + default
         out[f"{method}_s_per_it"] = round(kept, 4)

@@ -9,10 +9,14 @@ import sys
 import pytest
 
 
-def _one_json_line(script: str) -> dict:
-    """The figures ``script --quick`` prints: exactly one JSON line."""
+def _one_json_line(script: str, *args: str) -> dict:
+    """The figures ``script --quick [args]`` prints: exactly one JSON line."""
     out = subprocess.run(
-        [sys.executable, script, "--quick"], capture_output=True, text=True, check=True, timeout=600
+        [sys.executable, script, "--quick", *args],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=600,
     )
     lines = out.stdout.strip().splitlines()
     assert len(lines) == 1
@@ -77,8 +81,10 @@ def test_the_method_cost_benchmark_prints_every_ratio():
 @pytest.mark.slow
 def test_the_heap_benchmark_times_both_settings_in_fresh_processes():
     """benchmarks/heap_cost.py --quick: each method with trainer.keep_heap and without, each in
-    its own process, and their ratios from those times."""
-    figures = _one_json_line("benchmarks/heap_cost.py")
+    its own process (here beside another training process), and their ratios from those
+    times."""
+    figures = _one_json_line("benchmarks/heap_cost.py", "--beside", "dpp")
+    assert figures["beside"] == "dpp"
     for method in ("dpp", "egr_sparse"):
         kept, default = figures[f"{method}_s_per_it"], figures[f"{method}_default_s_per_it"]
         assert kept > 0 and default > 0
