@@ -177,8 +177,8 @@ def sum_last(x: Tensor) -> Tensor:
     if d > 4 or d == 0:
         return x.sum(-1)
     out = x[..., 0]
-    for i in range(1, d):
-        out = out + x[..., i]
+    for i in range(1, d):  # a fresh tensor from the first addition, then in place
+        out = out + x[..., i] if i == 1 else out.add_(x[..., i])
     return out
 
 

@@ -103,6 +103,14 @@ class TeamHypers(gpytorch.models.GP, BatchedMultiOutputGPyTorchModel):
         (:func:`~egr_gp.models.gp.kernel_of_sqdist`)."""
         return kernel_of_sqdist(self.covar_module.base_kernel, d2)
 
+    def of_sqdist_(self, d2: Tensor) -> Tensor:
+        """:meth:`of_sqdist`, overwriting ``d2`` where the kernel allows (the RBF: the same
+        numbers); for a ``d2`` no graph needs."""
+        base = self.covar_module.base_kernel
+        if isinstance(base, gpytorch.kernels.RBFKernel):
+            return d2.mul_(-0.5).exp_()
+        return kernel_of_sqdist(base, d2)
+
     def outputscale(self) -> Tensor:
         return self.covar_module.outputscale.reshape(-1)
 

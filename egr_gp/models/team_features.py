@@ -232,7 +232,11 @@ def swapped_features(
     xa, xb = alt / ls, base / ls
 
     def among(x: Tensor, y: Tensor) -> Tensor:  # [G, c, J, J] c(x_j, y_k)
-        return hypers.of_sqdist(sum_last((x.unsqueeze(-2) - y.unsqueeze(-3)).square()))
+        diff = x.unsqueeze(-2) - y.unsqueeze(-3)
+        if torch.is_grad_enabled() and diff.requires_grad:
+            return hypers.of_sqdist(sum_last(diff.square()))
+        # without a graph, in place (the same operations, so the same numbers)
+        return hypers.of_sqdist_(sum_last(diff.square_()))
 
     var = (
         ((among(xa, xa) @ vt) * vt).sum(-2)

@@ -194,6 +194,26 @@ def test_predict_swapped_is_predict_of_the_queries(kernel):
 
 
 @pytest.mark.parametrize("kernel", ["rbf", "matern52", "rq"])
+def test_swapped_features_without_a_graph_are_the_graphs_to_the_bit(kernel):
+    """swapped_features under no_grad (the team posterior's path) works in place; its numbers
+    are those of the differentiable path."""
+    h, gen = _hypers(kernel)
+    g, c, r, j, d = 2, 6, 4, 5, 3
+    base = torch.rand(g, c, j, d, generator=gen, dtype=torch.float64)
+    alt = torch.rand(g, c, j, d, generator=gen, dtype=torch.float64)
+    swap = torch.rand(g, c, r, j, generator=gen) < 0.4
+    weights = torch.randint(0, 4, (g, c, r, j), generator=gen).double()
+    with torch.no_grad():
+        a, prior = team_features.swapped_features(h, base, alt, swap, weights)
+    a_g, prior_g = team_features.swapped_features(
+        h, base.clone().requires_grad_(True), alt, swap, weights
+    )
+    assert prior_g.requires_grad
+    assert torch.equal(a, a_g.detach()) and torch.equal(prior, prior_g.detach())
+    assert float(prior.std()) > 0
+
+
+@pytest.mark.parametrize("kernel", ["rbf", "matern52", "rq"])
 def test_the_base_row_table_gives_the_rows_per_entry_to_the_bit(kernel, monkeypatch):
     """features_at's base-side kernel rows from the table of every base term's row equal those
     computed per changed entry, bit for bit (so switching between them never moves a result)."""
