@@ -140,8 +140,9 @@ class TrainerConfig:
         keep_heap: fix glibc's mmap and trim thresholds for the process
             (:mod:`egr_gp.training.heap`), so that the iteration's large temporary tensors are
             reused from the heap instead of page-faulted in afresh each time: a quarter to a
-            third off a learned method's iteration here, the same results to the bit; the
-            process keeps its peak heap until it exits. Process-wide and not undone; nothing
+            third off a learned method's iteration in a process alone here, about a tenth with
+            two side by side; the same results to the bit. The process keeps its peak heap
+            until it exits. Process-wide and not undone; nothing
             outside glibc. false: the C library's own adaptive thresholds.
         progress: show a tqdm progress bar.
         figures: draw ``trajectory.png`` and ``learning_curve.png`` beside each run's

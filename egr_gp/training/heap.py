@@ -6,7 +6,8 @@ team GP's and the policies' work tensors are of the same order. glibc serves a b
 mmap threshold (128 KiB at the start, raised as the process frees such blocks) with fresh pages
 from the kernel, and returns freed memory at the heap's top once more than the trim threshold is
 free; either way the next block of the same size is zeroed and page-faulted in again, which cost
-a quarter to a third of a learned method's iteration here (``benchmarks/heap_cost.py``).
+a quarter to a third of a learned method's iteration in a process alone here, about a tenth with
+two processes side by side (``benchmarks/heap_cost.py``).
 
 :func:`keep_heap` fixes both thresholds so that such blocks come from the heap and stay there
 for reuse: blocks up to :data:`MMAP_THRESHOLD` from the heap, and up to :data:`TRIM_THRESHOLD`
