@@ -69,6 +69,8 @@ def measure(world: str, method: str, keep: bool, iterations: int, beside: str | 
         done = subprocess.run(
             _child_args(world, method, keep, iterations), capture_output=True, text=True, check=True
         )
+        if other is not None and other.poll() is not None:  # it must have trained throughout
+            raise RuntimeError(f"--beside {beside} ended early, exit {other.returncode}")
     finally:
         if other is not None:
             other.kill()

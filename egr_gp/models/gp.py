@@ -206,7 +206,7 @@ def cross_kernel(base: gpytorch.kernels.Kernel, x1: Tensor, x2: Tensor) -> Tenso
     if torch.is_grad_enabled() and (a.requires_grad or b.requires_grad):
         return kernel_of_sqdist(base, (norms - 2 * a @ b.mT).clamp_min(0.0))
     # without a graph, the same operations in place: the [A, n, m] block is written once and
-    # stays in cache through the chain (20 % faster on the sparse GP's blocks, the same bits)
+    # stays in cache through the chain (16-22 % faster on a [22, 64, 1024] block; the same bits)
     d2 = norms.sub_(2 * a @ b.mT).clamp_min_(0.0)
     if isinstance(base, gpytorch.kernels.RBFKernel):  # kernel_of_sqdist's RBF, in place
         return d2.mul_(-0.5).exp_()

@@ -241,7 +241,9 @@ class TeamPosterior:
         unit-outputscale prior variances ``prior [G, q]``."""
         delta, _ = self._factors()
         sd = (self.hypers.outputscale().sqrt() * self.y_scale)[:, None]  # [G, 1]
-        var = (prior - (delta @ a).mul_(a).sum(-2)).clamp_min(0.0)  # a * (delta @ a)
+        # out of place: a may be a strided view (one rover per world-step), and the product's
+        # layout, so the order of the sum below, follows a's
+        var = (prior - (a * (delta @ a)).sum(-2)).clamp_min(0.0)
         return self._mean(a), sd * var.sqrt()
 
     def _mean(self, a: Tensor) -> Tensor:

@@ -139,11 +139,11 @@ class TrainerConfig:
         threads: ``torch.set_num_threads`` (null: torch's default; joblib workers get one).
         keep_heap: fix glibc's mmap and trim thresholds for the process
             (:mod:`egr_gp.training.heap`), so that the iteration's large temporary tensors are
-            reused from the heap instead of page-faulted in afresh each time: a quarter to a
-            third off a learned method's iteration in a process alone here, about a tenth with
-            two side by side; the same results to the bit. The process keeps its peak heap
-            until it exits. Process-wide and not undone; nothing
-            outside glibc. false: the C library's own adaptive thresholds.
+            reused from the heap instead of page-faulted in afresh each time: 0.64-0.87 of an
+            iteration's time in a process alone here, 0.87-0.91 with two side by side; the same
+            results to the bit. The process keeps its peak heap until it exits. Process-wide
+            and not undone; nothing outside glibc. false: the C library's own adaptive
+            thresholds.
         progress: show a tqdm progress bar.
         figures: draw ``trajectory.png`` and ``learning_curve.png`` beside each run's
             ``eval_trajectory.pt`` (false: the data files alone, and a resumed run's earlier

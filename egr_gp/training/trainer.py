@@ -124,8 +124,8 @@ class Trainer:
             out.mkdir(parents=True, exist_ok=True)
         if t.threads is not None:  # more threads than cores: capped, with a warning
             torch.set_num_threads(usable_threads(t.threads, "trainer.threads"))
-        if t.keep_heap:  # reuse the large temporaries' memory (the same results, faster)
-            keep_heap()
+        if t.keep_heap and not keep_heap():  # reuse the large temporaries' memory
+            log.info("trainer.keep_heap: not glibc, or it refused the thresholds; heap as it is")
         if getattr(cfg.model, "fit_threads", None) is not None:  # capped in fitting_threads
             usable_threads(cfg.model.fit_threads, "model.fit_threads")
         torch.manual_seed(self.seeds[0])

@@ -4,6 +4,7 @@ when asked, nothing outside glibc, and the same training to the bit either way."
 
 from __future__ import annotations
 
+import ctypes
 import json
 import subprocess
 import sys
@@ -18,6 +19,7 @@ from egr_gp.training.api import compose_config
 from tiny import TINY, compose_overrides
 
 GLIBC = heap._mallopt() is not None
+MALLINFO2 = GLIBC and hasattr(ctypes.CDLL(None), "mallinfo2")  # glibc >= 2.33
 HERE = Path(__file__).resolve().parent
 
 # a fresh interpreter (glibc's own adaptive thresholds), which allocates and frees a 48 MiB
@@ -31,7 +33,7 @@ class Info(ctypes.Structure):
         "arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks",
         "fordblks", "keepcost")]
 
-libc = ctypes.CDLL("libc.so.6")
+libc = ctypes.CDLL(None)
 libc.mallinfo2.restype = Info
 applied = heap.keep_heap() if sys.argv[1] == "keep" else None
 before = libc.mallinfo2()
@@ -51,7 +53,7 @@ def _probe(mode: str) -> dict:
     return json.loads(done.stdout)
 
 
-@pytest.mark.skipif(not GLIBC, reason="glibc's mallopt")
+@pytest.mark.skipif(not MALLINFO2, reason="glibc's mallopt and mallinfo2")
 def test_keep_heap_serves_large_blocks_from_the_heap_and_keeps_them_after_free():
     default, kept = _probe("default"), _probe("keep")
     assert default["mapped"] >= 48 << 20  # glibc maps it afresh (and unmaps it on free)
@@ -62,8 +64,52 @@ def test_keep_heap_serves_large_blocks_from_the_heap_and_keeps_them_after_free()
 
 
 def test_keep_heap_does_nothing_outside_glibc(monkeypatch):
-    monkeypatch.setattr(heap, "_mallopt", lambda: None)
+    class NotGlibc:  # a C library without glibc's own symbol (musl, macOS)
+        mallopt = None
+
+    heap._mallopt.cache_clear()
+    monkeypatch.setattr(heap.ctypes, "CDLL", lambda name: NotGlibc())
+    try:
+        assert heap._mallopt() is None
+        assert heap.keep_heap() is False
+    finally:
+        heap._mallopt.cache_clear()
+
+
+def _fake_mallopt(monkeypatch, largest_mmap_threshold: int | None) -> list[tuple[int, int]]:
+    """A mallopt that records its calls and refuses mmap thresholds above the given one (None:
+    every one); the trim threshold is always taken."""
+    calls = []
+
+    def mallopt(param, value):
+        calls.append((param, value))
+        if param == heap._M_MMAP_THRESHOLD:
+            return int(largest_mmap_threshold is not None and value <= largest_mmap_threshold)
+        return 1
+
+    monkeypatch.setattr(heap, "_mallopt", lambda: mallopt)
+    return calls
+
+
+def test_keep_heap_sets_the_mmap_threshold_first_and_falls_back_for_older_glibc(monkeypatch):
+    calls = _fake_mallopt(monkeypatch, 64 << 20)
+    assert heap.keep_heap() is True
+    assert calls == [(heap._M_MMAP_THRESHOLD, 64 << 20), (heap._M_TRIM_THRESHOLD, 1 << 30)]
+    calls = _fake_mallopt(monkeypatch, 32 << 20)  # glibc <= 2.34
+    assert heap.keep_heap() is True
+    assert calls == [
+        (heap._M_MMAP_THRESHOLD, 64 << 20),
+        (heap._M_MMAP_THRESHOLD, 32 << 20),
+        (heap._M_TRIM_THRESHOLD, 1 << 30),
+    ]
+
+
+def test_a_refused_mmap_threshold_leaves_the_trim_threshold_alone(monkeypatch):
+    """A fixed trim threshold beside glibc's initial mmap threshold would map every large block
+    afresh: without the mmap threshold nothing is set."""
+    calls = _fake_mallopt(monkeypatch, None)
     assert heap.keep_heap() is False
+    assert all(param == heap._M_MMAP_THRESHOLD for param, _ in calls)
 
 
 @pytest.mark.parametrize("keep", [True, False])
