@@ -69,6 +69,7 @@ def test_the_direct_kernel_without_a_graph_is_the_graphs_to_the_bit(kernel):
     with_graph = cross_kernel(base, h.inducing, x.clone().requires_grad_(True))
     assert with_graph.requires_grad
     assert torch.equal(plain, with_graph.detach())
+    assert plain.stride() == with_graph.stride()  # the products that read it sum in one order
     with_graph.sum().backward()
     assert base.raw_lengthscale.grad is not None and torch.isfinite(base.raw_lengthscale.grad).all()
 
