@@ -196,6 +196,14 @@ def kernel_of_sqdist(base: gpytorch.kernels.Kernel, d2: Tensor) -> Tensor:
     return (1.0 + d2 / (2.0 * alpha)).pow(-alpha)
 
 
+def kernel_of_sqdist_(base: gpytorch.kernels.Kernel, d2: Tensor) -> Tensor:
+    """:func:`kernel_of_sqdist`, overwriting ``d2`` where the kernel allows (the RBF: the same
+    operations in place, so the same numbers); for a ``d2`` that no graph needs."""
+    if isinstance(base, gpytorch.kernels.RBFKernel):
+        return d2.mul_(-0.5).exp_()
+    return kernel_of_sqdist(base, d2)
+
+
 def cross_kernel(base: gpytorch.kernels.Kernel, x1: Tensor, x2: Tensor) -> Tensor:
     """``[A, n, m]`` the base kernel between ``x1 [A, n, D]`` and ``x2 [A, m, D]`` (one
     lengthscale per agent and dimension), through ``||a||^2 + ||b||^2 - 2 a.b`` as GPyTorch's
@@ -207,10 +215,7 @@ def cross_kernel(base: gpytorch.kernels.Kernel, x1: Tensor, x2: Tensor) -> Tenso
         return kernel_of_sqdist(base, (norms - 2 * a @ b.mT).clamp_min(0.0))
     # without a graph, the same operations in place: the [A, n, m] block is written once and
     # stays in cache through the chain (16-22 % faster on a [22, 64, 1024] block; the same bits)
-    d2 = norms.sub_(2 * a @ b.mT).clamp_min_(0.0)
-    if isinstance(base, gpytorch.kernels.RBFKernel):  # kernel_of_sqdist's RBF, in place
-        return d2.mul_(-0.5).exp_()
-    return kernel_of_sqdist(base, d2)
+    return kernel_of_sqdist_(base, norms.sub_(2 * a @ b.mT).clamp_min_(0.0))
 
 
 def make_kernel(

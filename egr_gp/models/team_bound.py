@@ -33,7 +33,13 @@ from botorch.models.gpytorch import BatchedMultiOutputGPyTorchModel
 from botorch.optim.fit import fit_gpytorch_mll_torch
 from torch import Tensor
 
-from egr_gp.models.gp import cross_kernel, kernel_of_sqdist, make_kernel, sum_last
+from egr_gp.models.gp import (
+    cross_kernel,
+    kernel_of_sqdist,
+    kernel_of_sqdist_,
+    make_kernel,
+    sum_last,
+)
 from egr_gp.models.priors import log_prior, register_priors
 
 _BOUND_JITTER = 1e-6  # added to C_UU (unit diagonal) inside the bound, so that its gradients exist
@@ -104,12 +110,8 @@ class TeamHypers(gpytorch.models.GP, BatchedMultiOutputGPyTorchModel):
         return kernel_of_sqdist(self.covar_module.base_kernel, d2)
 
     def of_sqdist_(self, d2: Tensor) -> Tensor:
-        """:meth:`of_sqdist`, overwriting ``d2`` where the kernel allows (the RBF: the same
-        numbers); for a ``d2`` no graph needs."""
-        base = self.covar_module.base_kernel
-        if isinstance(base, gpytorch.kernels.RBFKernel):
-            return d2.mul_(-0.5).exp_()
-        return kernel_of_sqdist(base, d2)
+        """:meth:`of_sqdist` overwriting ``d2`` (:func:`~egr_gp.models.gp.kernel_of_sqdist_`)."""
+        return kernel_of_sqdist_(self.covar_module.base_kernel, d2)
 
     def outputscale(self) -> Tensor:
         return self.covar_module.outputscale.reshape(-1)
