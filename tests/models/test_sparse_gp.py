@@ -124,3 +124,55 @@ def test_the_direct_and_the_gpytorch_bound_fit_the_same_model(monkeypatch):
 def test_bad_refit_settings_are_refused_by_name(field, value):
     with pytest.raises(ValueError, match=f"model.{field}"):
         SparseGPRewardModel(2, 3, SparseGPConfig(**{field: value}))
+
+
+def _whole_batch(model: SparseGPRewardModel, x: torch.Tensor):
+    """The predictive with all agents in one kernel block (the formula of ``predict`` without
+    its blocks): the reference the blocked one must equal to the bit."""
+    from egr_gp.models.gp import cross_kernel
+
+    x = x.to(torch.float64)
+    delta, w = model._factors()
+    prior_std = outputscale(model.gp).sqrt()[:, None] * model.reward_scale
+    means, stds = [], []
+    for chunk in x.split(model.config.query_chunk, dim=1):
+        c = cross_kernel(model.gp.covar_module.base_kernel, model.inducing, chunk)
+        means.append((w.unsqueeze(-2) @ c).squeeze(-2))
+        stds.append(prior_std * (1 - (delta @ c).mul_(c).sum(-2)).clamp_min(0.0).sqrt())
+    return torch.cat(means, dim=1), torch.cat(stds, dim=1)
+
+
+@pytest.mark.parametrize("kernel", ["rbf", "matern52", "rq"])
+def test_kernel_blocks_of_a_few_agents_give_the_whole_batchs_numbers(kernel):
+    """``block_bytes`` splits the agents of each query block of ``predict`` (one agent, three,
+    all seven): its means and stds are the same bits as with one block, for the same model
+    (observed and refitted identically, whatever the setting)."""
+    gen = torch.Generator().manual_seed(3)
+    a, m, d = 7, 16, 3
+    x_obs = [torch.rand(a, 300, d, generator=gen, dtype=torch.float64) for _ in range(3)]
+    y_obs = [torch.randn(a, 300, generator=gen, dtype=torch.float64) for _ in range(3)]
+    x = torch.rand(a, 700, d, generator=gen, dtype=torch.float64)
+    per_agent = m * 256 * 8  # bytes of one agent's [M, 256] block
+    results = []
+    for block_bytes in (1, 3 * per_agent, 1 << 30):
+        cfg = SparseGPConfig(
+            n_inducing=m, kernel=kernel, query_chunk=256, block_bytes=block_bytes, fit_steps=2
+        )
+        model = SparseGPRewardModel(a, d, cfg, seed=5)
+        assert len(model._agent_blocks(256)) == {1: 7, 3 * per_agent: 3, 1 << 30: 1}[block_bytes]
+        for xo, yo in zip(x_obs, y_obs, strict=True):
+            model.observe(xo, yo)
+        model.fit()
+        model.observe(x_obs[0][:, :50], y_obs[0][:, :50])
+        mean, std = model.predict(x)
+        ref_mean, ref_std = _whole_batch(model, x)
+        assert torch.equal(mean, ref_mean) and torch.equal(std, ref_std)
+        assert torch.equal(model.predict_mean(x), mean)
+        results.append((model.S, model.r, mean, std))
+    for other in results[1:]:
+        assert all(torch.equal(p, q) for p, q in zip(results[0], other, strict=True))
+
+
+def test_block_bytes_below_one_is_refused_by_name():
+    with pytest.raises(ValueError, match="model.block_bytes"):
+        SparseGPRewardModel(2, 3, SparseGPConfig(block_bytes=0))
