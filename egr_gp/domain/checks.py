@@ -146,3 +146,28 @@ def to_tensor(x: Any, name: str) -> torch.Tensor:
         raise ValueError(
             f"{name} must be numeric array-like, got {type(x).__name__}: {e}"
         ) from None
+
+
+# dtypes whose min and max one aminmax pass computes (NaN propagates into both)
+_MINMAX_DTYPES = (torch.float64, torch.float32)
+
+
+def finite_flag(x: torch.Tensor, allow_minus_inf: bool = False) -> torch.Tensor:
+    """A 0-dim bool tensor: ``torch.isfinite(x).all()`` (with ``allow_minus_inf``: no NaN and no
+    +inf), without waiting for the device. For a float tensor it comes from one min/max pass
+    (NaN propagates into both, and an infinity is one of them), without ``isfinite``'s bool
+    tensor of x's size: 0.25 ms against 1.5-2.2 ms on the ``[B, A, K]`` estimates of a
+    coupling-9 iteration, which are checked several times an iteration."""
+    if x.dtype not in _MINMAX_DTYPES or x.numel() == 0:
+        if allow_minus_inf:
+            return ~(torch.isnan(x) | (x == torch.inf)).any()
+        return torch.isfinite(x).all()
+    if allow_minus_inf:
+        return x.max() < torch.inf
+    lo, hi = torch.aminmax(x)
+    return (lo > -torch.inf) & (hi < torch.inf)
+
+
+def all_finite(x: torch.Tensor) -> bool:
+    """``bool(torch.isfinite(x).all())`` through :func:`finite_flag`."""
+    return bool(finite_flag(x))

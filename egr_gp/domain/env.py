@@ -251,7 +251,7 @@ class RoverEnv:
         """Raise a ValueError if an action of this episode so far was NaN (the environment
         checks this once per episode, at its last step, so that a step never waits for the
         device: a NaN action makes every later position NaN, so the trajectory tells)."""
-        if not bool(torch.isfinite(self.trajectory[:, : self.t + 1]).all()):
+        if not checks.all_finite(self.trajectory[:, : self.t + 1]):
             raise ValueError(
                 "actions must not be NaN: this episode received a NaN action (its positions are "
                 "NaN from then on)"

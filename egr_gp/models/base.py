@@ -17,6 +17,8 @@ from typing import Any, ClassVar
 import torch
 from torch import Tensor
 
+from egr_gp.domain.checks import all_finite
+
 
 class RewardModel(ABC):
     """A batch of A independent models of the system reward, one per agent.
@@ -184,7 +186,7 @@ class RewardModel(ABC):
                 f"{name} must have shape [A, S, D] = [{self.n_agents}, S, {self.dim}], "
                 f"got {tuple(x.shape)}"
             )
-        if not bool(torch.isfinite(x).all()):
+        if not all_finite(x):
             raise ValueError(f"{name} must be finite (no NaN or inf)")
         return x
 
@@ -197,7 +199,7 @@ class RewardModel(ABC):
             raise ValueError(
                 f"y must have shape [A, S] = {tuple(x.shape[:2])}, got {tuple(y.shape)}"
             )
-        if not bool(torch.isfinite(y).all()):
+        if not all_finite(y):
             narrow = y.is_floating_point() and y.dtype != torch.float64
             hint = (
                 f"; a {y.dtype} tensor holds |y| <= {torch.finfo(y.dtype).max:.3g} and turns "

@@ -48,6 +48,7 @@ from botorch.exceptions.errors import ModelFittingError
 from linear_operator.utils.errors import NotPSDError
 from torch import Tensor
 
+from egr_gp.domain.checks import all_finite
 from egr_gp.models.base import (
     check_generator_state,
     check_module_state,
@@ -237,7 +238,7 @@ class TeamGPRewardModel(TeamPosterior):
             raise ValueError(
                 f"g must have shape [G, n] = {tuple(states.shape[:2])}, got {tuple(g.shape)}"
             )
-        if not bool(torch.isfinite(g).all()):
+        if not all_finite(g):
             raise ValueError(
                 "g must be finite (no NaN or inf): the team model refuses such targets"
             )

@@ -30,6 +30,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from egr_gp.domain.checks import all_finite
 from egr_gp.models.gp import sum_last
 from egr_gp.models.team_bound import TeamHypers
 
@@ -49,7 +50,7 @@ def as_states(
             f"{name} must have shape [G, ..., D] ({ndim} dimensions) with G = {groups}, "
             f"D = {dim}, got {tuple(states.shape)}"
         )
-    if not bool(torch.isfinite(states).all()):
+    if not all_finite(states):
         raise ValueError(f"{name} must be finite (no NaN or inf)")
     return states
 

@@ -36,6 +36,7 @@ from botorch.utils.transforms import t_batch_mode_transform
 from gpytorch.distributions import MultivariateNormal
 from torch import Tensor
 
+from egr_gp.domain.checks import all_finite
 from egr_gp.models.base import RewardModel
 
 STD_TRANSFORMS = ("clip", "normalize")
@@ -143,7 +144,7 @@ class RewardModelAdapter(Model):
             raise ValueError(f"X must have shape [..., q, D] with D = {d}, got {tuple(X.shape)}")
         if X.shape[-2] < 1:
             raise ValueError(f"X must hold q >= 1 points per batch, got shape {tuple(X.shape)}")
-        if not bool(torch.isfinite(X).all()):
+        if not all_finite(X):
             raise ValueError("X must be finite (no NaN or inf)")
         if not model.reward_scale <= _MAX_SCALE:
             raise ValueError(

@@ -25,6 +25,7 @@ from typing import Any, NamedTuple
 import torch
 from torch import Tensor
 
+from egr_gp.domain.checks import finite_flag
 from egr_gp.domain.scoring import rover_poi_distances
 from egr_gp.shaping.acquisition import STD_TRANSFORMS
 
@@ -167,16 +168,9 @@ def _check_inputs(
         return
     present = [(name, x) for name, x in tensors.items() if x is not None]
     # g_plus may hold -inf (stepping stones switched off there); nothing else may be infinite
-    bad = torch.stack(
-        [
-            (torch.isnan(x) | (x == float("inf"))).any()
-            if name == "g_plus"
-            else (~torch.isfinite(x)).any()
-            for name, x in present
-        ]
-    )
-    for (name, x), is_bad in zip(present, bad.tolist(), strict=True):  # the one host sync
-        if not is_bad:
+    ok = torch.stack([finite_flag(x, allow_minus_inf=name == "g_plus") for name, x in present])
+    for (name, x), is_ok in zip(present, ok.tolist(), strict=True):  # the one host sync
+        if is_ok:
             continue
         if bool(torch.isnan(x).any()):
             raise ValueError(f"algorithm1: {name} holds NaN; a reward model returned NaN estimates")

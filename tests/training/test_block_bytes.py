@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import pytest
 from golden import read_golden, run_case
+
 from tiny import TINY, compose_overrides
 
 
