@@ -236,6 +236,14 @@ class FeatureMap(ABC):
             ``(x [..., N, D], x_minus [..., N, D], x_plus [..., N, K, D])``.
         """
 
+    def states(
+        self, positions: Tensor, obs: Tensor | None, max_partners: int, *, layout: Any = None
+    ) -> Tensor:
+        """``x [..., N, D]``, the features of the joint state alone (:meth:`__call__`'s first
+        output, the same numbers), for a caller that reads no counterfactual (a model's
+        observations). A map may compute it for less than :meth:`__call__`."""
+        return self(positions, obs, max_partners, layout=layout)[0]
+
     def team_states(
         self, positions: Tensor, obs: Tensor | None, max_partners: int, *, layout: Any = None
     ) -> TeamStates:
@@ -283,6 +291,13 @@ class CountFeatureMap(FeatureMap):
         # [..., K + 2, N]: z_{-i}, z, z_{+n}
         feats = self._encode(ctx, counts).movedim(-3, -2)  # [..., N, K + 2, D]
         return feats[..., 1, :], feats[..., 0, :], feats[..., 2:, :]
+
+    def states(self, positions, obs, max_partners, *, layout=None):
+        # z's counts alone: the encoding is elementwise over its extra dimension, so this is
+        # __call__'s x to the bit without its K + 1 counterfactual rows (a tenth of the work at
+        # K = 19)
+        member, ctx = self._parts(positions, self._inputs(obs, layout), max_partners)
+        return self._encode(ctx, member.sum(-1).unsqueeze(-2)).squeeze(-3)
 
     def team_counts(self, positions, obs, max_partners, *, layout=None) -> TeamCounts:
         """The counts the team states are made of (:class:`TeamCounts`; arguments as in
@@ -449,6 +464,22 @@ def make_feature_map(
 
 def feature_dim(kind: str) -> int:
     return feature_map_class(kind).dim
+
+
+def state_features(
+    cfg: FeatureConfig,
+    positions: Tensor,
+    obs: Tensor | None,
+    max_partners: int,
+    *,
+    world: tuple[float, float],
+    min_dist: float = 1.0,
+    layout: Any = None,
+) -> Tensor:
+    """``x [B, N, D]``: :func:`counterfactual_features`' first output alone (the map's
+    :meth:`FeatureMap.states`; the same numbers), for a model's observations."""
+    fmap = make_feature_map(cfg, world=world, min_dist=min_dist)
+    return fmap.states(positions, obs, max_partners, layout=layout)
 
 
 def counterfactual_features(

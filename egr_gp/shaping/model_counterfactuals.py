@@ -37,6 +37,7 @@ from egr_gp.shaping.features import (
     PoiSites,
     counterfactual_features,
     feature_map_class,
+    state_features,
 )
 from egr_gp.shaping.needed_queries import PLUS_QUERIES, Estimator, needed_plus_estimates
 from egr_gp.shaping.stepping_stones import ShapingConfig, stones_on
@@ -222,7 +223,7 @@ class ModelCounterfactuals:
         stats as ``model_*`` metrics."""
         b, steps = rollout.g.shape
         n = rollout.positions.shape[-2]
-        x, _, _ = counterfactual_features(
+        x = state_features(
             self.features,
             rollout.positions[:, 1:].reshape(b * steps, n, 2),
             rollout.obs.reshape(b * steps, n, -1),

@@ -149,7 +149,7 @@ class TeamCounterfactuals:
         """Every step's local states with the broadcast G into the group's team model (which
         refits on its own schedule). Returns the model's stats as ``model_*`` metrics."""
         positions, obs, sites = self._steps(rollout)
-        x, _, _ = self._on_block(self.fmap, positions, obs, sites)
+        x = self._on_block(self.fmap.states, positions, obs, sites)
         states = x.reshape(*positions.shape[:3], -1)
         self.model.observe(states.double(), rollout.g.reshape(positions.shape[:2]).double())
         return {f"model_{k}": v for k, v in self.model.stats().items()}

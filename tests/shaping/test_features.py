@@ -319,3 +319,39 @@ def test_the_model_source_reads_the_rollouts_pois_for_poi_relative():
     rollout.layout = None
     with pytest.raises(ValueError, match="poi_relative.*needs the rollout's layout"):
         source.observe(rollout)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize(
+    "cfg",
+    [
+        FeatureConfig(),
+        FeatureConfig(count_radius=9.0, count_cap=2),
+        FeatureConfig(kind="sensors"),
+        FeatureConfig(kind="poi_relative", coupling_cap=3.0),
+        FeatureConfig(kind="poi_occupancy"),
+    ],
+    ids=["position_count", "capped", "sensors", "poi_relative", "poi_occupancy"],
+)
+def test_the_states_alone_are_the_first_features_to_the_bit(cfg, dtype):
+    """FeatureMap.states (a model's observations) is __call__'s x, computed without the
+    counterfactual rows: the same numbers for every map."""
+    from egr_gp.shaping.features import state_features
+
+    gen = torch.Generator().manual_seed(4)
+    positions = (torch.rand(6, 7, 2, generator=gen, dtype=dtype) * 12).reshape(6, 7, 2)
+    obs = torch.rand(6, 7, 8, generator=gen, dtype=dtype)
+    sites = PoiSites(
+        torch.rand(6, 3, 2, generator=gen, dtype=dtype) * 12,
+        torch.full((6, 3), 3.0, dtype=dtype),
+        torch.tensor([[2, 1, 3]]).expand(6, 3),
+    )
+    fmap = make_feature_map(cfg, world=(12.0, 12.0), min_dist=0.5)
+    for k in (1, 5):
+        want = fmap(positions, obs, k, layout=sites)[0]
+        got = fmap.states(positions, obs, k, layout=sites)
+        assert got.shape == want.shape and got.dtype == want.dtype and torch.equal(got, want)
+        alone = state_features(
+            cfg, positions, obs, k, world=(12.0, 12.0), min_dist=0.5, layout=sites
+        )
+        assert torch.equal(alone, want)
