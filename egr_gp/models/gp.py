@@ -182,50 +182,40 @@ def sum_last(x: Tensor) -> Tensor:
     return out
 
 
-def kernel_of_sqdist(
-    base: gpytorch.kernels.Kernel, d2: Tensor, agents: slice | None = None
-) -> Tensor:
+def kernel_of_sqdist(base: gpytorch.kernels.Kernel, d2: Tensor) -> Tensor:
     """A unit-outputscale base kernel (``make_kernel``'s RBF, Matern-5/2 or RQ, batch ``[A]``)
     as a function of the squared lengthscale-scaled distance ``d2 [A, ...]``: GPyTorch's
     formulas computed directly, since its ``__call__`` (lazy tensors, centring, checks) costs
-    more than the kernel on the reward models' blocks (tested equal). ``agents``: ``d2`` holds
-    those agents of the batch only (``[a, ...]``)."""
+    more than the kernel on the reward models' blocks (tested equal)."""
     if isinstance(base, gpytorch.kernels.RBFKernel):
         return torch.exp(-0.5 * d2)
     if isinstance(base, gpytorch.kernels.MaternKernel):  # nu = 2.5 (make_kernel)
         d = d2.clamp_min(1e-30).sqrt()  # a finite gradient at 0, as GPyTorch's
         return (1.0 + math.sqrt(5.0) * d + (5.0 / 3.0) * d2) * torch.exp(-math.sqrt(5.0) * d)
-    alpha = base.alpha if agents is None else base.alpha[agents]  # RQ
-    alpha = alpha.reshape(-1, *([1] * (d2.ndim - 1)))
+    alpha = base.alpha.reshape(-1, *([1] * (d2.ndim - 1)))  # RQ
     return (1.0 + d2 / (2.0 * alpha)).pow(-alpha)
 
 
-def kernel_of_sqdist_(
-    base: gpytorch.kernels.Kernel, d2: Tensor, agents: slice | None = None
-) -> Tensor:
+def kernel_of_sqdist_(base: gpytorch.kernels.Kernel, d2: Tensor) -> Tensor:
     """:func:`kernel_of_sqdist`, overwriting ``d2`` where the kernel allows (the RBF: the same
     operations in place, so the same numbers); for a ``d2`` that no graph needs."""
     if isinstance(base, gpytorch.kernels.RBFKernel):
         return d2.mul_(-0.5).exp_()
-    return kernel_of_sqdist(base, d2, agents)
+    return kernel_of_sqdist(base, d2)
 
 
-def cross_kernel(
-    base: gpytorch.kernels.Kernel, x1: Tensor, x2: Tensor, agents: slice | None = None
-) -> Tensor:
+def cross_kernel(base: gpytorch.kernels.Kernel, x1: Tensor, x2: Tensor) -> Tensor:
     """``[A, n, m]`` the base kernel between ``x1 [A, n, D]`` and ``x2 [A, m, D]`` (one
     lengthscale per agent and dimension), through ``||a||^2 + ||b||^2 - 2 a.b`` as GPyTorch's
-    ``covar_dist`` (one matmul, differentiable), clamped at 0. ``agents``: ``x1`` and ``x2``
-    hold those agents of the kernel's batch only (``[a, n, D]``, ``[a, m, D]``; each agent's
-    numbers are those of the whole batch: the products are per agent)."""
-    ls = base.lengthscale if agents is None else base.lengthscale[agents]  # [A, 1, D]
+    ``covar_dist`` (one matmul, differentiable), clamped at 0."""
+    ls = base.lengthscale  # [A, 1, D]
     a, b = x1 / ls, x2 / ls
     norms = sum_last(a.square()).unsqueeze(-1) + sum_last(b.square()).unsqueeze(-2)
     if torch.is_grad_enabled() and (a.requires_grad or b.requires_grad):
-        return kernel_of_sqdist(base, (norms - 2 * a @ b.mT).clamp_min(0.0), agents)
+        return kernel_of_sqdist(base, (norms - 2 * a @ b.mT).clamp_min(0.0))
     # without a graph, the same operations in place: the [A, n, m] block is written once and
     # stays in cache through the chain (16-22 % faster on a [22, 64, 1024] block; the same bits)
-    return kernel_of_sqdist_(base, norms.sub_(2 * a @ b.mT).clamp_min_(0.0), agents)
+    return kernel_of_sqdist_(base, norms.sub_(2 * a @ b.mT).clamp_min_(0.0))
 
 
 def make_kernel(

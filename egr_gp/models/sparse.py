@@ -66,12 +66,6 @@ class SparseGPConfig(GPHyperConfig):
             set).
         fit_steps: L-BFGS-B iterations per refit, 10 here (30 before; see below).
         query_chunk: queries per block in ``predict``.
-        block_bytes: the most bytes of one ``[a, M, n]`` float64 kernel block in ``predict``:
-            the agents are taken a few at a time (``a``) so that a block stays
-            in a core's cache (2 MiB of L2 here), where all ``A`` at once (11.5 MB at A = 22,
-            M = 64 and 1024 queries) ran from memory, half as fast and slower still beside a
-            second process. Each agent's products are the same whatever ``a`` (tested to the
-            bit): the value changes speed alone.
         priors: hyperparameter priors, one of :data:`~egr_gp.models.priors.PRIORS` (its
             docstring), added to the bound of the refits; ``gamma``'s outputscale prior has mean
             ``outputscale_init``.
@@ -103,14 +97,13 @@ class SparseGPConfig(GPHyperConfig):
     fit_steps: int = 10
     learn_inducing: bool = True
     query_chunk: int = 1024  # cache-sized blocks: 3x faster than 16384 here
-    block_bytes: int = 1 << 20
     priors: str = "none"
 
 
 def validate_sparse_config(cfg: SparseGPConfig) -> None:
     """Raise a ValueError naming the first out-of-range field."""
     validate_gp_config(cfg)
-    for name in ("n_inducing", "fit_capacity", "query_chunk", "block_bytes"):
+    for name in ("n_inducing", "fit_capacity", "query_chunk"):
         if getattr(cfg, name) < 1:
             raise ValueError(f"model.{name} must be >= 1, got {getattr(cfg, name)!r}")
     if cfg.priors not in PRIORS:
@@ -191,27 +184,15 @@ class SparseGPRewardModel(RewardModel):
     def prior_std(self) -> Tensor:
         return self.memory.prior_std()
 
-    def _corr(self, x: Tensor, agents: slice | None = None) -> Tensor:
+    def _corr(self, x: Tensor) -> Tensor:
         """``[A, M, n]`` unit-outputscale kernel between inducing points and x (computed directly:
-        :func:`~egr_gp.models.gp.cross_kernel`, GPyTorch's formula); ``[a, M, n]`` for
-        ``x [a, n, D]`` of ``agents`` alone."""
-        inducing = self.inducing if agents is None else self.inducing[agents]
-        return cross_kernel(self.gp.covar_module.base_kernel, inducing, x, agents)
-
-    def _agent_blocks(self, n: int) -> list[slice]:
-        """Slices of the agents whose ``[a, M, n]`` float64 kernel block fits in
-        ``config.block_bytes`` (at least one agent a block)."""
-        a_total, m = self.inducing.shape[:2]
-        per_agent = max(1, m * n * 8)
-        step = max(1, min(a_total, self.config.block_bytes // per_agent))
-        return [slice(i, min(i + step, a_total)) for i in range(0, a_total, step)]
+        :func:`~egr_gp.models.gp.cross_kernel`, GPyTorch's formula)."""
+        return cross_kernel(self.gp.covar_module.base_kernel, self.inducing, x)
 
     def observe(self, x: Tensor, y: Tensor) -> None:
         x, y = self._check_xy(x, y)
         x, y = x.to(torch.float64), y.to(torch.float64)
         with torch.no_grad():
-            # all agents in one block: the batched products over the observations (contracting
-            # n) round differently for another number of agents, unlike predict's
             c = self._corr(x)
             self.S.baddbmm_(c, c.transpose(-1, -2))
             self.r.add_((c @ y.unsqueeze(-1)).squeeze(-1))
@@ -302,18 +283,13 @@ class SparseGPRewardModel(RewardModel):
         x = self._check_x(x).to(torch.float64)
         prior_std = outputscale(self.gp).sqrt()[:, None] * self.y_scale  # [A, 1]
         delta, w = self._factors()
-        mean, std = x.new_empty(x.shape[:2]), x.new_empty(x.shape[:2])
-        for cols in self._query_blocks(x.shape[1]):
-            for agents in self._agent_blocks(cols.stop - cols.start):
-                c = self._corr(x[agents, cols], agents)  # [a, M, c]
-                mean[agents, cols] = (w[agents].unsqueeze(-2) @ c).squeeze(-2)
-                ratio = (1 - (delta[agents] @ c).mul_(c).sum(-2)).clamp_min(0.0)  # c (delta c)
-                std[agents, cols] = prior_std[agents] * ratio.sqrt()
-        return mean, std
-
-    def _query_blocks(self, n: int) -> list[slice]:
-        step = self.config.query_chunk
-        return [slice(i, min(i + step, n)) for i in range(0, n, step)]
+        means, stds = [], []
+        for chunk in x.split(self.config.query_chunk, dim=1):
+            c = self._corr(chunk)  # [A, M, c]
+            means.append((w.unsqueeze(-2) @ c).squeeze(-2))
+            ratio = (1 - (delta @ c).mul_(c).sum(-2)).clamp_min(0.0)  # c * (delta @ c)
+            stds.append(prior_std * ratio.sqrt())
+        return torch.cat(means, dim=1), torch.cat(stds, dim=1)
 
     @torch.no_grad()
     def predict_mean(self, x: Tensor) -> Tensor:
@@ -321,12 +297,11 @@ class SparseGPRewardModel(RewardModel):
         the same numbers)."""
         x = self._check_x(x).to(torch.float64)
         _, w = self._factors()
-        mean = x.new_empty(x.shape[:2])
-        for cols in self._query_blocks(x.shape[1]):
-            for agents in self._agent_blocks(cols.stop - cols.start):
-                c = self._corr(x[agents, cols], agents)
-                mean[agents, cols] = (w[agents].unsqueeze(-2) @ c).squeeze(-2)
-        return mean
+        means = [
+            (w.unsqueeze(-2) @ self._corr(c)).squeeze(-2)
+            for c in x.split(self.config.query_chunk, dim=1)
+        ]
+        return torch.cat(means, dim=1)
 
     def posterior_block(self, x: Tensor) -> tuple[Tensor, Tensor]:
         """Joint posterior ``(mean [b, A, q], covariance [b, A, q, q])`` at ``x [b, A, q, D]``,

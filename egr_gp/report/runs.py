@@ -35,8 +35,6 @@ IGNORED = {
     "resume",
     "trainer.threads",
     "trainer.keep_heap",
-    "model.block_bytes",
-    "model.fit_threads",
     "trainer.progress",
     "trainer.figures",
     "reward.plus_queries",

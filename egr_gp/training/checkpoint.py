@@ -35,8 +35,7 @@ RESUMABLE_FIELDS = {
         "diagnostics_every",
         "diagnostics_plus",
     },
-    # like trainer.threads: how many threads, or how large a block, not what is computed
-    "model": {"fit_threads", "block_bytes"},
+    "model": {"fit_threads"},  # like trainer.threads: how many threads, not what is computed
 }
 # Fields that left the schema, each with the value every run had (None: any value; the trainer
 # set the seeds from trainer.seed): a record made before holds them and is compared without them.

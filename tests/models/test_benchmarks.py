@@ -188,16 +188,3 @@ def test_the_posterior_map_benchmark_times_each_model(capsys):
     for name in ("sparse_position_count", "sparse_poi_relative", "team_poi_relative"):
         assert out[f"{name}_s"] > 0
         assert out[f"{name}_per_10_seed_job_s"] == round(40 * out[f"{name}_s"], 2)
-
-
-def test_the_predict_block_benchmark_times_both_settings_with_the_same_bits(capsys):
-    """benchmarks/predict_blocks.py --quick: the sparse GP's predict with its agents in blocks of
-    model.block_bytes and in one block, the same numbers both ways."""
-    module = _benchmark("predict_blocks")
-    module.main(["--quick"])
-    lines = capsys.readouterr().out.strip().splitlines()
-    assert len(lines) == 1
-    out = json.loads(lines[0])
-    assert out["same_bits"] is True
-    assert out["agents_per_block"] == 2  # 1 MiB over one agent's [64, 1024] float64 block
-    assert out["blocked_ms"] > 0 and out["whole_ms"] > 0

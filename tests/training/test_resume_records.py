@@ -25,7 +25,6 @@ def _old_record(ours, **model):
     record = {k: dict(v) if isinstance(v, dict) else v for k, v in ours.items()}
     old = dataclasses.asdict(SparseGPConfig()) | {"fit_objective": "sgpr", "fit_bound": "direct"}
     old.pop("fit_threads")  # resumable, not recorded
-    old.pop("block_bytes")  # newer than these records (and resumable)
     base = ours["model"] or old
     record["model"] = {**old, **base, "seed": 0, **model} if ours["model"] else {**old, "seed": 0}
     record["reward"] = {**ours["reward"], "neural": {**ours["reward"]["neural"], "seed": 0}}
