@@ -20,7 +20,7 @@ Figures: ``core_s`` (the jobs' estimates summed), ``wall_min`` (the schedule's),
 ``<sweep>_core_s`` / ``<sweep>_wall_s``; ``--jobs`` adds every job's seconds per iteration.
 
 Usage: ``python benchmarks/profile_cost.py [--profile paper] [--only SWEEP ...]
-[--iterations 2] [--jobs]`` (the paper profile: about 20 minutes on one core).
+[--iterations 2] [--jobs]`` (the paper profile: about 3 minutes).
 """
 
 from __future__ import annotations
