@@ -4,6 +4,9 @@ Every public function of :mod:`egr_gp.domain.rewards` and :mod:`egr_gp.domain.se
 its inputs here and raises a ``ValueError`` that names the offending argument and says what was
 expected. The batched environment validates once at construction and then calls the unchecked
 kernels, so these checks (which synchronise on ``.all()``) never run in the hot path.
+
+:func:`finite_flag` and :func:`all_finite` are the exception: the finiteness check the hot paths
+share (Algorithm 1's inputs, the models' queries and observations), from one min/max pass.
 """
 
 from __future__ import annotations
