@@ -466,22 +466,6 @@ def feature_dim(kind: str) -> int:
     return feature_map_class(kind).dim
 
 
-def state_features(
-    cfg: FeatureConfig,
-    positions: Tensor,
-    obs: Tensor | None,
-    max_partners: int,
-    *,
-    world: tuple[float, float],
-    min_dist: float = 1.0,
-    layout: Any = None,
-) -> Tensor:
-    """``x [B, N, D]``: :func:`counterfactual_features`' first output alone (the map's
-    :meth:`FeatureMap.states`; the same numbers), for a model's observations."""
-    fmap = make_feature_map(cfg, world=world, min_dist=min_dist)
-    return fmap.states(positions, obs, max_partners, layout=layout)
-
-
 def counterfactual_features(
     cfg: FeatureConfig,
     positions: Tensor,

@@ -37,7 +37,7 @@ from egr_gp.shaping.features import (
     PoiSites,
     counterfactual_features,
     feature_map_class,
-    state_features,
+    make_feature_map,
 )
 from egr_gp.shaping.needed_queries import PLUS_QUERIES, Estimator, needed_plus_estimates
 from egr_gp.shaping.stepping_stones import ShapingConfig, stones_on
@@ -223,13 +223,11 @@ class ModelCounterfactuals:
         stats as ``model_*`` metrics."""
         b, steps = rollout.g.shape
         n = rollout.positions.shape[-2]
-        x = state_features(
-            self.features,
+        fmap = make_feature_map(self.features, world=self.world, min_dist=self.min_dist)
+        x = fmap.states(  # z's features alone: observe reads no counterfactual
             rollout.positions[:, 1:].reshape(b * steps, n, 2),
             rollout.obs.reshape(b * steps, n, -1),
             self.max_partners,
-            world=self.world,
-            min_dist=self.min_dist,
             layout=self._sites(rollout),
         )
         y = rollout.g.reshape(1, b * steps).expand(n, -1)

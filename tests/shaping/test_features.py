@@ -336,8 +336,6 @@ def test_the_model_source_reads_the_rollouts_pois_for_poi_relative():
 def test_the_states_alone_are_the_first_features_to_the_bit(cfg, dtype):
     """FeatureMap.states (a model's observations) is __call__'s x, computed without the
     counterfactual rows: the same numbers for every map."""
-    from egr_gp.shaping.features import state_features
-
     gen = torch.Generator().manual_seed(4)
     positions = (torch.rand(6, 7, 2, generator=gen, dtype=dtype) * 12).reshape(6, 7, 2)
     obs = torch.rand(6, 7, 8, generator=gen, dtype=dtype)
@@ -351,7 +349,6 @@ def test_the_states_alone_are_the_first_features_to_the_bit(cfg, dtype):
         want = fmap(positions, obs, k, layout=sites)[0]
         got = fmap.states(positions, obs, k, layout=sites)
         assert got.shape == want.shape and got.dtype == want.dtype and torch.equal(got, want)
-        alone = state_features(
-            cfg, positions, obs, k, world=(12.0, 12.0), min_dist=0.5, layout=sites
-        )
+        by_class = FEATURE_MAPS[cfg.kind](cfg, world=(12.0, 12.0), min_dist=0.5)
+        alone = by_class.states(positions, obs, k, layout=sites)
         assert torch.equal(alone, want)
