@@ -35,6 +35,7 @@ IGNORED = {
     "resume",
     "trainer.threads",
     "trainer.keep_heap",
+    "model.fit_threads",
     "trainer.progress",
     "trainer.figures",
     "reward.plus_queries",

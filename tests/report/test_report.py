@@ -82,8 +82,9 @@ def test_grouping_facets_by_the_other_varying_override(tmp_path):
                             if m == "egr_sparse"
                             else {"trainer.diagnostics": False}
                         ),
-                        # an output setting a rerun adds to some runs only: no facet either
-                        **({"trainer.figures": False} if s == 1 else {}),
+                        # an output setting a rerun adds to some runs only, and a fit's thread
+                        # count (resumable, like trainer.threads): no facet either
+                        **({"trainer.figures": False, "model.fit_threads": 2} if s == 1 else {}),
                     },
                     [1.0, 2.0],
                 )
